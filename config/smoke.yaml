@@ -1,0 +1,6 @@
+# CI smoke workflow: the same rules on tiny cases (a few seconds each).
+cases:
+  - smoke_uniform
+  - smoke_h0.3
+case_dir: config/smoke
+threads_per_case: 1

@@ -1,0 +1,311 @@
+"""Hydrodynamic-radius calibration of the immersed-boundary spheres (Ladd 1994) and the shipped
+table that maps a wanted hydrodynamic radius to the IBM input radius.
+
+Procedure (``ladd_run``)
+------------------------
+One sphere of input radius ``a_input`` is held fixed in a fully periodic cube of side L (a simple
+cubic array of solid fraction phi). A uniform body force g along x acts on every node, inside the
+shell too, and drives a creeping flow (Re = 2 a U / nu ~ 1e-3). At steady state the force on the
+sphere balances the whole driving force, F = rho g L^3 (the mean pressure gradient times the cell
+volume: Zick & Homsy's definition); the IBM's own -sum F_IBM is recorded next to it as a check.
+The superficial velocity U is the mean of u_x over *all* nodes, the shell interior included. The
+hydrodynamic radius a_h solves
+
+    F / (6 pi mu a_h U) = K(phi(a_h)),   phi = 4 pi a_h^3 / (3 L^3),
+
+with K from the Sangani & Acrivos (1982) series for a simple cubic array,
+K = 1 / (1 - 1.7601 chi + chi^3 - 1.5593 chi^6 + 3.9799 chi^8 - 3.0734 chi^10), chi = phi^(1/3)
+(within 0.1% of Zick & Homsy's table for phi <= 0.125). a K(phi(a)) increases with a, so the root
+is unique; it is found by bisection. The run stops at steady state: U is sampled every
+``check`` steps and the run ends when the geometric (Aitken) estimate of its remaining change and
+the imbalance |F_IBM - g L^3| / (g L^3) are both below ``tol``.
+
+Calibration (``calibrate``) and the table
+-----------------------------------------
+For a wanted hydrodynamic radius ``a`` and viscosity ``nu``, secant iterations on ``a_input``
+(starting from ``a - 0.1``) until ``|a_h - a| < tol_radius``. The table lists, for each
+calibrated (a, nu), the input radius, the offset ``a_h - a_input`` and the run details, with the IBM
+settings (kernel, n_iter, retraction) and the box rule it was made with. The production
+viscosity grows with the resolution: at the seed's Mach number the time steps per 1/gamma_w scale
+with H = 20 a, so ``nu = (20 a)^2 / (Re_w^2 T)`` with ``T = 1320 a / 6`` gives
+``nu = 1.61377 a / 6`` (``nu_production``). The default grid covers nu = 0.807, 1.614 and 3.228 at
+every radius, plus the production nu of a = 4 and a = 8, so that (a, nu) can be interpolated.
+
+``input_radius(a_h, nu, settings)`` interpolates the offset linearly in log(nu) within each
+tabulated radius and then linearly in a between the two tabulated radii around a_h; outside the
+table's range it raises ``CalibrationError``. Regenerate the table with
+``python scripts/calibrate_radius.py --radii 3 4 6 8 12 --out solver/data/hydrodynamic_radius.json``.
+"""
+from dataclasses import dataclass, asdict
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from . import collision, fluid, geometry, ibm
+
+TABLE_PATH = Path(__file__).with_name("data") / "hydrodynamic_radius.json"
+SA_COEFFS = (1.7601, 1.0, 1.5593, 3.9799, 3.0734)
+#: the seed's viscosity at a = 6: H = 120, Re_w = 2.6, 1320 steps per 1/gamma_w
+NU_SEED = 120.0 ** 2 / (2.6 ** 2 * 1320.0)
+#: viscosities calibrated at every radius by default
+NU_GRID = (0.5 * NU_SEED, NU_SEED, 2.0 * NU_SEED)
+BOX_FACTOR = 4.0
+PHI_MAX_SERIES = 0.2
+
+
+class CalibrationError(ValueError):
+    """A calibration request outside the table's range or settings."""
+
+
+# ---------------------------------------------------------------------------------------------
+# simple cubic array drag
+# ---------------------------------------------------------------------------------------------
+def drag_coefficient_sc(phi):
+    """K(phi) = F / (6 pi mu a U) of a simple cubic array (Sangani & Acrivos 1982 series)."""
+    chi = np.cbrt(np.asarray(phi, dtype=np.float64))
+    c1, c3, c6, c8, c10 = SA_COEFFS
+    return 1.0 / (1.0 - c1 * chi + c3 * chi ** 3 - c6 * chi ** 6 + c8 * chi ** 8 - c10 * chi ** 10)
+
+
+def solid_fraction(a, L):
+    """phi = 4 pi a^3 / (3 L^3)."""
+    return 4.0 * np.pi * a ** 3 / (3.0 * L ** 3)
+
+
+def hydrodynamic_radius(F, U, mu, L):
+    """The a_h with F / (6 pi mu a_h U) = K(phi(a_h)) in a periodic cube of side L (bisection)."""
+    target = F / (6.0 * np.pi * mu * U)
+    a_max = L * (3.0 * PHI_MAX_SERIES / (4.0 * np.pi)) ** (1.0 / 3.0)
+    f = lambda a: a * drag_coefficient_sc(solid_fraction(a, L)) - target
+    lo, hi = 1e-9 * L, a_max
+    if f(hi) < 0.0:
+        raise CalibrationError(f"drag F/(6 pi mu U) = {target:.4g} needs phi > {PHI_MAX_SERIES}, beyond the series")
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if f(mid) < 0.0:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-13 * L:
+            break
+    return 0.5 * (lo + hi)
+
+
+def nu_production(a, Re_w=2.6, T_seed=1320.0, a_seed=6.0, a_over_H=0.05):
+    """Production viscosity at radius a with the seed's Mach number: T = T_seed a / a_seed."""
+    H = a / a_over_H
+    return H ** 2 / (Re_w ** 2 * T_seed * a / a_seed)
+
+
+# ---------------------------------------------------------------------------------------------
+# one Ladd run
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class LaddResult:
+    a_input: float
+    L: int
+    nu: float
+    g: float
+    centre: tuple
+    steps: int
+    converged: bool
+    U: float  # superficial velocity, mean over all nodes
+    F: float  # rho g L^3
+    F_ibm: float  # -sum F_IBM (x)
+    K: float  # F / (6 pi mu a_h U)
+    a_h: float
+    a_h_ibm: float  # a_h from F_ibm instead of rho g L^3
+    max_slip_over_U: float
+    Re: float
+
+    def as_dict(self):
+        return asdict(self)
+
+
+def default_centre(L):
+    """A generic sphere position (not on a lattice symmetry point)."""
+    return (0.5 * L + 0.13, 0.5 * L + 0.29, 0.5 * L + 0.41)
+
+
+def ladd_run(a_input, L, nu, *, n_iter=ibm.N_ITER_DEFAULT, kernel=ibm.KERNEL_DEFAULT,
+             retraction=ibm.RETRACTION_DEFAULT, g=None, centre=None, tol=1e-6, check=None,
+             max_steps=200000, dtype=np.float64, Re_target=1e-3):
+    """Fixed sphere in a periodic cube of side ``L``, body force ``g`` (x) on all nodes; runs to
+    steady state and returns a ``LaddResult``. ``g`` defaults to the value that gives a particle
+    Reynolds number 2 a U / nu of about ``Re_target``."""
+    L = int(L)
+    if g is None:
+        K0 = drag_coefficient_sc(solid_fraction(a_input, L))
+        U0 = 0.5 * Re_target * nu / a_input
+        g = float(U0 * 6.0 * np.pi * nu * a_input * K0 / L ** 3)
+    geo = geometry.Geometry(L, L, L, periodic=(True, True, True))
+    fl = fluid.Fluid(geo, collision.rates(nu), body_force=(g, 0.0, 0.0), dtype=dtype)
+    ib = ibm.IBM(fl, a_input, n_iter=n_iter, kernel=kernel, retraction=retraction, inner="none")
+    c = np.array([default_centre(L) if centre is None else centre], dtype=np.float64)
+    zero = np.zeros((1, 3))
+    nodes = fl.fluid_nodes
+    if check is None:
+        check = max(10, int(round(0.05 * L * L / nu)))  # ~ 1/8 of the slowest decay time
+    Fbody = g * L ** 3
+    Us = []
+    converged = False
+    U = Fi = slip = 0.0
+    n = 0
+    while n < max_steps:
+        fl.prepare()
+        ib.forces(c, zero, zero)
+        if (n + 1) % check == 0:
+            rho, j = fl.moments_at(nodes)
+            Fx = ib.force.reshape(3, -1)[0, nodes] + g
+            U = float(np.mean((j[0] + 0.5 * Fx) / rho))
+            Fi = float(ib.F_ibm[0, 0])
+            slip = float(ib.slip.max())
+            Us.append(U)
+            if len(Us) >= 3:
+                d1, d2 = Us[-2] - Us[-3], Us[-1] - Us[-2]
+                rest = abs(d2)
+                if d1 != 0.0 and 0.0 < d2 / d1 < 1.0:
+                    r = d2 / d1
+                    rest = abs(d2) * r / (1.0 - r)
+                elif d1 != 0.0 and d2 != 0.0:
+                    rest = max(abs(d1), abs(d2))
+                if rest < tol * abs(U) and abs(Fi - Fbody) < tol * Fbody:
+                    converged = True
+        fl.step(ib.force)
+        ib.clear()
+        n += 1
+        if converged:
+            break
+    mu = nu
+    a_h = hydrodynamic_radius(Fbody, U, mu, L)
+    return LaddResult(
+        a_input=float(a_input), L=L, nu=float(nu), g=g, centre=tuple(float(x) for x in c[0]), steps=n,
+        converged=converged, U=U, F=Fbody, F_ibm=Fi, K=Fbody / (6 * np.pi * mu * a_h * U), a_h=a_h,
+        a_h_ibm=hydrodynamic_radius(Fi, U, mu, L), max_slip_over_U=slip / U, Re=2 * a_h * U / nu)
+
+
+def calibrate(a, nu, *, L=None, tol_radius=1e-3, max_iter=8, log=None, **kw):
+    """Input radius that gives hydrodynamic radius ``a`` at viscosity ``nu`` (secant on a_input).
+
+    Returns ``(a_input, runs)`` with the list of ``LaddResult`` of the iterations."""
+    L = int(round(BOX_FACTOR * a)) if L is None else int(L)
+    runs = []
+    x0 = a - 0.1
+    r0 = ladd_run(x0, L, nu, **kw)
+    runs.append(r0)
+    if log:
+        log(r0)
+    x1 = a - (r0.a_h - x0)
+    for _ in range(max_iter):
+        r1 = ladd_run(x1, L, nu, **kw)
+        runs.append(r1)
+        if log:
+            log(r1)
+        if abs(r1.a_h - a) < tol_radius:
+            return x1, runs
+        slope = (r1.a_h - r0.a_h) / (x1 - x0) if x1 != x0 else 1.0
+        if not (0.3 < slope < 3.0):
+            slope = 1.0
+        x0, r0, x1 = x1, r1, x1 + (a - r1.a_h) / slope
+    raise CalibrationError(f"calibration of a = {a} at nu = {nu} did not reach |a_h - a| < {tol_radius}")
+
+
+# ---------------------------------------------------------------------------------------------
+# the shipped table
+# ---------------------------------------------------------------------------------------------
+def default_settings():
+    """The IBM settings of ``ibm.IBM``'s defaults."""
+    return dict(kernel=ibm.KERNEL_DEFAULT, n_iter=ibm.N_ITER_DEFAULT, retraction=ibm.RETRACTION_DEFAULT)
+
+
+def load_table(path=None):
+    """The calibration table (dict with 'settings' and 'entries'), from ``path`` or the shipped
+    ``solver/data/hydrodynamic_radius.json``."""
+    p = TABLE_PATH if path is None else Path(path)
+    with open(p) as fh:
+        return json.load(fh)
+
+
+def _same_settings(a, b):
+    return (a["kernel"] == b["kernel"] and int(a["n_iter"]) == int(b["n_iter"])
+            and abs(float(a["retraction"]) - float(b["retraction"])) < 1e-12)
+
+
+def _offset_at_nu(rows, nu, a):
+    """Offset a_h - a_input at nu, linear in log nu within one radius's rows."""
+    nus = np.array([r["nu"] for r in rows])
+    off = np.array([r["a_h"] - r["a_input"] for r in rows])
+    o = np.argsort(nus)
+    nus, off = nus[o], off[o]
+    eps = 1e-6
+    if nu < nus[0] * (1 - eps) or nu > nus[-1] * (1 + eps):
+        raise CalibrationError(
+            f"nu = {nu:.6g} is outside the calibrated range [{nus[0]:.6g}, {nus[-1]:.6g}] at a = {a:g}; "
+            "extend the table with scripts/calibrate_radius.py --nu ...")
+    if nus.size == 1:
+        return float(off[0])
+    return float(np.interp(np.log(nu), np.log(nus), off))
+
+
+def input_radius(a_h, nu, settings=None, table=None):
+    """Input radius that gives hydrodynamic radius ``a_h`` at viscosity ``nu`` for the IBM
+    ``settings`` (dict kernel / n_iter / retraction; default: the IBM defaults), interpolated
+    from ``table`` (default: the shipped one). Raises ``CalibrationError`` outside the table."""
+    tab = load_table() if table is None else table
+    settings = default_settings() if settings is None else settings
+    if not _same_settings(settings, tab["settings"]):
+        raise CalibrationError(
+            f"no calibration for IBM settings {settings}; the table was made with {tab['settings']} "
+            "(regenerate it with scripts/calibrate_radius.py)")
+    rows = {}
+    for e in tab["entries"]:
+        rows.setdefault(float(e["a"]), []).append(e)
+    radii = np.array(sorted(rows))
+    eps = 1e-9
+    if a_h < radii[0] - eps or a_h > radii[-1] + eps:
+        raise CalibrationError(
+            f"a_h = {a_h:g} is outside the calibrated range [{radii[0]:g}, {radii[-1]:g}] lattice units")
+    k = int(np.searchsorted(radii, a_h))
+    if k < radii.size and abs(radii[k] - a_h) < eps:
+        return float(a_h - _offset_at_nu(rows[radii[k]], nu, radii[k]))
+    lo, hi = radii[k - 1], radii[k]
+    o_lo = _offset_at_nu(rows[lo], nu, lo)
+    o_hi = _offset_at_nu(rows[hi], nu, hi)
+    t = (a_h - lo) / (hi - lo)
+    return float(a_h - ((1 - t) * o_lo + t * o_hi))
+
+
+def build_table(radii, nus=None, *, settings=None, box_factor=BOX_FACTOR, tol=1e-6, tol_radius=1e-3,
+                log=None):
+    """Calibrate every (a, nu) and return the table dict. ``nus``: None = ``NU_GRID`` plus each
+    radius's production nu (when inside the grid's range), or an explicit list for all radii."""
+    settings = default_settings() if settings is None else dict(settings)
+    entries = []
+    for a in radii:
+        if nus is None:
+            nl = sorted(set(list(NU_GRID) + [nu_production(a)]))
+            nl = [x for x in nl if NU_GRID[0] * (1 - 1e-9) <= x <= NU_GRID[-1] * (1 + 1e-9)]
+        else:
+            nl = list(nus)
+        L = int(round(box_factor * a))
+        for nu in nl:
+            a_in, runs = calibrate(a, nu, L=L, tol_radius=tol_radius, log=log, tol=tol, **settings)
+            last = runs[-1]
+            entries.append(dict(a=float(a), nu=float(nu), a_input=float(a_in), a_h=last.a_h,
+                                offset=last.a_h - a_in, L=L, phi=solid_fraction(last.a_h, L),
+                                K=last.K, Re=last.Re, steps=last.steps,
+                                max_slip_over_U=last.max_slip_over_U, runs=len(runs)))
+    return dict(
+        description="Ladd calibration of the IBM spheres: input radius a_input giving hydrodynamic "
+                    "radius a (= a_h) at viscosity nu, fixed sphere in a periodic cube of side L, "
+                    "body force on all nodes, K from the Sangani-Acrivos series.",
+        settings=settings,
+        method=dict(collision="trt", magic=collision.MAGIC_DEFAULT, box="L = round(%g a)" % box_factor,
+                    marker_count="round(pi/3 (12 r^2 + 1)), r = a_input - retraction",
+                    marker_volume="(4 pi/3)((r + 1/2)^3 - (r - 1/2)^3) / N_L",
+                    centre="L/2 + (0.13, 0.29, 0.41)", tol=tol, tol_radius=tol_radius,
+                    dtype="float64", Re_target=1e-3),
+        entries=entries,
+    )

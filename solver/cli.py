@@ -1,0 +1,107 @@
+"""Command line: ``python -m solver run CASE.yaml --out OUT.nc``, ``units CASE.yaml``, ``bench``."""
+import argparse
+import logging
+import os
+import sys
+
+
+def _threads(value):
+    n = int(value)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"--threads {value}: must be >= 1")
+    return n
+
+
+def _set_threads(n):
+    if n is None:
+        return
+    import numba
+
+    if n > numba.config.NUMBA_NUM_THREADS:
+        raise SystemExit(f"error: --threads {n} is outside the allowed range 1..{numba.config.NUMBA_NUM_THREADS}")
+    numba.set_num_threads(n)
+
+
+def cmd_run(args):
+    from . import case as case_mod, run as run_mod
+
+    try:
+        case = case_mod.load(args.case)
+    except case_mod.CaseError as err:
+        print(f"error: {args.case}: {err}", file=sys.stderr)
+        return 2
+    out_dir = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(out_dir):
+        print(f"error: --out {args.out}: directory {out_dir} does not exist", file=sys.stderr)
+        return 2
+    _set_threads(args.threads)
+    try:
+        status = run_mod.run_case(case, args.out, resume=args.resume, threads=args.threads)
+    except run_mod.SimulationError as err:
+        print(f"error: run stopped: {err}\n(the output written so far is in {args.out}; "
+              f"the last checkpoint is {args.out}.ckpt.npz)", file=sys.stderr)
+        return 3
+    print(f"{status}: {args.out}")
+    return 0
+
+
+def cmd_units(args):
+    from . import case as case_mod
+
+    try:
+        case = case_mod.load(args.case)
+    except case_mod.CaseError as err:
+        print(f"error: {args.case}: {err}", file=sys.stderr)
+        return 2
+    u = case_mod.derive_units(case)
+    steps = (case["time"]["spinup"] + case["time"]["stats"]) * u.steps_per_shear_time
+    nodes = u.H * u.H * u.L
+    print(f"lattice parameters of {args.case}:")
+    print(u.table())
+    print(f"  {'run length':<32}  {steps:.0f} steps, {steps * nodes:.3g} node updates "
+          f"(~{steps * nodes / 100e6 / 3600:.2g} h at 100 MLUPS)")
+    return 0
+
+
+def cmd_bench(args):
+    from . import bench
+
+    try:
+        grids = [bench.parse_grid(g) for g in (args.grid or ["240x120x120", "120x60x60"])]
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    precisions = args.precision or ["float32", "float64"]
+    threads = args.threads or [1, 2]
+    for n in threads:
+        _set_threads(n)
+    records = bench.run(grids, precisions, threads, steps=args.steps, repeats=args.repeats)
+    print(bench.report(records))
+    if args.json:
+        bench.save(records, args.json)
+    return 0
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m solver", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run one case and write netCDF")
+    r.add_argument("case", help="case YAML file")
+    r.add_argument("--out", required=True, help="output netCDF file")
+    r.add_argument("--resume", action="store_true", help="continue from OUT.ckpt.npz if it exists")
+    r.add_argument("--threads", type=_threads, default=None, help="numba threads (default: all)")
+    r.set_defaults(fn=cmd_run)
+    u = sub.add_parser("units", help="print the derived lattice parameters and the cost of a case")
+    u.add_argument("case")
+    u.set_defaults(fn=cmd_units)
+    b = sub.add_parser("bench", help="fluid-step benchmark (MLUPS and bandwidth roofline)")
+    b.add_argument("--grid", action="append", help="NXxNYxNZ (repeatable; default 240x120x120 and 120x60x60)")
+    b.add_argument("--precision", action="append", choices=["float32", "float64"])
+    b.add_argument("--threads", action="append", type=_threads)
+    b.add_argument("--steps", type=int, default=10)
+    b.add_argument("--repeats", type=int, default=5)
+    b.add_argument("--json", help="write the records as JSON")
+    b.set_defaults(fn=cmd_bench)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s", stream=sys.stderr)
+    return args.fn(args)

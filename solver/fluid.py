@@ -1,0 +1,214 @@
+"""The fluid state and its time step (orchestration of the kernels in ``kernels.py``).
+
+One array of populations streamed in place (AA pattern). Step n even: each node collides its own
+populations and stores direction q in slot opposite[q]. Step n odd: each node pulls its populations
+from the neighbours' swapped slots and pushes the collided ones to the neighbours. Before a step,
+``prepare`` fills what the step reads and the lattice does not provide: bounce-back values at the
+walls and periodic images. Between ``prepare`` and ``step`` the pre-collision moments can be read
+(``moments_at``), which is where immersed-boundary forcing hooks in.
+"""
+import numpy as np
+import numba
+
+from . import kernels, lattice
+from .collision import Rates
+
+_BLOCKS_PER_THREAD = 16
+
+
+def _runs(dst, q, src, corr):
+    """Group links into runs of consecutive destination and source indices (same q and corr)."""
+    if dst.size == 0:
+        e = np.zeros(0, dtype=np.int64)
+        return e, e, e, e, np.zeros(0)
+    order = np.lexsort((dst, q))
+    dst, q, src, corr = dst[order], q[order], src[order], corr[order]
+    brk = np.ones(dst.size, dtype=bool)
+    brk[1:] = (q[1:] != q[:-1]) | (dst[1:] != dst[:-1] + 1) | (src[1:] != src[:-1] + 1) | (corr[1:] != corr[:-1])
+    starts = np.flatnonzero(brk)
+    lens = np.diff(np.append(starts, dst.size))
+    return q[starts], dst[starts], src[starts], lens.astype(np.int64), corr[starts]
+
+
+class Fluid:
+    """D3Q19 TRT lattice-Boltzmann fluid on a ``Geometry`` with a uniform body force.
+
+    ``dtype`` float32 or float64; populations are stored as deviations from their rest weights.
+    """
+
+    def __init__(self, geometry, rates: Rates, body_force=(0.0, 0.0, 0.0), dtype=np.float64):
+        self.geometry = geometry
+        self.rates = rates
+        self.dtype = np.dtype(dtype)
+        if self.dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
+            raise ValueError(f"precision = {self.dtype} is outside the allowed set: float32 | float64")
+        self.body_force = np.array(body_force, dtype=float)
+        NZ, NY, NX = self.shape = geometry.shape
+        self.N = N = NZ * NY * NX
+        self.f = np.zeros(lattice.Q * N, dtype=self.dtype)
+        self.parity = 0
+        self.time = 0
+        self._prepared = False
+        self.prm = kernels.params(rates.s_plus, rates.s_minus, self.body_force, self.dtype)
+        self._no_force = np.zeros(3, dtype=self.dtype)
+        seg = geometry.segments
+        self.segs = np.ascontiguousarray(
+            np.stack([(seg[:, 0] * NY + seg[:, 1]) * NX, seg[:, 2], seg[:, 3]], axis=1), dtype=np.int64)
+        c = lattice.c
+        d = (c[:, 2] * NY + c[:, 1]) * NX + c[:, 0]
+        opp = lattice.opposite
+        q = np.arange(lattice.Q)
+        # where direction q is read from / written to, relative to the node, at each parity
+        self.src_off = [q * N, opp * N - d]
+        self.dst_off = [opp * N, q * N + d]
+        r = _runs(geometry.link_dst, geometry.link_q, geometry.link_src, geometry.link_corr)
+        self.runs = r[:4] + (r[4].astype(self.dtype),)
+        self._runs_f64 = r[:4] + (r[4],)
+        self._planes = self._plane_copies()
+        self.cx = np.ascontiguousarray(c[:, 0])
+        self.wrap = geometry.nx if geometry.periodic[0] else 0
+        self._nodes = None
+
+    # -- periodic images ------------------------------------------------------------------------
+    def _plane_copies(self):
+        """Plane copies per periodic axis: (pre-odd fills, post-odd folds) as kernel arguments."""
+        NZ, NY, NX = self.shape
+        geo = (
+            (0, 1, NZ * NY, 1, NX),            # x: planes 1 node apart, NZ*NY runs of 1 node
+            (1, NX, NZ, NX, NY * NX),          # y
+            (2, NY * NX, 1, NY * NX, 0),       # z
+        )
+        n_axis = (NX - 2, NY - 2, NZ - 2)
+        fills, folds = [], []
+        for axis, stride, count, inner, outer in geo:
+            if axis == 0 or not self.geometry.periodic[axis]:  # x: wrapped inside the kernel
+                continue
+            n = n_axis[axis]
+            plus = np.flatnonzero(lattice.c[:, axis] == 1)
+            minus = np.flatnonzero(lattice.c[:, axis] == -1)
+            # odd step reads slots with c = -1 at plane 0 and c = +1 at plane n+1
+            slots = np.concatenate([minus, plus])
+            fills.append((slots, np.concatenate([np.full(minus.size, n), np.full(plus.size, 1)]),
+                          np.concatenate([np.zeros(minus.size, np.int64), np.full(plus.size, n + 1)]),
+                          stride, count, inner, outer))
+            # odd step writes c = +1 into plane n+1 (belongs to 1), c = -1 into plane 0 (belongs to n)
+            slots = np.concatenate([plus, minus])
+            folds.append((slots, np.concatenate([np.full(plus.size, n + 1), np.zeros(minus.size, np.int64)]),
+                          np.concatenate([np.ones(plus.size, np.int64), np.full(minus.size, n)]),
+                          stride, count, inner, outer))
+        conv = lambda lst: [tuple(np.asarray(a, dtype=np.int64) if isinstance(a, np.ndarray) else a for a in t) for t in lst]
+        return conv(fills), conv(folds)
+
+    # -- the step -------------------------------------------------------------------------------
+    def prepare(self):
+        """Fill the bounce-back and periodic values the next step reads (idempotent)."""
+        if self._prepared:
+            return
+        if self.parity == 1:
+            for args in self._planes[0]:
+                kernels.copy_planes(self.f, self.N, *args)
+        kernels.fill_links(self.f, self.N, *self.runs, lattice.opposite, self.parity == 0)
+        self._prepared = True
+
+    def step(self, force=None):
+        """Advance one time step. ``force``: optional (3, N) field (flat or shaped) added to the
+        uniform body force, in the population dtype."""
+        self.prepare()
+        nblk = max(1, numba.get_num_threads() * _BLOCKS_PER_THREAD)
+        p = self.parity
+        wrap = self.wrap if p == 1 else 0  # only the odd step reaches across the boundary
+        if force is None:
+            kernels.stream_collide(self.f, self._no_force, False, self.segs, self.src_off[p],
+                                   self.dst_off[p], self.cx, wrap, self.prm, nblk)
+        else:
+            kernels.stream_collide(self.f, force.reshape(-1), True, self.segs, self.src_off[p],
+                                   self.dst_off[p], self.cx, wrap, self.prm, nblk)
+        if p == 1:
+            for args in self._planes[1]:
+                kernels.copy_planes(self.f, self.N, *args)
+        self.parity = 1 - p
+        self.time += 1
+        self._prepared = False
+
+    def run(self, n):
+        for _ in range(n):
+            self.step()
+
+    # -- observables --------------------------------------------------------------------------
+    @property
+    def fluid_nodes(self):
+        """Flat padded indices of all fluid nodes."""
+        if self._nodes is None:
+            NZ, NY, NX = self.shape
+            idx = np.arange(self.N).reshape(self.shape)
+            self._nodes = np.ascontiguousarray(idx[~self.geometry.solid][...], dtype=np.int64)
+            inner = np.zeros(self.shape, dtype=bool)
+            inner[1:-1, 1:-1, 1:-1] = True
+            self._nodes = np.ascontiguousarray(idx[inner & ~self.geometry.solid], dtype=np.int64)
+        return self._nodes
+
+    @property
+    def _read_wrap(self):
+        """Periodic-x fold of pre-collision reads: only at odd parity (neighbour slots)."""
+        return self.wrap if self.parity == 1 else 0
+
+    def moments_at(self, nodes):
+        """Pre-collision density and momentum (without the F/2 shift) at flat padded ``nodes``."""
+        self.prepare()
+        rho = np.empty(nodes.size)
+        j = np.empty((3, nodes.size))
+        kernels.moments(self.f, self.src_off[self.parity], self.shape[2], self._read_wrap, nodes, lattice.c.astype(float), rho, j)
+        return rho, j
+
+    def populations_at(self, nodes):
+        """Pre-collision populations f_q (full, not deviations) at flat padded ``nodes``: (19, n)."""
+        self.prepare()
+        out = np.empty((lattice.Q, nodes.size), dtype=self.dtype)
+        kernels.gather_populations(self.f, self.src_off[self.parity], self.shape[2], self._read_wrap, nodes, out)
+        return out.astype(float) + lattice.w[:, None]
+
+    def set_populations(self, nodes, f_full):
+        """Set the pre-collision populations (full values, (19, n)) at ``nodes`` at parity 0."""
+        if self.parity != 0:
+            raise RuntimeError("set_populations needs an even step count (parity 0)")
+        g = np.asarray(f_full, dtype=float) - lattice.w[:, None]
+        for q in range(lattice.Q):
+            self.f[q * self.N + nodes] = g[q]
+        # these are the complete pre-collision populations: the boundary fill must not replace
+        # the incoming ones at the walls
+        self._prepared = True
+
+    def initialise(self, rho, u):
+        """Equilibrium populations for density ``rho`` (n_fluid,) and velocity ``u`` (3, n_fluid)
+        at the fluid nodes (order of ``fluid_nodes``); resets the step counter."""
+        self.f[:] = 0.0
+        self.parity = 0
+        self.time = 0
+        self.set_populations(self.fluid_nodes, lattice.equilibrium(rho, u))
+
+    def velocity_at(self, nodes, force=None):
+        """u = (j + F/2)/rho (Guo) at ``nodes``; ``force`` the total force there (3, n) or None
+        (uniform body force)."""
+        rho, j = self.moments_at(nodes)
+        F = self.body_force[:, None] if force is None else force
+        return rho, (j + 0.5 * F) / rho
+
+    def fields(self):
+        """Density (nz, ny, nx) and velocity (3, nz, ny, nx) on fluid nodes (NaN in solids),
+        for uniform body forcing."""
+        nodes = self.fluid_nodes
+        rho, u = self.velocity_at(nodes)
+        R = np.full(self.N, np.nan)
+        U = np.full((3, self.N), np.nan)
+        R[nodes] = rho
+        U[:, nodes] = u
+        sl = (slice(1, -1),) * 3
+        return R.reshape(self.shape)[sl], U.reshape((3,) + self.shape)[(slice(None),) + sl]
+
+    def wall_momentum(self):
+        """Momentum given to all solid surfaces in the coming step's bounce-back (momentum
+        exchange), i.e. the force of the fluid on the walls."""
+        self.prepare()
+        q, d, s, n, k = self._runs_f64
+        return kernels.link_momentum(self.f, self.N, q, d, s, n, k, lattice.opposite,
+                                     self.parity == 0, lattice.c.astype(float), lattice.w)

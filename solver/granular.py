@@ -1,0 +1,273 @@
+"""The dry scene ``granular_box``: single spheres in a closed box, no fluid.
+
+This is the seed's own check of its collision model (Appendix, "Soft-Sphere Interactions"): a
+granular gas with r.m.s. velocity u_tau, colliding through the soft-sphere springs of eq. A4 only
+(no fluid, hence no lubrication), must keep its kinetic energy (elastic, frictionless collisions)
+with overlaps of at most ~0.01 a. The physics lives in ``solver.interactions``; this module only
+sets the scene up, integrates it and records diagnostics.
+
+Integration: velocity Verlet (kick-drift-kick), symplectic, so the elastic energy of a linear spring
+is returned to the spheres to O(dt^2) at the end of a contact. Default time step: 1/20 of the
+sphere-wall contact half period pi sqrt(m0/k) (9.3 lattice steps in the seed case, so dt = 0.46);
+a sphere-sphere contact (6.6 steps) is then resolved by ~14 steps.
+
+Units: lattice units throughout (dx = dt_lattice = 1, fluid density 1). ``t_star = t gamma_w`` with
+``gamma_w = u_tau^2 / nu`` (nu is not used otherwise).
+"""
+import math
+
+import numpy as np
+import xarray as xr
+
+from .interactions import ContactGeometry, InteractionParams, Interactions, SURFACE_NAMES
+
+DEFAULTS = {
+    "n_spheres": 40,
+    "box_over_a": [10.0, 10.0, 10.0],
+    "a": 6.0,
+    "density_ratio": 2.5,
+    "u_tau": 0.034965,
+    "nu": 1.61377,
+    "u_rms_over_utau": 1.0,
+    "seed": 1,
+    "dt_over_half_period": 0.05,
+    "min_initial_gap_over_a": 0.05,
+    "skin_over_a": 0.25,
+}
+
+KIND_SS, KIND_SW = 0, 1
+
+
+def resolve_params(params=None):
+    """Defaults completed by ``params``; unknown keys are an error."""
+    params = dict(params or {})
+    unknown = set(params) - set(DEFAULTS)
+    if unknown:
+        raise ValueError(f"unknown granular_box parameters {sorted(unknown)}; allowed: {sorted(DEFAULTS)}")
+    p = {**DEFAULTS, **params}
+    p["box_over_a"] = [float(v) for v in p["box_over_a"]]
+    if len(p["box_over_a"]) != 3 or min(p["box_over_a"]) <= 2.0:
+        raise ValueError(f"box_over_a = {p['box_over_a']!r} is outside the allowed range: three values > 2")
+    if int(p["n_spheres"]) < 1:
+        raise ValueError(f"n_spheres = {p['n_spheres']!r} is outside the allowed range [1, inf)")
+    if not 0 < p["dt_over_half_period"] <= 0.2:
+        raise ValueError(f"dt_over_half_period = {p['dt_over_half_period']!r} is outside the allowed range (0, 0.2]")
+    return p
+
+
+def random_positions(n, box, a, min_gap, rng, max_tries=200000):
+    """Random sequential placement of n spheres of radius a in the box (Lx, Ly, Lz) with gaps of at
+    least ``min_gap`` between spheres and to the walls. (n, 3) float64."""
+    lo = a + min_gap
+    box = np.asarray(box, dtype=np.float64)
+    pos = np.empty((n, 3))
+    dmin2 = (2.0 * a + min_gap) ** 2
+    m = 0
+    for _ in range(max_tries):
+        if m == n:
+            break
+        c = lo + rng.random(3) * (box - 2.0 * lo)
+        if m == 0 or np.min(np.sum((pos[:m] - c) ** 2, axis=1)) > dmin2:
+            pos[m] = c
+            m += 1
+    if m < n:
+        raise ValueError(f"could not place {n} spheres in the box {box.tolist()} (placed {m}); enlarge box_over_a")
+    return pos
+
+
+def random_velocities(n, u_rms, rng):
+    """Gaussian velocities with zero mean (for n > 1) scaled to sqrt(<|v|^2>) = u_rms. (n, 3)."""
+    v = rng.standard_normal((n, 3))
+    if n > 1:
+        v -= v.mean(axis=0)
+    v *= u_rms / math.sqrt(np.mean(np.sum(v * v, axis=1)))
+    return v
+
+
+class ContactEvents:
+    """Collision events: a contact starts when a spring engages (s < delta0) and lasts while it stays
+    engaged; each event keeps its kind (sphere-sphere or sphere-wall), start time and its largest
+    overlap max(0, -s)/a."""
+
+    def __init__(self, n_spheres, a):
+        self.n = int(n_spheres)
+        self.a = float(a)
+        self.active = {}
+        self.kind = []
+        self.start = []
+        self.max_overlap = []
+        self.partners = []
+
+    def update(self, t, contacts_ss, contacts_sw):
+        new = {}
+        for kind, (ii, jj, ss) in ((KIND_SS, contacts_ss), (KIND_SW, contacts_sw)):
+            for i, j, s in zip(ii.tolist(), jj.tolist(), ss.tolist()):
+                key = (kind, i, j)
+                ev = self.active.get(key)
+                if ev is None:
+                    ev = len(self.kind)
+                    self.kind.append(kind)
+                    self.start.append(t)
+                    self.max_overlap.append(0.0)
+                    self.partners.append((i, j))
+                ov = max(0.0, -s) / self.a
+                if ov > self.max_overlap[ev]:
+                    self.max_overlap[ev] = ov
+                new[key] = ev
+        self.active = new
+
+    def count(self, kind=None):
+        if kind is None:
+            return len(self.kind)
+        return sum(1 for k in self.kind if k == kind)
+
+
+class GranularBox:
+    """N single spheres in a box with six walls, soft-sphere collisions only, velocity Verlet.
+
+    ``params``: see DEFAULTS; ``positions``, ``velocities`` (n, 3) override the random start.
+    State: ``pos``, ``vel`` (n, 3), ``force`` (n, 3) at ``pos``, ``t`` (lattice time), ``stats``
+    (ContactStats of the last force evaluation), ``events`` (ContactEvents).
+    """
+
+    def __init__(self, params=None, positions=None, velocities=None):
+        p = resolve_params(params)
+        self.p = p
+        a = float(p["a"])
+        self.box = np.array(p["box_over_a"]) * a
+        rng = np.random.default_rng(p["seed"])
+        n = int(p["n_spheres"]) if positions is None else len(positions)
+        if positions is None:
+            pos = random_positions(n, self.box, a, p["min_initial_gap_over_a"] * a, rng)
+        else:
+            pos = np.array(positions, dtype=np.float64).reshape(n, 3)
+        if velocities is None:
+            vel = random_velocities(n, p["u_rms_over_utau"] * p["u_tau"], rng)
+        else:
+            vel = np.array(velocities, dtype=np.float64).reshape(n, 3)
+        self.geometry = ContactGeometry.box(*self.box)
+        self.iparams = InteractionParams(a=a, mu=float(p["nu"]), u_tau=float(p["u_tau"]),
+                                         rho_s=float(p["density_ratio"]), lubrication=False,
+                                         lubrication_wall=False, skin_over_a=float(p["skin_over_a"]))
+        self.inter = Interactions(self.iparams, self.geometry)
+        self.m0 = self.iparams.m0
+        self.dt = p["dt_over_half_period"] * self.iparams.contact_half_period_sw
+        self.gamma_w = p["u_tau"] ** 2 / p["nu"]
+        self.agg = np.arange(n, dtype=np.int64)
+        self.pos = np.ascontiguousarray(pos)
+        self.vel = np.ascontiguousarray(vel)
+        self.force = np.zeros((n, 3))
+        self.t = 0.0
+        self.n_steps = 0
+        self.events = ContactEvents(n, a)
+        self._evaluate()
+
+    @property
+    def n(self):
+        return self.pos.shape[0]
+
+    def _evaluate(self):
+        self.stats = self.inter.forces(self.pos, self.vel, self.agg, self.force, None,
+                                       explicit_lubrication=False)
+        self.events.update(self.t, self.inter.contacts_ss, self.inter.contacts_sw)
+
+    def step(self):
+        """One velocity-Verlet step of length dt."""
+        h = 0.5 * self.dt / self.m0
+        self.vel += h * self.force
+        self.pos += self.dt * self.vel
+        self.t += self.dt
+        self.n_steps += 1
+        self._evaluate()
+        self.vel += h * self.force
+
+    def kinetic_energy(self):
+        return 0.5 * self.m0 * float(np.sum(self.vel * self.vel))
+
+    def elastic_energy(self):
+        return self.stats.elastic_energy
+
+
+def run_granular_box(params=None, n_steps=None, duration=None, sample_every=50,
+                     positions=None, velocities=None):
+    """Run the dry granular box and return its diagnostics as an xarray.Dataset.
+
+    ``n_steps`` (Verlet steps) or ``duration`` (lattice time units) sets the length; samples are
+    taken every ``sample_every`` steps (and at the start). Time series on ``time``: kinetic and
+    elastic energy, the largest overlap at the sample and since the previous one, the cumulative
+    number of collision events (total, sphere-sphere, sphere-wall), engaged contacts, ``t_star``.
+    Per collision event on ``event``: kind (0 sphere-sphere, 1 sphere-wall), start time, largest
+    overlap. See :func:`overlap_statistics` for the summary of the events.
+    """
+    box = GranularBox(params, positions, velocities)
+    if n_steps is None:
+        if duration is None:
+            raise ValueError("give n_steps or duration")
+        n_steps = int(math.ceil(duration / box.dt))
+    n_steps = int(n_steps)
+    sample_every = max(1, int(sample_every))
+    rows = []
+    window_max = 0.0
+
+    def sample():
+        ev = box.events
+        n_ss = ev.count(KIND_SS)
+        rows.append((box.t, box.kinetic_energy(), box.elastic_energy(), box.stats.max_overlap, window_max,
+                     len(ev.kind), n_ss, len(ev.kind) - n_ss, box.stats.n_contacts))
+
+    sample()
+    for k in range(1, n_steps + 1):
+        box.step()
+        window_max = max(window_max, box.stats.max_overlap)
+        if k % sample_every == 0 or k == n_steps:
+            sample()
+            window_max = 0.0
+    return _dataset(box, np.array(rows), n_steps)
+
+
+def _dataset(box, rows, n_steps):
+    t = rows[:, 0]
+    e_unit = "rho0 dx^5 dt^-2 (lattice energy)"
+    ds = xr.Dataset(
+        data_vars={
+            "t_star": ("time", t * box.gamma_w, {"units": "1", "long_name": "time times the wall shear rate u_tau^2/nu"}),
+            "kinetic_energy_solids": ("time", rows[:, 1], {"units": e_unit, "long_name": "total kinetic energy of the spheres"}),
+            "elastic_energy_solids": ("time", rows[:, 2], {"units": e_unit, "long_name": "elastic energy stored in engaged soft-sphere springs"}),
+            "max_overlap_over_a": ("time", rows[:, 3], {"units": "1", "long_name": "largest overlap max(0, -s)/a over all contacts at the sample"}),
+            "max_overlap_window_over_a": ("time", rows[:, 4], {"units": "1", "long_name": "largest overlap max(0, -s)/a over the steps since the previous sample"}),
+            "collisions": ("time", rows[:, 5].astype(np.int64), {"units": "1", "long_name": "cumulative number of collision events started (sphere-sphere + sphere-wall)"}),
+            "collisions_ss": ("time", rows[:, 6].astype(np.int64), {"units": "1", "long_name": "cumulative number of sphere-sphere collision events"}),
+            "collisions_sw": ("time", rows[:, 7].astype(np.int64), {"units": "1", "long_name": "cumulative number of sphere-wall collision events"}),
+            "contacts_active": ("time", rows[:, 8].astype(np.int64), {"units": "1", "long_name": "number of engaged soft-sphere springs"}),
+            "event_kind": ("event", np.array(box.events.kind, dtype=np.int64), {"units": "1", "long_name": "collision kind", "flag_values": "0 1", "flag_meanings": "sphere_sphere sphere_wall"}),
+            "event_start_time": ("event", np.array(box.events.start, dtype=np.float64), {"units": "dt (lattice time)", "long_name": "time at which the spring engaged"}),
+            "event_max_overlap_over_a": ("event", np.array(box.events.max_overlap, dtype=np.float64), {"units": "1", "long_name": "largest overlap max(0, -s)/a during the collision event"}),
+        },
+        coords={"time": ("time", t, {"units": "dt (lattice time)", "long_name": "time"})},
+    )
+    ip = box.iparams
+    attrs = {f"param_{k}": v for k, v in box.p.items()}
+    attrs.update(
+        scene="granular_box", integrator="velocity Verlet", dt=box.dt, n_steps=n_steps, n_spheres=box.n,
+        m0=ip.m0, k=ip.k, delta0_ss=ip.delta0_ss, delta0_sw=ip.delta0_sw,
+        contact_half_period_ss=ip.contact_half_period_ss, contact_half_period_sw=ip.contact_half_period_sw,
+        gamma_w=box.gamma_w, surfaces=" ".join(SURFACE_NAMES),
+    )
+    ds.attrs.update(attrs)
+    return ds
+
+
+def overlap_statistics(ds, threshold=0.01):
+    """Per kind ('ss', 'sw', 'all'): number of events, fraction with largest overlap below
+    ``threshold`` (in units of a), largest overlap."""
+    out = {}
+    kind = ds["event_kind"].values
+    ov = ds["event_max_overlap_over_a"].values
+    for name, sel in (("ss", kind == KIND_SS), ("sw", kind == KIND_SW), ("all", np.ones_like(kind, bool))):
+        x = ov[sel]
+        out[name] = {
+            "n_events": int(x.size),
+            "fraction_below": float(np.mean(x < threshold)) if x.size else 1.0,
+            "max_overlap_over_a": float(x.max()) if x.size else 0.0,
+        }
+    return out

@@ -1,0 +1,312 @@
+"""Numba kernels of the fluid step: plain functions on flat arrays.
+
+The populations are one flat array ``f`` of 19 blocks of N = NZ*NY*NX padded nodes, stored as
+deviations from the rest weights (f_q - w_q), streamed in place with the AA pattern:
+an even step reads and writes each node's own slots (writing direction q into slot opposite[q]),
+an odd step pulls from and pushes to the neighbours. Both are the same fused kernel
+``stream_collide`` with per-direction read and write offsets; ``fluid.py`` picks them.
+
+The kernel works along x-runs of fluid nodes in chunks of ``CH`` nodes: it copies the 19 source
+rows (and the 3 rows of the force field) into a small buffer whose layout is known at compile time,
+collides there, and copies the rows out. Those copy and collision loops are what LLVM vectorises.
+Indices are unsigned so that numba emits no negative-index wraparound in the inner loops. Every
+constant reaches the kernel in the array dtype (``prm``), so float32 arithmetic stays float32.
+
+Collision: two-relaxation-time (TRT) with Guo's forcing split into even and odd parts, velocity
+u = (j + F/2)/rho from the pre-collision populations (see ``solver/collision.py``).
+"""
+import numpy as np
+from numba import njit, prange
+
+from . import lattice
+
+#: chunk length along x (compile-time constant: buffer offsets are constants)
+CH = 64
+NROW = 22  # 19 populations + 3 force components
+for _k in range(NROW):
+    globals()[f"O{_k}"] = np.uint64(_k * CH)
+CHU = np.uint64(CH)
+NQ = lattice.Q
+_CX = lattice.c[:, 0].copy()
+
+#: order of the entries of the ``prm`` array
+PRM_NAMES = ("sp", "sm", "ap", "am", "gx", "gy", "gz", "w0", "w1", "w2",
+             "half", "one", "three", "c45", "c15", "nine")
+
+
+def params(s_plus, s_minus, body_force, dtype):
+    """The constants of ``stream_collide`` as an array of the population dtype."""
+    gx, gy, gz = body_force
+    vals = dict(sp=s_plus, sm=s_minus, ap=1.0 - 0.5 * s_plus, am=1.0 - 0.5 * s_minus,
+                gx=gx, gy=gy, gz=gz, w0=lattice.w[0], w1=lattice.w[1], w2=lattice.w[7],
+                half=0.5, one=1.0, three=3.0, c45=4.5, c15=1.5, nine=9.0)
+    return np.array([vals[k] for k in PRM_NAMES], dtype=dtype)
+
+
+@njit(parallel=True, cache=True)
+def stream_collide(f, force, use_force, segs, src_off, dst_off, cx, wrap, prm, nblk):
+    """One fused stream + TRT collision + Guo forcing step over all fluid x-runs ``segs``.
+
+    f: flat populations (deviations), force: flat (3, N) force field or a dummy, use_force: read
+    it; segs (nseg, 3): flat index of the row's node x = 0, x_start, x_stop (padded); src_off / dst_off (19,): offset
+    of the slot that direction q is read from / written to, relative to the node's flat index;
+    cx (19,): x-components of the velocities; wrap: nx for a periodic x axis (the first and last
+    node of a row then read and write across the periodic boundary), 0 otherwise.
+    """
+    nseg = segs.shape[0]
+    N = force.size // 3
+    sp, sm, ap, am = prm[0], prm[1], prm[2], prm[3]
+    gx, gy, gz = prm[4], prm[5], prm[6]
+    w0, w1, w2 = prm[7], prm[8], prm[9]
+    half, one, three, c45, c15, nine = prm[10], prm[11], prm[12], prm[13], prm[14], prm[15]
+    for b in prange(nblk):
+        buf = np.zeros(NROW * CH, dtype=f.dtype)
+        s_begin = (b * nseg) // nblk
+        s_end = ((b + 1) * nseg) // nblk
+        for s in range(s_begin, s_end):
+            row, x_start, x_stop = segs[s, 0], segs[s, 1], segs[s, 2]
+            for xs in range(x_start, x_stop, CH):
+                m = min(CH, x_stop - xs)
+                n = np.uint64(m)
+                node = row + xs
+                for q in range(NQ):
+                    so = np.uint64(src_off[q] + node)
+                    qo = np.uint64(q * CH)
+                    for i in range(n):
+                        buf[qo + i] = f[so + i]
+                    if wrap > 0:
+                        if xs == 1 and cx[q] == 1:
+                            buf[qo] = f[so + np.uint64(wrap)]
+                        if xs + m == wrap + 1 and cx[q] == -1:
+                            buf[qo + n - np.uint64(1)] = f[so + n - np.uint64(1 + wrap)]
+                if use_force:
+                    for k in range(3):
+                        so = np.uint64(k * N + node)
+                        qo = np.uint64((NQ + k) * CH)
+                        for i in range(n):
+                            buf[qo + i] = force[so + i]
+                for i in range(CHU):
+                    g0 = buf[i + O0]
+                    g1 = buf[i + O1]
+                    g2 = buf[i + O2]
+                    g3 = buf[i + O3]
+                    g4 = buf[i + O4]
+                    g5 = buf[i + O5]
+                    g6 = buf[i + O6]
+                    g7 = buf[i + O7]
+                    g8 = buf[i + O8]
+                    g9 = buf[i + O9]
+                    g10 = buf[i + O10]
+                    g11 = buf[i + O11]
+                    g12 = buf[i + O12]
+                    g13 = buf[i + O13]
+                    g14 = buf[i + O14]
+                    g15 = buf[i + O15]
+                    g16 = buf[i + O16]
+                    g17 = buf[i + O17]
+                    g18 = buf[i + O18]
+                    fx = gx + buf[i + O19]
+                    fy = gy + buf[i + O20]
+                    fz = gz + buf[i + O21]
+                    rho = one + (g0 + g1 + g2 + g3 + g4 + g5 + g6 + g7 + g8 + g9 + g10 + g11 + g12 + g13 + g14 + g15 + g16 + g17 + g18)
+                    jx = g1 - g2 + g7 - g8 + g9 - g10 + g11 - g12 + g13 - g14
+                    jy = g3 - g4 + g7 - g8 - g9 + g10 + g15 - g16 + g17 - g18
+                    jz = g5 - g6 + g11 - g12 - g13 + g14 + g15 - g16 - g17 + g18
+                    inv = one / rho
+                    ux = (jx + half * fx) * inv
+                    uy = (jy + half * fy) * inv
+                    uz = (jz + half * fz) * inv
+                    usq = c15 * (ux * ux + uy * uy + uz * uz)
+                    uf = three * (ux * fx + uy * fy + uz * fz)
+                    rm1 = rho - one
+                    buf[i + O0] = g0 - sp * (g0 - w0 * (rm1 - rho * usq)) - ap * w0 * uf
+                    cu = (ux)
+                    cf = (fx)
+                    dp = sp * (half * (g1 + g2) - w1 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w1 * (nine * cu * cf - uf)
+                    dm = sm * (half * (g1 - g2) - w1 * three * rho * cu) - am * w1 * three * cf
+                    buf[i + O1] = g1 - dp - dm
+                    buf[i + O2] = g2 - dp + dm
+                    cu = (uy)
+                    cf = (fy)
+                    dp = sp * (half * (g3 + g4) - w1 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w1 * (nine * cu * cf - uf)
+                    dm = sm * (half * (g3 - g4) - w1 * three * rho * cu) - am * w1 * three * cf
+                    buf[i + O3] = g3 - dp - dm
+                    buf[i + O4] = g4 - dp + dm
+                    cu = (uz)
+                    cf = (fz)
+                    dp = sp * (half * (g5 + g6) - w1 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w1 * (nine * cu * cf - uf)
+                    dm = sm * (half * (g5 - g6) - w1 * three * rho * cu) - am * w1 * three * cf
+                    buf[i + O5] = g5 - dp - dm
+                    buf[i + O6] = g6 - dp + dm
+                    cu = (ux + uy)
+                    cf = (fx + fy)
+                    dp = sp * (half * (g7 + g8) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
+                    dm = sm * (half * (g7 - g8) - w2 * three * rho * cu) - am * w2 * three * cf
+                    buf[i + O7] = g7 - dp - dm
+                    buf[i + O8] = g8 - dp + dm
+                    cu = (ux - uy)
+                    cf = (fx - fy)
+                    dp = sp * (half * (g9 + g10) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
+                    dm = sm * (half * (g9 - g10) - w2 * three * rho * cu) - am * w2 * three * cf
+                    buf[i + O9] = g9 - dp - dm
+                    buf[i + O10] = g10 - dp + dm
+                    cu = (ux + uz)
+                    cf = (fx + fz)
+                    dp = sp * (half * (g11 + g12) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
+                    dm = sm * (half * (g11 - g12) - w2 * three * rho * cu) - am * w2 * three * cf
+                    buf[i + O11] = g11 - dp - dm
+                    buf[i + O12] = g12 - dp + dm
+                    cu = (ux - uz)
+                    cf = (fx - fz)
+                    dp = sp * (half * (g13 + g14) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
+                    dm = sm * (half * (g13 - g14) - w2 * three * rho * cu) - am * w2 * three * cf
+                    buf[i + O13] = g13 - dp - dm
+                    buf[i + O14] = g14 - dp + dm
+                    cu = (uy + uz)
+                    cf = (fy + fz)
+                    dp = sp * (half * (g15 + g16) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
+                    dm = sm * (half * (g15 - g16) - w2 * three * rho * cu) - am * w2 * three * cf
+                    buf[i + O15] = g15 - dp - dm
+                    buf[i + O16] = g16 - dp + dm
+                    cu = (uy - uz)
+                    cf = (fy - fz)
+                    dp = sp * (half * (g17 + g18) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
+                    dm = sm * (half * (g17 - g18) - w2 * three * rho * cu) - am * w2 * three * cf
+                    buf[i + O17] = g17 - dp - dm
+                    buf[i + O18] = g18 - dp + dm
+
+                for q in range(NQ):
+                    do = np.uint64(dst_off[q] + node)
+                    qo = np.uint64(q * CH)
+                    for i in range(n):
+                        f[do + i] = buf[qo + i]
+                    if wrap > 0:
+                        if xs == 1 and cx[q] == -1:
+                            f[do + np.uint64(wrap)] = buf[qo]
+                        if xs + m == wrap + 1 and cx[q] == 1:
+                            f[do + n - np.uint64(1 + wrap)] = buf[qo + n - np.uint64(1)]
+                if use_force:
+                    for k in range(3):
+                        qo = np.uint64((NQ + k) * CH)
+                        for i in range(n):
+                            buf[qo + i] = 0.0
+
+
+@njit(parallel=True, cache=True)
+def fill_links(f, N, run_q, run_dst, run_src, run_len, run_corr, opp, inward):
+    """Half-way bounce-back (with Ladd's moving-wall term) on runs of boundary links.
+
+    A run is ``run_len`` consecutive links of direction q (pointing from solid node s into fluid
+    node x). ``inward``: copy the reflected population from the solid ghost slot into the fluid
+    node (before an even step); otherwise copy it from the fluid node into the ghost slot that the
+    odd step pulls from.
+    """
+    for r in prange(run_q.size):
+        q = run_q[r]
+        qb = opp[q]
+        corr = run_corr[r]
+        d0 = q * N + run_dst[r]
+        s0 = qb * N + run_src[r]
+        if inward:
+            for i in range(run_len[r]):
+                f[d0 + i] = f[s0 + i] + corr
+        else:
+            for i in range(run_len[r]):
+                f[s0 + i] = f[d0 + i] + corr
+
+
+@njit(cache=True)
+def link_momentum(f, N, run_q, run_dst, run_src, run_len, run_corr, opp, inward, c, w):
+    """Momentum that the fluid gives to the solid in one step (momentum exchange,
+    sum over links of c_out (2 f*_out + corr)), read before ``fill_links``."""
+    out = np.zeros(3)
+    for r in range(run_q.size):
+        q = run_q[r]
+        qb = opp[q]
+        base = qb * N + run_src[r] if inward else q * N + run_dst[r]
+        tot = 0.0
+        for i in range(run_len[r]):
+            tot += 2.0 * (f[base + i] + w[qb]) + run_corr[r]
+        for k in range(3):
+            out[k] += c[qb, k] * tot
+    return out
+
+
+@njit(parallel=True, cache=True)
+def copy_planes(f, N, slots, src_planes, dst_planes, stride, count, inner, outer_stride):
+    """Periodic images: for each slot, copy the plane ``src`` to ``dst`` of an axis.
+
+    A plane of the padded grid is ``count`` runs of ``inner`` contiguous nodes, ``outer_stride``
+    apart; planes along the axis are ``stride`` nodes apart.
+    """
+    for k in prange(slots.size * count):
+        j = k // count
+        m = k - j * count
+        q = slots[j]
+        s0 = q * N + src_planes[j] * stride + m * outer_stride
+        d0 = q * N + dst_planes[j] * stride + m * outer_stride
+        for i in range(inner):
+            f[d0 + i] = f[s0 + i]
+
+
+@njit(cache=True, inline="always")
+def _read_index(src_off, q, n, cx, NX, wrap):
+    """Where the pre-collision population q of node n sits (periodic x folded in)."""
+    idx = src_off[q] + n
+    if wrap > 0:
+        px = n % NX
+        if px == 1 and cx > 0:
+            idx += wrap
+        elif px == wrap and cx < 0:
+            idx -= wrap
+    return idx
+
+
+@njit(parallel=True, cache=True)
+def moments(f, src_off, NX, wrap, nodes, c, rho, j):
+    """Density and momentum sum_q c_q f_q of the pre-collision populations at flat ``nodes``
+    (no force shift)."""
+    for k in prange(nodes.size):
+        n = nodes[k]
+        r = 1.0
+        jx = 0.0
+        jy = 0.0
+        jz = 0.0
+        for q in range(c.shape[0]):
+            g = f[_read_index(src_off, q, n, c[q, 0], NX, wrap)]
+            r += g
+            jx += c[q, 0] * g
+            jy += c[q, 1] * g
+            jz += c[q, 2] * g
+        rho[k] = r
+        j[0, k] = jx
+        j[1, k] = jy
+        j[2, k] = jz
+
+
+@njit(parallel=True, cache=True)
+def second_moments(f, src_off, NX, wrap, nodes, c, out):
+    """Pre-collision second moments sum_q c_qa c_qb f_q (xx, yy, zz, xy, xz, yz) at ``nodes``,
+    of the deviations (the rest part cs^2 delta_ab is not included)."""
+    for k in prange(nodes.size):
+        n = nodes[k]
+        for m in range(6):
+            out[m, k] = 0.0
+        for q in range(c.shape[0]):
+            g = f[_read_index(src_off, q, n, c[q, 0], NX, wrap)]
+            cx, cy, cz = c[q, 0], c[q, 1], c[q, 2]
+            out[0, k] += cx * cx * g
+            out[1, k] += cy * cy * g
+            out[2, k] += cz * cz * g
+            out[3, k] += cx * cy * g
+            out[4, k] += cx * cz * g
+            out[5, k] += cy * cz * g
+
+
+@njit(parallel=True, cache=True)
+def gather_populations(f, src_off, NX, wrap, nodes, out):
+    """Pre-collision populations (deviations) of every direction at flat ``nodes``: out (19, n)."""
+    for k in prange(nodes.size):
+        n = nodes[k]
+        for q in range(out.shape[0]):
+            out[q, k] = f[_read_index(src_off, q, n, _CX[q], NX, wrap)]

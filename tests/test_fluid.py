@@ -1,0 +1,179 @@
+"""Fluid core: the fused in-place kernel against a plain reference step, the square-duct
+solution, force balance, mass conservation, precision, viscosity independence of TRT walls."""
+import numba
+import numpy as np
+import pytest
+
+from solver import collision, diagnostics, fluid, geometry, lattice, units
+from solver.run import duct_profile
+
+import reference_lbm
+
+
+def make(nx, ny, nz, nu=0.2, force=(1e-5, 0, 0), periodic=(True, False, False), ridge=None,
+         dtype=np.float64, model="trt", wall_velocity=None):
+    geo = geometry.Geometry(nx, ny, nz, periodic, ridge, wall_velocity or {})
+    return fluid.Fluid(geo, collision.rates(nu, model), force, dtype)
+
+
+# -- lattice ------------------------------------------------------------------------------------
+def test_lattice_isotropy():
+    c, w = lattice.c.astype(float), lattice.w
+    assert np.isclose(w.sum(), 1.0)
+    assert np.allclose(w @ c, 0.0)
+    assert np.allclose(np.einsum("q,qa,qb->ab", w, c, c), np.eye(3) / 3)
+    assert np.all(lattice.c[lattice.opposite] == -lattice.c)
+    feq = lattice.equilibrium(np.array(1.1), np.array([0.02, -0.01, 0.005]))
+    assert np.isclose(feq.sum(), 1.1)
+    assert np.allclose(c.T @ feq, 1.1 * np.array([0.02, -0.01, 0.005]))
+
+
+# -- the kernel against the reference step ------------------------------------------------------
+@pytest.mark.parametrize("periodic,ridge", [
+    ((True, False, False), None),
+    ((True, False, False), geometry.Ridge(3, 4, 8)),
+    ((True, False, False), geometry.Ridge(2, 0, 3, symmetric=True)),   # ridge across x = 0
+    ((True, True, True), None),
+    ((True, True, False), None),
+])
+def test_kernel_matches_reference(periodic, ridge):
+    nx, ny, nz = 11, 7, 9
+    fl = make(nx, ny, nz, nu=0.7, force=(2e-4, -1e-4, 5e-5), periodic=periodic, ridge=ridge)
+    rng = np.random.default_rng(3)
+    solid = fl.geometry.solid[1:-1, 1:-1, 1:-1]
+    nodes = fl.fluid_nodes
+    f0 = lattice.w[:, None] * (1 + 0.05 * rng.standard_normal((19, nodes.size)))
+    fl.set_populations(nodes, f0)
+    ref = np.zeros((19, nz, ny, nx))
+    ref[:, ~solid] = f0
+    field = np.zeros((3, nz, ny, nx))
+    field[:, ~solid] = 1e-4 * rng.standard_normal((3, nodes.size))
+    F = np.zeros((3,) + fl.shape)
+    F[:, 1:-1, 1:-1, 1:-1] = field
+    total = field + fl.body_force[:, None, None, None]
+    for n in range(5):  # both parities
+        use = n % 2 == 0
+        fl.step(F.astype(fl.dtype) if use else None)
+        force = total if use else np.broadcast_to(fl.body_force[:, None, None, None], total.shape)
+        ref = reference_lbm.step(ref, solid, force, fl.rates.s_plus, fl.rates.s_minus, periodic)
+        got = fl.populations_at(nodes)
+        np.testing.assert_allclose(got, ref[:, ~solid], rtol=0, atol=1e-13)
+
+
+def test_threads_give_identical_results():
+    out = []
+    for n in (1, 2):
+        numba.set_num_threads(n)
+        fl = make(20, 9, 9, ridge=geometry.Ridge(3, 5, 9))
+        fl.run(7)
+        out.append(fl.f.copy())
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    assert np.array_equal(out[0], out[1])
+
+
+# -- square duct ---------------------------------------------------------------------------------
+def duct_error(H, nu, model="trt", dtype=np.float64, tol=1e-10):
+    """Steady duct flow (x-invariant, short periodic box): relative L2 error against the series."""
+    f0 = 1e-6 * 24 ** 2 / H ** 2 * nu / 0.2
+    fl = make(2, H, H, nu=nu, force=(f0, 0, 0), dtype=dtype, model=model)
+    u_a = duct_profile(H, f0, nu)
+    nodes = fl.fluid_nodes
+    rho = np.ones(nodes.size)
+    U = np.zeros((3, nodes.size))
+    U[0] = np.repeat(u_a.ravel(), 2)
+    fl.set_populations(nodes, lattice.equilibrium(rho, U))
+    prev = None
+    for _ in range(400):
+        fl.run(int(0.02 * H * H / nu) + 2)
+        _, u = fl.velocity_at(nodes)
+        ub = u[0].mean()
+        if prev is not None and abs(ub - prev) < tol * abs(ub):
+            break
+        prev = ub
+    ux = u[0].reshape(H, H, 2)[:, :, 0]
+    return np.linalg.norm(ux - u_a) / np.linalg.norm(u_a), ux, u_a, f0
+
+
+def test_duct_profile_accuracy_and_coefficients():
+    err, ux, u_a, f0 = duct_error(24, 0.2)
+    assert err < 0.01
+    mu, H = 0.2, 24
+    # mean and peak against 0.035144 and 0.073671 f0 H^2 / mu (node sampling of the peak: 1%)
+    assert abs(ux.mean() / (f0 * H ** 2 / mu) / 0.035144 - 1) < 0.005
+    assert abs(ux.max() / (f0 * H ** 2 / mu) / 0.073671 - 1) < 0.01
+
+
+def test_duct_second_order_convergence():
+    errs = [duct_error(H, 0.2)[0] for H in (12, 24, 48)]
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders > 1.7), (errs, orders)
+
+
+def test_duct_error_independent_of_viscosity_trt_not_bgk():
+    e_lo = duct_error(24, 0.05)[0]
+    e_hi = duct_error(24, 1.6)[0]
+    assert e_hi < 2 * e_lo and e_lo < 2 * e_hi, (e_lo, e_hi)
+    e_bgk = duct_error(24, 1.6, model="bgk")[0]
+    assert e_bgk > 5 * e_hi  # BGK moves the bounce-back wall at large nu
+
+
+def test_float32_bulk_velocity_matches_float64():
+    e64, u64, _, _ = duct_error(24, 1.6, dtype=np.float64, tol=1e-8)
+    e32, u32, _, _ = duct_error(24, 1.6, dtype=np.float32, tol=1e-6)
+    assert abs(u32.mean() / u64.mean() - 1) < 0.005
+
+
+# -- channel: force balance, mass ---------------------------------------------------------------
+def steady_channel(h_over_H, contraction="one-sided", a=1.2, T=400):
+    u = units.channel_units(a=a, h_over_H=h_over_H, contraction=contraction, steps_per_shear_time=T)
+    geo = geometry.channel(u)
+    fl = fluid.Fluid(geo, collision.rates(u.nu), (u.f0, 0, 0), np.float64)
+    prev = None
+    for _ in range(100):
+        fl.run(200)
+        F = diagnostics.wall_force(fl)
+        if prev is not None and np.abs(F - prev).max() < 1e-7 * abs(F[0]):
+            break
+        prev = F
+    return u, geo, fl, F
+
+
+@pytest.mark.parametrize("h,kind", [(0.0, "one-sided"), (0.2, "one-sided"), (0.3, "one-sided"), (0.2, "symmetric")])
+def test_force_balance_at_steady_state(h, kind):
+    u, geo, fl, F = steady_channel(h, kind)
+    body = u.f0 * geo.fluid_count
+    assert abs(F[0] / body - 1) < 0.005
+    assert abs(F[1]) < 1e-3 * body and abs(F[2]) < 5e-3 * body
+    if h == 0.0:
+        tau_w = F[0] / (4 * u.H * u.L)  # mean wall shear stress
+        assert abs(4 * u.H * tau_w / (u.H ** 2 * u.f0) - 1) < 0.005
+
+
+def test_mass_conserved_to_round_off():
+    u = units.channel_units(a=0.6, h_over_H=0.3, steps_per_shear_time=100)
+    geo = geometry.channel(u)
+    fl = fluid.Fluid(geo, collision.rates(u.nu), (u.f0, 0, 0), np.float64)
+    m0 = diagnostics.summary(fl).mass
+    fl.run(10_000)
+    assert abs(diagnostics.summary(fl).mass - m0) < 1e-11 * m0
+
+
+def test_moving_walls_give_linear_couette_profile():
+    U, nz = 0.01, 16
+    fl = make(4, 3, nz, nu=0.5, force=(0, 0, 0), periodic=(True, True, False),
+              wall_velocity={"z-": (-U, 0, 0), "z+": (U, 0, 0)})
+    fl.run(3000)
+    _, u = fl.velocity_at(fl.fluid_nodes)
+    ux = u[0].reshape(nz, 3, 4)[:, 0, 0]
+    z = np.arange(nz) + 0.5
+    np.testing.assert_allclose(ux, -U + 2 * U * z / nz, atol=1e-8)
+
+
+def test_deformation_rate_matches_finite_differences():
+    u, geo, fl, _ = steady_channel(0.0)
+    _, U = fl.fields()
+    G = diagnostics.deformation_rate(fl, fl.fluid_nodes).reshape(U.shape[1:])
+    dz, dy = np.gradient(U[0], axis=0), np.gradient(U[0], axis=1)
+    fd = np.sqrt(dz ** 2 + dy ** 2)
+    inner = (slice(2, -2), slice(2, -2), slice(None))
+    np.testing.assert_allclose(G[inner], fd[inner], rtol=0.02, atol=1e-3 * fd.max())
