@@ -130,8 +130,8 @@ def default_centre(L):
 
 
 def ladd_run(a_input, L, nu, *, n_iter=ibm.N_ITER_DEFAULT, kernel=ibm.KERNEL_DEFAULT,
-             retraction=ibm.RETRACTION_DEFAULT, g=None, centre=None, tol=1e-6, check=None,
-             max_steps=200000, dtype=np.float64, Re_target=1e-3):
+             retraction=ibm.RETRACTION_DEFAULT, warm_start=True, g=None, centre=None, tol=1e-6, check=None,
+             max_steps=200000, dtype=np.float64, Re_target=1e-3, a_guess=None):
     """Fixed sphere in a periodic cube of side ``L``, body force ``g`` (x) on all nodes; runs to
     steady state and returns a ``LaddResult``. ``g`` defaults to the value that gives a particle
     Reynolds number 2 a U / nu of about ``Re_target``."""
@@ -142,7 +142,16 @@ def ladd_run(a_input, L, nu, *, n_iter=ibm.N_ITER_DEFAULT, kernel=ibm.KERNEL_DEF
         g = float(U0 * 6.0 * np.pi * nu * a_input * K0 / L ** 3)
     geo = geometry.Geometry(L, L, L, periodic=(True, True, True))
     fl = fluid.Fluid(geo, collision.rates(nu), body_force=(g, 0.0, 0.0), dtype=dtype)
-    ib = ibm.IBM(fl, a_input, n_iter=n_iter, kernel=kernel, retraction=retraction, inner="none")
+    if a_guess is not None:
+        # start from the uniform superficial velocity that a sphere of radius a_guess would give
+        # (skips most of the slow spin-up of the mean flow, time L^3 / (6 pi mu a K))
+        U0 = g * L ** 3 / (6.0 * np.pi * nu * a_guess * drag_coefficient_sc(solid_fraction(a_guess, L)))
+        n_f = fl.fluid_nodes.size
+        u0 = np.zeros((3, n_f))
+        u0[0] = U0
+        fl.initialise(np.ones(n_f), u0)
+    ib = ibm.IBM(fl, a_input, n_iter=n_iter, kernel=kernel, retraction=retraction, inner="none",
+                 warm_start=warm_start)
     c = np.array([default_centre(L) if centre is None else centre], dtype=np.float64)
     zero = np.zeros((1, 3))
     nodes = fl.fluid_nodes

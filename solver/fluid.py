@@ -45,6 +45,7 @@ class Fluid:
         self.body_force = np.array(body_force, dtype=float)
         NZ, NY, NX = self.shape = geometry.shape
         self.N = N = NZ * NY * NX
+        # populations f[z, y, q, x]: the 19 slots of one row are contiguous (few memory streams)
         self.f = np.zeros(lattice.Q * N, dtype=self.dtype)
         self.parity = 0
         self.time = 0
@@ -53,15 +54,17 @@ class Fluid:
         self._no_force = np.zeros(3, dtype=self.dtype)
         seg = geometry.segments
         self.segs = np.ascontiguousarray(
-            np.stack([(seg[:, 0] * NY + seg[:, 1]) * NX, seg[:, 2], seg[:, 3]], axis=1), dtype=np.int64)
+            np.stack([seg[:, 0] * NY + seg[:, 1], seg[:, 2], seg[:, 3]], axis=1), dtype=np.int64)
         c = lattice.c
-        d = (c[:, 2] * NY + c[:, 1]) * NX + c[:, 0]
+        Q = lattice.Q
+        d = (c[:, 2] * NY + c[:, 1]) * Q * NX + c[:, 0]
         opp = lattice.opposite
-        q = np.arange(lattice.Q)
-        # where direction q is read from / written to, relative to the node, at each parity
-        self.src_off = [q * N, opp * N - d]
-        self.dst_off = [opp * N, q * N + d]
+        q = np.arange(Q)
+        # where direction q is read from / written to, relative to slot 0 of the node, per parity
+        self.src_off = [q * NX, opp * NX - d]
+        self.dst_off = [opp * NX, q * NX + d]
         r = _runs(geometry.link_dst, geometry.link_q, geometry.link_src, geometry.link_corr)
+        r = (r[0], self.pop_index(r[1]), self.pop_index(r[2]), r[3], r[4])
         self.runs = r[:4] + (r[4].astype(self.dtype),)
         self._runs_f64 = r[:4] + (r[4],)
         self._planes = self._plane_copies()
@@ -69,35 +72,36 @@ class Fluid:
         self.wrap = geometry.nx if geometry.periodic[0] else 0
         self._nodes = None
 
+    def pop_index(self, n):
+        """Population index of slot 0 of field node(s) n (flat padded (z, y, x) index)."""
+        NX = self.shape[2]
+        n = np.asarray(n, dtype=np.int64)
+        return (n // NX) * (lattice.Q * NX) + n % NX
+
     # -- periodic images ------------------------------------------------------------------------
     def _plane_copies(self):
-        """Plane copies per periodic axis: (pre-odd fills, post-odd folds) as kernel arguments."""
+        """Row copies for periodic y and z: (pre-odd fills, post-odd folds) as kernel arguments.
+        (Periodic x is wrapped inside the fluid kernel.)"""
         NZ, NY, NX = self.shape
-        geo = (
-            (0, 1, NZ * NY, 1, NX),            # x: planes 1 node apart, NZ*NY runs of 1 node
-            (1, NX, NZ, NX, NY * NX),          # y
-            (2, NY * NX, 1, NY * NX, 0),       # z
-        )
-        n_axis = (NX - 2, NY - 2, NZ - 2)
-        fills, folds = [], []
-        for axis, stride, count, inner, outer in geo:
-            if axis == 0 or not self.geometry.periodic[axis]:  # x: wrapped inside the kernel
+        cat = lambda lst: tuple(np.ascontiguousarray(np.concatenate([t[k] for t in lst]), dtype=np.int64) for k in range(3))
+        all_fills, all_folds = [], []  # one kernel call per axis, y before z (edges and corners)
+        for axis in (1, 2):
+            if not self.geometry.periodic[axis]:
                 continue
-            n = n_axis[axis]
-            plus = np.flatnonzero(lattice.c[:, axis] == 1)
-            minus = np.flatnonzero(lattice.c[:, axis] == -1)
-            # odd step reads slots with c = -1 at plane 0 and c = +1 at plane n+1
-            slots = np.concatenate([minus, plus])
-            fills.append((slots, np.concatenate([np.full(minus.size, n), np.full(plus.size, 1)]),
-                          np.concatenate([np.zeros(minus.size, np.int64), np.full(plus.size, n + 1)]),
-                          stride, count, inner, outer))
-            # odd step writes c = +1 into plane n+1 (belongs to 1), c = -1 into plane 0 (belongs to n)
-            slots = np.concatenate([plus, minus])
-            folds.append((slots, np.concatenate([np.full(plus.size, n + 1), np.zeros(minus.size, np.int64)]),
-                          np.concatenate([np.ones(plus.size, np.int64), np.full(minus.size, n)]),
-                          stride, count, inner, outer))
-        conv = lambda lst: [tuple(np.asarray(a, dtype=np.int64) if isinstance(a, np.ndarray) else a for a in t) for t in lst]
-        return conv(fills), conv(folds)
+            fills, folds = [], []
+            n = (NY if axis == 1 else NZ) - 2
+            other = np.arange(NZ if axis == 1 else NY)
+            row = (lambda plane: other * NY + plane) if axis == 1 else (lambda plane: plane * NY + other)
+            for cval, (rd_src, rd_dst), (wr_src, wr_dst) in (
+                (-1, (n, 0), (0, n)),        # odd step reads c = -1 slots at plane 0, writes them to 0
+                (+1, (1, n + 1), (n + 1, 1)),  # and c = +1 slots at plane n+1
+            ):
+                for q in np.flatnonzero(lattice.c[:, axis] == cval):
+                    fills.append((np.full(other.size, q), row(rd_src), row(rd_dst)))
+                    folds.append((np.full(other.size, q), row(wr_src), row(wr_dst)))
+            all_fills.append(cat(fills))
+            all_folds.append(cat(folds))
+        return all_fills, all_folds
 
     # -- the step -------------------------------------------------------------------------------
     def prepare(self):
@@ -106,8 +110,8 @@ class Fluid:
             return
         if self.parity == 1:
             for args in self._planes[0]:
-                kernels.copy_planes(self.f, self.N, *args)
-        kernels.fill_links(self.f, self.N, *self.runs, lattice.opposite, self.parity == 0)
+                kernels.copy_rows(self.f, self.shape[2], *args)
+        kernels.fill_links(self.f, self.shape[2], *self.runs, lattice.opposite, self.parity == 0)
         self._prepared = True
 
     def step(self, force=None):
@@ -118,14 +122,14 @@ class Fluid:
         p = self.parity
         wrap = self.wrap if p == 1 else 0  # only the odd step reaches across the boundary
         if force is None:
-            kernels.stream_collide(self.f, self._no_force, False, self.segs, self.src_off[p],
-                                   self.dst_off[p], self.cx, wrap, self.prm, nblk)
+            kernels.stream_collide(self.f, self._no_force, False, self.segs, self.shape[2], self.src_off[p],
+                                   self.dst_off[p], self.cx, wrap, self.prm, nblk, 64 // self.dtype.itemsize)
         else:
-            kernels.stream_collide(self.f, force.reshape(-1), True, self.segs, self.src_off[p],
-                                   self.dst_off[p], self.cx, wrap, self.prm, nblk)
+            kernels.stream_collide(self.f, force.reshape(-1), True, self.segs, self.shape[2], self.src_off[p],
+                                   self.dst_off[p], self.cx, wrap, self.prm, nblk, 64 // self.dtype.itemsize)
         if p == 1:
             for args in self._planes[1]:
-                kernels.copy_planes(self.f, self.N, *args)
+                kernels.copy_rows(self.f, self.shape[2], *args)
         self.parity = 1 - p
         self.time += 1
         self._prepared = False
@@ -172,8 +176,10 @@ class Fluid:
         if self.parity != 0:
             raise RuntimeError("set_populations needs an even step count (parity 0)")
         g = np.asarray(f_full, dtype=float) - lattice.w[:, None]
+        p = self.pop_index(nodes)
+        NX = self.shape[2]
         for q in range(lattice.Q):
-            self.f[q * self.N + nodes] = g[q]
+            self.f[p + q * NX] = g[q]
         # these are the complete pre-collision populations: the boundary fill must not replace
         # the incoming ones at the walls
         self._prepared = True
@@ -210,5 +216,5 @@ class Fluid:
         exchange), i.e. the force of the fluid on the walls."""
         self.prepare()
         q, d, s, n, k = self._runs_f64
-        return kernels.link_momentum(self.f, self.N, q, d, s, n, k, lattice.opposite,
+        return kernels.link_momentum(self.f, self.shape[2], q, d, s, n, k, lattice.opposite,
                                      self.parity == 0, lattice.c.astype(float), lattice.w)

@@ -16,12 +16,17 @@ Collision: two-relaxation-time (TRT) with Guo's forcing split into even and odd 
 u = (j + F/2)/rho from the pre-collision populations (see ``solver/collision.py``).
 """
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from . import lattice
 
-#: chunk length along x (compile-time constant: buffer offsets are constants)
-CH = 64
+#: chunk length along x (compile-time constant: buffer offsets and the collision loop's trip
+#: count are constants, which is what lets LLVM vectorise). 120 splits the paper's rows of 240
+#: into two chunks; a shorter last chunk is collided over all CH slots (wasted, harmless work).
+CH = 120
 NROW = 22  # 19 populations + 3 force components
 for _k in range(NROW):
     globals()[f"O{_k}"] = np.uint64(_k * CH)
@@ -43,12 +48,32 @@ def params(s_plus, s_minus, body_force, dtype):
     return np.array([vals[k] for k in PRM_NAMES], dtype=dtype)
 
 
-@njit(parallel=True, cache=True)
-def stream_collide(f, force, use_force, segs, src_off, dst_off, cx, wrap, prm, nblk):
+@intrinsic
+def prefetch(typingctx, arr, idx):
+    """Software prefetch (llvm.prefetch, read, high locality) of ``arr[idx]``."""
+    sig = types.void(arr, idx)
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [args[1]], wraparound=False)
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 2), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@njit(parallel=True, cache=True, fastmath={"contract"})
+def stream_collide(f, force, use_force, segs, NX, src_off, dst_off, cx, wrap, prm, nblk, line):
     """One fused stream + TRT collision + Guo forcing step over all fluid x-runs ``segs``.
 
     f: flat populations (deviations), force: flat (3, N) force field or a dummy, use_force: read
-    it; segs (nseg, 3): flat index of the row's node x = 0, x_start, x_stop (padded); src_off / dst_off (19,): offset
+    it; segs (nseg, 3): row r = z*NY + y, x_start, x_stop (padded indices); NX: padded row length;
+    src_off / dst_off (19,): offset
     of the slot that direction q is read from / written to, relative to the node's flat index;
     cx (19,): x-components of the velocities; wrap: nx for a periodic x axis (the first and last
     node of a row then read and write across the periodic boundary), 0 otherwise.
@@ -68,7 +93,8 @@ def stream_collide(f, force, use_force, segs, src_off, dst_off, cx, wrap, prm, n
             for xs in range(x_start, x_stop, CH):
                 m = min(CH, x_stop - xs)
                 n = np.uint64(m)
-                node = row + xs
+                node = row * NQ * NX + xs  # population index of slot 0
+                fnode = row * NX + xs  # field index
                 for q in range(NQ):
                     so = np.uint64(src_off[q] + node)
                     qo = np.uint64(q * CH)
@@ -81,10 +107,22 @@ def stream_collide(f, force, use_force, segs, src_off, dst_off, cx, wrap, prm, n
                             buf[qo + n - np.uint64(1)] = f[so + n - np.uint64(1 + wrap)]
                 if use_force:
                     for k in range(3):
-                        so = np.uint64(k * N + node)
+                        so = np.uint64(k * N + fnode)
                         qo = np.uint64((NQ + k) * CH)
                         for i in range(n):
                             buf[qo + i] = force[so + i]
+                # prefetch the next chunk's rows while this one collides
+                if xs + CH < x_stop:
+                    nxt = node + CH
+                elif s + 1 < s_end:
+                    nxt = segs[s + 1, 0] * NQ * NX + segs[s + 1, 1]
+                else:
+                    nxt = -1
+                if nxt >= 0:
+                    for q in range(NQ):
+                        p0 = src_off[q] + nxt
+                        for k in range(0, CH + line, line):
+                            prefetch(f, np.uint64(p0 + k))
                 for i in range(CHU):
                     g0 = buf[i + O0]
                     g1 = buf[i + O1]
@@ -193,20 +231,21 @@ def stream_collide(f, force, use_force, segs, src_off, dst_off, cx, wrap, prm, n
 
 
 @njit(parallel=True, cache=True)
-def fill_links(f, N, run_q, run_dst, run_src, run_len, run_corr, opp, inward):
+def fill_links(f, NX, run_q, run_dst, run_src, run_len, run_corr, opp, inward):
     """Half-way bounce-back (with Ladd's moving-wall term) on runs of boundary links.
 
     A run is ``run_len`` consecutive links of direction q (pointing from solid node s into fluid
     node x). ``inward``: copy the reflected population from the solid ghost slot into the fluid
     node (before an even step); otherwise copy it from the fluid node into the ghost slot that the
-    odd step pulls from.
+    odd step pulls from. run_dst / run_src are population indices of slot 0 of the first node;
+    slot q lies q*NX further.
     """
     for r in prange(run_q.size):
         q = run_q[r]
         qb = opp[q]
         corr = run_corr[r]
-        d0 = q * N + run_dst[r]
-        s0 = qb * N + run_src[r]
+        d0 = q * NX + run_dst[r]
+        s0 = qb * NX + run_src[r]
         if inward:
             for i in range(run_len[r]):
                 f[d0 + i] = f[s0 + i] + corr
@@ -216,14 +255,14 @@ def fill_links(f, N, run_q, run_dst, run_src, run_len, run_corr, opp, inward):
 
 
 @njit(cache=True)
-def link_momentum(f, N, run_q, run_dst, run_src, run_len, run_corr, opp, inward, c, w):
+def link_momentum(f, NX, run_q, run_dst, run_src, run_len, run_corr, opp, inward, c, w):
     """Momentum that the fluid gives to the solid in one step (momentum exchange,
     sum over links of c_out (2 f*_out + corr)), read before ``fill_links``."""
     out = np.zeros(3)
     for r in range(run_q.size):
         q = run_q[r]
         qb = opp[q]
-        base = qb * N + run_src[r] if inward else q * N + run_dst[r]
+        base = qb * NX + run_src[r] if inward else q * NX + run_dst[r]
         tot = 0.0
         for i in range(run_len[r]):
             tot += 2.0 * (f[base + i] + w[qb]) + run_corr[r]
@@ -233,28 +272,22 @@ def link_momentum(f, N, run_q, run_dst, run_src, run_len, run_corr, opp, inward,
 
 
 @njit(parallel=True, cache=True)
-def copy_planes(f, N, slots, src_planes, dst_planes, stride, count, inner, outer_stride):
-    """Periodic images: for each slot, copy the plane ``src`` to ``dst`` of an axis.
-
-    A plane of the padded grid is ``count`` runs of ``inner`` contiguous nodes, ``outer_stride``
-    apart; planes along the axis are ``stride`` nodes apart.
-    """
-    for k in prange(slots.size * count):
-        j = k // count
-        m = k - j * count
-        q = slots[j]
-        s0 = q * N + src_planes[j] * stride + m * outer_stride
-        d0 = q * N + dst_planes[j] * stride + m * outer_stride
-        for i in range(inner):
+def copy_rows(f, NX, slots, src_rows, dst_rows):
+    """Periodic images along y or z: copy slot ``slots[k]`` of row ``src_rows[k]`` (all NX nodes)
+    to the same slot of row ``dst_rows[k]``."""
+    for k in prange(slots.size):
+        s0 = (src_rows[k] * NQ + slots[k]) * NX
+        d0 = (dst_rows[k] * NQ + slots[k]) * NX
+        for i in range(NX):
             f[d0 + i] = f[s0 + i]
 
 
 @njit(cache=True, inline="always")
 def _read_index(src_off, q, n, cx, NX, wrap):
-    """Where the pre-collision population q of node n sits (periodic x folded in)."""
-    idx = src_off[q] + n
+    """Where the pre-collision population q of field node n sits (periodic x folded in)."""
+    px = n % NX
+    idx = src_off[q] + (n - px) * NQ + px
     if wrap > 0:
-        px = n % NX
         if px == 1 and cx > 0:
             idx += wrap
         elif px == wrap and cx < 0:
