@@ -72,7 +72,8 @@ def validate(raw):
     if errors:
         raise CaseError("invalid case: " + "; ".join(_describe(e) for e in errors))
     check_scene(case)
-    derive_units(case)  # cross-field checks
+    if case["scene"] != "couette":  # couette derives its own scales (solver/scenes.py)
+        derive_units(case)  # cross-field checks
     return case
 
 
@@ -88,14 +89,31 @@ def load(path):
     return validate(raw)
 
 
+SCENE_AGGLOMERATES = {
+    "channel": ("none", "sphere", "doublet", "triplet", "quadruplet"),
+    "couette": ("none", "sphere", "doublet", "triplet", "quadruplet"),
+    "periodic_box": ("sphere",),
+    "granular_box": ("none", "sphere"),
+}
+
+
 def check_scene(case):
-    """Scene-level checks: which combinations this version can run."""
-    if case["scene"] != "channel":
-        raise CaseError(f"scene = {case['scene']!r} is not available in this version; allowed: channel")
-    if case["agglomerate"] != "none":
-        raise CaseError(
-            f"agglomerate = {case['agglomerate']!r} needs the resolved-particle coupling, which is not "
-            "available in this version; allowed: none")
+    """Scene-level checks: which keys and combinations each scene takes."""
+    scene = case["scene"]
+    allowed = SCENE_AGGLOMERATES[scene]
+    if case["agglomerate"] not in allowed:
+        raise CaseError(f"agglomerate = {case['agglomerate']!r} is not available in scene {scene}; "
+                        f"allowed: {' | '.join(allowed)}")
+    box = case.get("box_over_a")
+    if box is not None:
+        if scene == "channel":
+            raise CaseError("box_over_a is not used by scene channel (its size is set by L_over_H and a_over_H)")
+        if scene == "periodic_box" and isinstance(box, list):
+            raise CaseError(f"box_over_a = {box!r}: scene periodic_box is a cube; allowed: one number > 2")
+        if scene in ("couette", "granular_box") and not isinstance(box, list):
+            raise CaseError(f"box_over_a = {box!r}: scene {scene} needs [Lx, Ly, Lz] in units of a (each > 2)")
+    if scene == "channel" and case["agglomerate"] != "none" and case["phi"] <= 0:
+        raise CaseError(f"phi = {case['phi']} with agglomerate {case['agglomerate']}: allowed range (0, 0.3]")
 
 
 def derive_units(case):

@@ -36,7 +36,10 @@ def cmd_run(args):
         return 2
     _set_threads(args.threads)
     try:
-        status = run_mod.run_case(case, args.out, resume=args.resume, threads=args.threads)
+        status = run_mod.run_case(case, args.out, resume=args.resume)
+    except case_mod.CaseError as err:
+        print(f"error: {args.case}: {err}", file=sys.stderr)
+        return 2
     except run_mod.SimulationError as err:
         print(f"error: run stopped: {err}\n(the output written so far is in {args.out}; "
               f"the last checkpoint is {args.out}.ckpt.npz)", file=sys.stderr)

@@ -15,10 +15,12 @@ Units: lattice units throughout (dx = dt_lattice = 1, fluid density 1). ``t_star
 ``gamma_w = u_tau^2 / nu`` (nu is not used otherwise).
 """
 import math
+import os
 
 import numpy as np
 import xarray as xr
 
+from . import output, packing
 from .interactions import ContactGeometry, InteractionParams, Interactions, SURFACE_NAMES
 
 DEFAULTS = {
@@ -55,24 +57,14 @@ def resolve_params(params=None):
     return p
 
 
-def random_positions(n, box, a, min_gap, rng, max_tries=200000):
-    """Random sequential placement of n spheres of radius a in the box (Lx, Ly, Lz) with gaps of at
-    least ``min_gap`` between spheres and to the walls. (n, 3) float64."""
-    lo = a + min_gap
-    box = np.asarray(box, dtype=np.float64)
-    pos = np.empty((n, 3))
-    dmin2 = (2.0 * a + min_gap) ** 2
-    m = 0
-    for _ in range(max_tries):
-        if m == n:
-            break
-        c = lo + rng.random(3) * (box - 2.0 * lo)
-        if m == 0 or np.min(np.sum((pos[:m] - c) ** 2, axis=1)) > dmin2:
-            pos[m] = c
-            m += 1
-    if m < n:
-        raise ValueError(f"could not place {n} spheres in the box {box.tolist()} (placed {m}); enlarge box_over_a")
-    return pos
+def random_positions(n, box, a, min_gap, rng):
+    """Random non-overlapping placement of n spheres of radius a in the box (Lx, Ly, Lz), gaps of
+    at least ``min_gap`` between spheres and to the walls (``solver/packing.py``). (n, 3)."""
+    try:
+        X, _ = packing.place("sphere", n, a, ContactGeometry.box(*box), rng, clearance=min_gap)
+    except packing.PackingError as err:
+        raise ValueError(f"could not place {n} spheres in the box {list(box)}: {err}; enlarge box_over_a") from None
+    return X
 
 
 def random_velocities(n, u_rms, rng):
@@ -130,7 +122,7 @@ class GranularBox:
     (ContactStats of the last force evaluation), ``events`` (ContactEvents).
     """
 
-    def __init__(self, params=None, positions=None, velocities=None):
+    def __init__(self, params=None, positions=None, velocities=None, iparams=None):
         p = resolve_params(params)
         self.p = p
         a = float(p["a"])
@@ -146,9 +138,11 @@ class GranularBox:
         else:
             vel = np.array(velocities, dtype=np.float64).reshape(n, 3)
         self.geometry = ContactGeometry.box(*self.box)
-        self.iparams = InteractionParams(a=a, mu=float(p["nu"]), u_tau=float(p["u_tau"]),
-                                         rho_s=float(p["density_ratio"]), lubrication=False,
-                                         lubrication_wall=False, skin_over_a=float(p["skin_over_a"]))
+        if iparams is None:
+            iparams = InteractionParams(a=a, mu=float(p["nu"]), u_tau=float(p["u_tau"]),
+                                        rho_s=float(p["density_ratio"]), lubrication=False,
+                                        lubrication_wall=False, skin_over_a=float(p["skin_over_a"]))
+        self.iparams = iparams
         self.inter = Interactions(self.iparams, self.geometry)
         self.m0 = self.iparams.m0
         self.dt = p["dt_over_half_period"] * self.iparams.contact_half_period_sw
@@ -189,7 +183,7 @@ class GranularBox:
 
 
 def run_granular_box(params=None, n_steps=None, duration=None, sample_every=50,
-                     positions=None, velocities=None):
+                     positions=None, velocities=None, iparams=None):
     """Run the dry granular box and return its diagnostics as an xarray.Dataset.
 
     ``n_steps`` (Verlet steps) or ``duration`` (lattice time units) sets the length; samples are
@@ -199,7 +193,7 @@ def run_granular_box(params=None, n_steps=None, duration=None, sample_every=50,
     Per collision event on ``event``: kind (0 sphere-sphere, 1 sphere-wall), start time, largest
     overlap. See :func:`overlap_statistics` for the summary of the events.
     """
-    box = GranularBox(params, positions, velocities)
+    box = GranularBox(params, positions, velocities, iparams)
     if n_steps is None:
         if duration is None:
             raise ValueError("give n_steps or duration")
@@ -271,3 +265,34 @@ def overlap_statistics(ds, threshold=0.01):
             "max_overlap_over_a": float(x.max()) if x.size else 0.0,
         }
     return out
+
+
+def run_case(case, out):
+    """The ``granular_box`` scene of a validated case: lattice scales from the case's channel
+    units (a, u_tau, nu), soft-sphere parameters from its ``interactions`` block (no fluid, so no
+    lubrication), length ``time.spinup + time.stats`` in 1/gamma_w, samples every
+    ``sampling.every``. Writes ``out`` (netCDF) and returns the status."""
+    import dataclasses
+
+    from . import case as case_mod, scenes
+
+    u = case_mod.derive_units(case)
+    params = dict(n_spheres=case["n_agglomerates"], box_over_a=case.get("box_over_a", DEFAULTS["box_over_a"]),
+                  a=u.a, density_ratio=case["density_ratio"], u_tau=u.u_tau, nu=u.nu,
+                  u_rms_over_utau=case["u_rms_over_utau"], seed=case["seed"])
+    ip = scenes.interaction_params(case, u.a, u.mu, u.u_tau, case["density_ratio"])
+    if ip is None:
+        raise case_mod.CaseError("granular_box needs soft-sphere interactions; set interactions.soft_sphere: true")
+    ip = dataclasses.replace(ip, lubrication=False, lubrication_wall=False)
+    duration = (case["time"]["spinup"] + case["time"]["stats"]) * u.steps_per_shear_time
+    box = GranularBox(params, iparams=ip)
+    every = max(1, int(round(case["sampling"]["every"] * u.steps_per_shear_time / box.dt)))
+    ds = run_granular_box(params, duration=duration, sample_every=every, iparams=ip)
+    ds.attrs.update({f"case.{k}": str(v) if isinstance(v, (list, dict)) or v is None else v
+                     for k, v in output.flatten(case).items()})
+    ds.attrs.update(scene="granular_box", status="complete", **{k: v for k, v in u.as_dict().items()
+                                                                 if isinstance(v, (int, float, str))})
+    tmp = f"{out}.tmp"
+    ds.to_netcdf(tmp, engine="netcdf4")
+    os.replace(tmp, out)
+    return "complete"

@@ -86,8 +86,8 @@ The IBM exchanges momentum with the fluid of a kernel shell about two lattice sp
 within one step. Its mass (and moment) is comparable to the sphere's own at a = 3-6 (the
 spin-down time of a sphere at the seed's a = 6, rho_s = 2.5, nu = 1.61 is 3.7 steps), so driving
 the markers with the sphere velocity of the start of the step and advancing the sphere with the
-resulting load (explicit coupling) is unstable: a period-2 oscillation that grows even for the
-seed's sphere. :meth:`IBM.forces_for` therefore drives the markers to the velocity the agglomerate
+resulting load (explicit coupling) is unstable: a period-2 oscillation that grows, for the seed's
+sphere without warm start, and with it at rho_s / rho = 1.5 (a = 6) or 2.5 (a = 3). :meth:`IBM.forces_for` therefore drives the markers to the velocity the agglomerate
 will have at the end of the step, ``v_a + (F_h + F_other) / m_a`` and
 ``I_a^-1 (L_a + T_h + T_other)``, solved together with the forcing: every pass solves a 6x6 system
 per agglomerate for the body's response to its own force increment (marker 'added mass'
@@ -119,6 +119,7 @@ INNER = ("lattice", "none")
 N_ITER_DEFAULT = 3
 RETRACTION_DEFAULT = 0.3
 KERNEL_DEFAULT = "roma3"
+HALF_DIAG = 0.5 * math.sqrt(3.0)  # half the diagonal of a lattice cell
 _INNER_MODE = ["post"]
 
 
@@ -190,49 +191,52 @@ def _stencils(X, kid, S1, dims, periodic, solid, NY, NX, idx, w):
     ``dims`` (nx, ny, nz), ``periodic`` (3,) int64, ``solid`` flat padded bool mask.
     """
     M = X.shape[0]
-    for m in prange(M):
+    CHUNK = 256
+    for ch in prange((M + CHUNK - 1) // CHUNK):
         pidx = np.empty((3, 4), dtype=np.int64)
         pw = np.empty((3, 4))
-        for k in range(3):
-            x = X[m, k]
-            if S1 == 3:
-                base = int(math.floor(x))
-            else:
-                base = int(math.floor(x + 0.5)) - 1
-            n = dims[k]
-            for s in range(S1):
-                p = base + s
-                pw[k, s] = _phi((p - 0.5) - x, kid)
-                if periodic[k] != 0:
-                    p = (p - 1) % n + 1
-                elif p < 0 or p > n + 1:
-                    p = -1
-                pidx[k, s] = p
-        tot = 0.0
-        c = 0
-        for sz in range(S1):
-            pz = pidx[2, sz]
-            for sy in range(S1):
-                py = pidx[1, sy]
-                for sx in range(S1):
-                    px = pidx[0, sx]
-                    node = -1
-                    wt = 0.0
-                    if pz >= 0 and py >= 0 and px >= 0:
-                        nd = (pz * NY + py) * NX + px
-                        if not solid[nd]:
-                            wt = pw[2, sz] * pw[1, sy] * pw[0, sx]
-                            node = nd
-                    if wt == 0.0:
+        for m in range(ch * CHUNK, min(M, (ch + 1) * CHUNK)):
+            for k in range(3):
+                x = X[m, k]
+                if S1 == 3:
+                    base = int(math.floor(x))
+                else:
+                    base = int(math.floor(x + 0.5)) - 1
+                n = dims[k]
+                for s in range(S1):
+                    p = base + s
+                    pw[k, s] = _phi((p - 0.5) - x, kid)
+                    if periodic[k] != 0:
+                        p = (p - 1) % n + 1
+                    elif p < 0 or p > n + 1:
+                        p = -1
+                    pidx[k, s] = p
+            tot = 0.0
+            c = 0
+            for sz in range(S1):
+                pz = pidx[2, sz]
+                for sy in range(S1):
+                    py = pidx[1, sy]
+                    wzy = pw[2, sz] * pw[1, sy]
+                    for sx in range(S1):
+                        px = pidx[0, sx]
                         node = -1
-                    idx[m, c] = node
-                    w[m, c] = wt
-                    tot += wt
-                    c += 1
-        if tot > 0.0:
-            inv = 1.0 / tot
-            for s in range(c):
-                w[m, s] *= inv
+                        wt = 0.0
+                        if pz >= 0 and py >= 0 and px >= 0:
+                            nd = (pz * NY + py) * NX + px
+                            if not solid[nd]:
+                                wt = wzy * pw[0, sx]
+                                node = nd
+                        if wt == 0.0:
+                            node = -1
+                        idx[m, c] = node
+                        w[m, c] = wt
+                        tot += wt
+                        c += 1
+            if tot > 0.0:
+                inv = 1.0 / tot
+                for s in range(c):
+                    w[m, s] *= inv
 
 
 def stencils(X, geometry, kernel=KERNEL_DEFAULT):
@@ -337,21 +341,27 @@ def _inner_cells(centres, R, dims, periodic, solid, NY, NX, slot, nodes, count,
                 dy = py - 0.5 - centres[i, 1]
                 for px in range(lo[0], hi[0] + 1):
                     dx = px - 0.5 - centres[i, 0]
-                    neg = 0.0
-                    tot = 0.0
-                    for cz in range(2):
-                        zz = dz + cz - 0.5
-                        for cy in range(2):
-                            yy = dy + cy - 0.5
-                            for cx in range(2):
-                                xx = dx + cx - 0.5
-                                ph = math.sqrt(xx * xx + yy * yy + zz * zz) - R
-                                tot += abs(ph)
-                                if ph < 0.0:
-                                    neg -= ph
-                    if neg == 0.0:
+                    dc = math.sqrt(dx * dx + dy * dy + dz * dz)
+                    if dc >= R + HALF_DIAG:  # all corners outside
                         continue
-                    alpha = neg / tot
+                    if dc <= R - HALF_DIAG:  # all corners inside
+                        alpha = 1.0
+                    else:
+                        neg = 0.0
+                        tot = 0.0
+                        for cz in range(2):
+                            zz = dz + cz - 0.5
+                            for cy in range(2):
+                                yy = dy + cy - 0.5
+                                for cx in range(2):
+                                    xx = dx + cx - 0.5
+                                    ph = math.sqrt(xx * xx + yy * yy + zz * zz) - R
+                                    tot += abs(ph)
+                                    if ph < 0.0:
+                                        neg -= ph
+                        if neg == 0.0:
+                            continue
+                        alpha = neg / tot
                     ok = True
                     for k in range(3):
                         p = px if k == 0 else (py if k == 1 else pz)
@@ -424,7 +434,7 @@ def _apply(dFm, loc, w, dV, offs, e_loc, e_sph, e_alpha, e_off, ne, implicit, sp
     per sphere (minus the marker forces, plus the inner cells' share of the spread force), move
     the agglomerates' end-of-step velocities (implicit coupling) and the node velocities."""
     M, S = loc.shape
-    K = u.shape[1]
+    K = u.shape[0]
     NL = offs.shape[0]
     nsph = Fsph.shape[0]
     for m in range(M):
@@ -435,9 +445,9 @@ def _apply(dFm, loc, w, dV, offs, e_loc, e_sph, e_alpha, e_off, ne, implicit, sp
             k = loc[m, s]
             if k >= 0:
                 ww = w[m, s] * dV
-                dF[0, k] += ww * dFm[m, 0]
-                dF[1, k] += ww * dFm[m, 1]
-                dF[2, k] += ww * dFm[m, 2]
+                dF[k, 0] += ww * dFm[m, 0]
+                dF[k, 1] += ww * dFm[m, 1]
+                dF[k, 2] += ww * dFm[m, 2]
     for i in range(nsph):
         for c in range(3):
             dFs[i, c] = 0.0
@@ -461,9 +471,9 @@ def _apply(dFm, loc, w, dV, offs, e_loc, e_sph, e_alpha, e_off, ne, implicit, sp
         k = e_loc[q]
         i = e_sph[q]
         al = e_alpha[q]
-        gx = al * dF[0, k]
-        gy = al * dF[1, k]
-        gz = al * dF[2, k]
+        gx = al * dF[k, 0]
+        gy = al * dF[k, 1]
+        gz = al * dF[k, 2]
         ox = e_off[q, 0]
         oy = e_off[q, 1]
         oz = e_off[q, 2]
@@ -494,18 +504,18 @@ def _apply(dFm, loc, w, dV, offs, e_loc, e_sph, e_alpha, e_off, ne, implicit, sp
     for k in range(K):
         h = 0.5 / rho[k]
         for c in range(3):
-            u[c, k] += dF[c, k] * h
-            Floc[c, k] += dF[c, k]
-            dF[c, k] = 0.0
+            u[k, c] += dF[k, c] * h
+            Floc[k, c] += dF[k, c]
+            dF[k, c] = 0.0
 
 
 @njit(parallel=True, cache=True)
 def _multi_direct(loc, w, u, rho, n_iter, dV, offs, alpha_node, e_loc, e_sph, e_alpha, e_off, ne,
-                  implicit, sph_agg, arm, mass, Iw, Iinv, va, wa, vs, ws, Fm0, warm,
+                  implicit, sph_agg, arm, mass, Iw, Iinv, va, wa, vs, ws, Fm0, warm, final_slip,
                   Fm, Floc, Fsph, Tsph, slip):
-    """Multi-direct forcing on the local node arrays u (3, K), rho (K,).
+    """Multi-direct forcing on the local node arrays u (K, 3), rho (K,).
 
-    Accumulates the marker forces Fm (M, 3), the node forces Floc (3, K) and the exact
+    Accumulates the marker forces Fm (M, 3), the node forces Floc (K, 3) and the exact
     hydrodynamic loads per sphere Fsph, Tsph (nsph, 3; they arrive holding the explicit inner
     part). ``warm``: start from the marker forces ``Fm0`` of the previous step. Prescribed motion
     (``implicit`` False): targets from the sphere velocities vs, ws. Implicit coupling: the
@@ -513,10 +523,11 @@ def _multi_direct(loc, w, u, rho, n_iter, dV, offs, alpha_node, e_loc, e_sph, e_
     prediction without this step's IBM loads and follow every exact load increment; each force
     increment comes from a 6x6 solve per agglomerate that includes the body's own response
     (marker 'added mass' 2 rho beta dV, beta the part of the spread force that lands outside the
-    spheres). Writes the final marker slip.
+    spheres). Writes the marker slip |U_d - U_m|: after the last pass when ``final_slip`` (one
+    more interpolation), else as the last pass found it before correcting (an upper bound).
     """
     M, S = loc.shape
-    K = u.shape[1]
+    K = u.shape[0]
     NL = offs.shape[0]
     nsph = Fsph.shape[0]
     NA = mass.shape[0]
@@ -524,7 +535,7 @@ def _multi_direct(loc, w, u, rho, n_iter, dV, offs, alpha_node, e_loc, e_sph, e_
     rm = np.empty(M)
     beta = np.empty(M)
     dFm = np.empty((M, 3))
-    dF = np.zeros((3, K))
+    dF = np.zeros((K, 3))
     V = np.empty((nsph, 3))
     W = np.empty((nsph, 3))
     dFs = np.empty((nsph, 3))
@@ -532,12 +543,14 @@ def _multi_direct(loc, w, u, rho, n_iter, dV, offs, alpha_node, e_loc, e_sph, e_
     A = np.empty((NA, 6, 6))
     bb = np.empty((NA, 6))
     x = np.zeros((NA, 6))
+    last = False
     for m in prange(M):
         b = 1.0
-        for s in range(S):
-            k = loc[m, s]
-            if k >= 0:
-                b -= w[m, s] * alpha_node[k]
+        if implicit:
+            for s in range(S):
+                k = loc[m, s]
+                if k >= 0:
+                    b -= w[m, s] * alpha_node[k]
         beta[m] = b
     if warm:
         _apply(Fm0, loc, w, dV, offs, e_loc, e_sph, e_alpha, e_off, ne, implicit, sph_agg, arm, mass,
@@ -567,9 +580,9 @@ def _multi_direct(loc, w, u, rho, n_iter, dV, offs, alpha_node, e_loc, e_sph, e_
                 k = loc[m, s]
                 if k >= 0:
                     ww = w[m, s]
-                    ux += ww * u[0, k]
-                    uy += ww * u[1, k]
-                    uz += ww * u[2, k]
+                    ux += ww * u[k, 0]
+                    uy += ww * u[k, 1]
+                    uz += ww * u[k, 2]
                     r += ww * rho[k]
             ox = offs[j, 0]
             oy = offs[j, 1]
@@ -578,8 +591,10 @@ def _multi_direct(loc, w, u, rho, n_iter, dV, offs, alpha_node, e_loc, e_sph, e_
             e[m, 1] = V[i, 1] + W[i, 2] * ox - W[i, 0] * oz - uy
             e[m, 2] = V[i, 2] + W[i, 0] * oy - W[i, 1] * ox - uz
             rm[m] = r
-            if it == n_iter:
+            if it == n_iter or (it == n_iter - 1 and not final_slip):
                 slip[m] = math.sqrt(e[m, 0] ** 2 + e[m, 1] ** 2 + e[m, 2] ** 2)
+        if it == n_iter - 1 and not final_slip:
+            last = True
         if it == n_iter:
             break
         if implicit:
@@ -656,12 +671,14 @@ def _multi_direct(loc, w, u, rho, n_iter, dV, offs, alpha_node, e_loc, e_sph, e_
             dFm[m, 2] = 2.0 * rm[m] * fz
         _apply(dFm, loc, w, dV, offs, e_loc, e_sph, e_alpha, e_off, ne, implicit, sph_agg, arm, mass,
                Iinv, va, wa, Fm, Floc, Fsph, Tsph, u, rho, dF, dFs, dTs)
+        if last:
+            break
 
 
 @njit(cache=True)
 def _inner_momentum(e_loc, e_sph, e_alpha, e_off, ne, mom, P, Lm):
     """P_i = sum alpha m, L_i = sum alpha off x m over the inner cells of sphere i (m: node
-    momentum (3, K))."""
+    momentum (K, 3))."""
     for i in range(P.shape[0]):
         for c in range(3):
             P[i, c] = 0.0
@@ -670,9 +687,9 @@ def _inner_momentum(e_loc, e_sph, e_alpha, e_off, ne, mom, P, Lm):
         k = e_loc[e]
         i = e_sph[e]
         a = e_alpha[e]
-        mx = a * mom[0, k]
-        my = a * mom[1, k]
-        mz = a * mom[2, k]
+        mx = a * mom[k, 0]
+        my = a * mom[k, 1]
+        mz = a * mom[k, 2]
         ox, oy, oz = e_off[e, 0], e_off[e, 1], e_off[e, 2]
         P[i, 0] += mx
         P[i, 1] += my
@@ -687,7 +704,7 @@ def _scatter_force(force, N, nodes, Floc, K):
     for k in range(K):
         n = nodes[k]
         for c in range(3):
-            force[c * N + n] = Floc[c, k]
+            force[c * N + n] = Floc[k, c]
 
 
 @njit(cache=True)
@@ -714,8 +731,9 @@ class IBM:
     hydrodynamic radius), ``n_iter``: multi-direct forcing iterations (>= 1), ``kernel``:
     'roma3' | 'peskin4', ``retraction``: the marker shell sits at ``a_input - retraction``,
     ``inner``: 'lattice' | 'none', ``warm_start``: start each step's forcing from the previous
-    step's marker forces (see the module docstring). With no spheres nothing is computed and
-    ``force`` is None.
+    step's marker forces (see the module docstring), ``measure_slip``: one more interpolation
+    per step for the marker slip after the last pass (otherwise ``slip`` is the slip the last pass
+    corrected, an upper bound). With no spheres nothing is computed and ``force`` is None.
 
     After :meth:`forces` / :meth:`forces_for`: ``force`` (the (3, N) field to pass to
     ``Fluid.step``, or None when no node is forced), the parts of the loads per sphere
@@ -723,12 +741,15 @@ class IBM:
     inner-fluid momenta ``P_inner``, ``L_inner``, marker positions ``X`` (M, 3), marker forces per
     unit volume ``Fm`` (M, 3), the final marker slip ``slip`` (M,), and, after an implicit
     :meth:`forces_for`, the end-of-step velocities the markers were driven to, ``v_end`` and
-    ``omega_end`` (N, 3).
+    ``omega_end`` (N, 3), and the angular momentum ``L_end`` (N, 3) that goes with them
+    (``omega_end`` uses this step's orientation; advancing gives ``L_end`` exactly).
     """
 
     def __init__(self, fluid, a_input, n_iter=N_ITER_DEFAULT, kernel=KERNEL_DEFAULT,
-                 retraction=RETRACTION_DEFAULT, inner="lattice", warm_start=True):
+                 retraction=RETRACTION_DEFAULT, inner="lattice", warm_start=True, measure_slip=False):
         self.fluid = fluid
+        self.measure_slip = bool(measure_slip)
+        self._buf = {}
         self.warm_start = bool(warm_start)
         self._Fm_prev = None
         self.kid = _kernel_id(kernel)
@@ -776,6 +797,24 @@ class IBM:
         new scene."""
         self.P_inner = self.L_inner = None
         self._Fm_prev = None
+
+    def get_state(self):
+        """What the next step needs from this one (for checkpoints): a dict of arrays or None."""
+        return dict(Fm_prev=self._Fm_prev, P_inner=self.P_inner, L_inner=self.L_inner)
+
+    def set_state(self, state):
+        """Restore :meth:`get_state` (a checkpoint)."""
+        cp = lambda x: None if x is None else np.array(x, dtype=np.float64)
+        self._Fm_prev = cp(state.get("Fm_prev"))
+        self.P_inner = cp(state.get("P_inner"))
+        self.L_inner = cp(state.get("L_inner"))
+
+    def _buffer(self, name, shape, dtype=np.float64):
+        """A work array kept between steps (contents undefined)."""
+        b = self._buf.get(name)
+        if b is None or b.shape != shape or b.dtype != dtype:
+            b = self._buf[name] = np.empty(shape, dtype=dtype)
+        return b
 
     def markers(self, centres):
         """Marker positions (nsph * N_L, 3) of spheres at ``centres`` (unwrapped)."""
@@ -855,20 +894,21 @@ class IBM:
         X = self.markers(c)
         M = X.shape[0]
         S = self.S1 ** 3
-        idx = np.empty((M, S), dtype=np.int64)
-        wts = np.empty((M, S))
+        idx = self._buffer("idx", (M, S), np.int64)
+        wts = self._buffer("w", (M, S))
         _stencils(X, self.kid, self.S1, self._dims, self._per, self._solid, NY, NX, idx, wts)
         # local node numbering: stencil nodes first, then the inner cells
         lattice_inner = self.inner == "lattice"
         cap_e = nsph * (int(math.floor(2.0 * self.a_input)) + 3) ** 3 if lattice_inner else 0
-        nodes = np.empty(M * S + cap_e, dtype=np.int64)
-        loc = np.empty((M, S), dtype=np.int64)
+        nodes = self._buffer("nodes", (M * S + cap_e,), np.int64)
+        loc = self._buffer("loc", (M, S), np.int32)
         K = _register(idx, self._slot, nodes, 0, loc)
         Kf = K  # the nodes that carry force
-        e_loc = np.zeros(max(cap_e, 1), dtype=np.int64)
-        e_sph = np.zeros(max(cap_e, 1), dtype=np.int64)
-        e_alpha = np.zeros(max(cap_e, 1))
-        e_off = np.zeros((max(cap_e, 1), 3))
+        ce = max(cap_e, 1)
+        e_loc = self._buffer("e_loc", (ce,), np.int64)
+        e_sph = self._buffer("e_sph", (ce,), np.int64)
+        e_alpha = self._buffer("e_alpha", (ce,))
+        e_off = self._buffer("e_off", (ce, 3))
         ne = 0
         if lattice_inner:
             ne, K = _inner_cells(c, self.a_input, self._dims, self._per, self._solid, NY, NX,
@@ -877,11 +917,11 @@ class IBM:
         nodes = nodes[:K]
         rho, j = fl.moments_at(nodes)
         g = fl.body_force
-        u = np.ascontiguousarray((j + 0.5 * g[:, None]) / rho)
+        u = np.ascontiguousarray(((j + 0.5 * g[:, None]) / rho).T)  # (K, 3)
         alpha_node = np.bincount(e_loc[:ne], weights=e_alpha[:ne], minlength=K) if ne else np.zeros(K)
         # explicit part of the inner-fluid correction: momentum before this step's IBM force
         if lattice_inner:
-            mom0 = np.ascontiguousarray(j + g[:, None])
+            mom0 = np.ascontiguousarray((j + g[:, None]).T)
             P0 = np.empty((nsph, 3))
             L0 = np.empty((nsph, 3))
             _inner_momentum(e_loc, e_sph, e_alpha, e_off, ne, mom0, P0, L0)
@@ -903,16 +943,16 @@ class IBM:
         else:
             sph_agg, arm, mass, Iw, Iinv, va, wa = _EI, _E2, _E1, _E3, _E3, _E2, _E2
         Fm = np.zeros((M, 3))
-        Floc = np.zeros((3, K))
+        Floc = np.zeros((K, 3))
         slip = np.empty(M)
         warm = self.warm_start and self._Fm_prev is not None and self._Fm_prev.shape == Fm.shape
         Fm0 = self._Fm_prev if warm else Fm
         _multi_direct(loc, wts, u, rho, self.n_iter, self.dV, self.offsets, alpha_node,
                       e_loc, e_sph, e_alpha, e_off, ne, implicit, sph_agg, arm, mass, Iw, Iinv,
-                      va, wa, v, w, Fm0, warm, Fm, Floc, F, T, slip)
+                      va, wa, v, w, Fm0, warm, self.measure_slip, Fm, Floc, F, T, slip)
         if self.warm_start:
             self._Fm_prev = Fm.copy()
-        self._touched = np.ascontiguousarray(nodes[:Kf])
+        self._touched = nodes[:Kf].copy()
         _scatter_force(self._field.reshape(-1), N, self._touched, Floc, Kf)
         # diagnostics and the inner momenta after forcing (for the next step)
         NL = self.n_markers
@@ -922,7 +962,7 @@ class IBM:
         self.F_inner = F - self.F_ibm
         self.T_inner = T - self.T_ibm
         if lattice_inner:
-            mom1 = np.ascontiguousarray(j + g[:, None] + Floc)
+            mom1 = np.ascontiguousarray((j + g[:, None]).T + Floc)
             P1 = np.empty((nsph, 3))
             L1 = np.empty((nsph, 3))
             _inner_momentum(e_loc, e_sph, e_alpha, e_off, ne, mom1, P1, L1)
@@ -931,6 +971,7 @@ class IBM:
         self.X, self.Fm, self.slip = X, Fm, slip
         if implicit:
             self.v_end, self.omega_end = va, wa
+            self.L_end = np.einsum("aij,aj->ai", Iw, wa)
         return F, T
 
     def clear(self):

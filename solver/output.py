@@ -17,10 +17,14 @@ class Series:
         self.meta = {}  # name -> (dims, units, long_name)
         self.data = {}  # name -> list of samples
         self.coords = {}  # dim -> (values, units, long_name)
+        self.statics = {}  # name -> (dims, values, units, long_name): not sampled, not checkpointed
 
     def declare(self, name, dims, units, long_name):
         self.meta[name] = (tuple(dims), units, long_name)
         self.data.setdefault(name, [])
+
+    def static(self, name, dims, values, units, long_name):
+        self.statics[name] = (tuple(dims), np.asarray(values), units, long_name)
 
     def coord(self, dim, values, units, long_name):
         self.coords[dim] = (np.asarray(values), units, long_name)
@@ -57,6 +61,10 @@ class Series:
         ds = xr.Dataset(attrs=_clean_attrs(attrs))
         for dim, (vals, units, long_name) in self.coords.items():
             ds.coords[dim] = xr.DataArray(vals, dims=(dim,), attrs={"units": units, "long_name": long_name})
+        for k, (dims, vals, units, long_name) in self.statics.items():
+            if vals.dtype == object:
+                vals = vals.astype(str)
+            ds[k] = xr.DataArray(vals, dims=dims, attrs={"units": units, "long_name": long_name})
         for k, (dims, units, long_name) in self.meta.items():
             v = self.data[k]
             if v:

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from solver import collision, diagnostics, fluid, geometry, lattice, units
-from solver.run import duct_profile
+from solver.analytic import duct_profile
 
 import reference_lbm
 

@@ -162,3 +162,129 @@ properties:
     type: integer
     minimum: 0
     default: 1
+  box_over_a:
+    description: >
+      box size in units of a for the validation scenes: [Lx, Ly, Lz] for couette and
+      granular_box, one number (cube side) for periodic_box; default per scene
+    oneOf:
+      - {type: number, exclusiveMinimum: 2}
+      - {type: array, items: {type: number, exclusiveMinimum: 2}, minItems: 3, maxItems: 3}
+  Re_p:
+    description: particle Reynolds number gamma a^2 / nu of the couette scene
+    type: number
+    exclusiveMinimum: 0
+    maximum: 10
+    default: 0.017
+  initial_axis:
+    description: >
+      couette scene: initial body axis of the agglomerate (doublet axis, triplet plane normal,
+      quadruplet apex direction) as a vector (x flow, z gradient)
+    type: array
+    items: {type: number}
+    minItems: 3
+    maxItems: 3
+    default: [1.0, 0.0, 1.0]
+  hold_fixed:
+    description: "periodic_box scene: hold the sphere fixed (drag measurement) or let it move"
+    type: boolean
+    default: true
+  n_agglomerates:
+    description: "granular_box scene: number of (single-sphere) agglomerates"
+    type: integer
+    minimum: 1
+    maximum: 100000
+    default: 40
+  u_rms_over_utau:
+    description: "granular_box scene: rms initial velocity in units of u_tau"
+    type: number
+    exclusiveMinimum: 0
+    maximum: 100
+    default: 1.0
+  ibm:
+    description: immersed-boundary forcing of the spheres
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      n_iter:
+        description: multi-direct forcing iterations per time step
+        type: integer
+        minimum: 1
+        maximum: 20
+        default: 3
+      kernel:
+        description: regularised delta function
+        enum: [roma3, peskin4]
+        default: roma3
+      retraction:
+        description: markers placed this far (lattice units) inside the input radius
+        type: number
+        minimum: 0
+        maximum: 1
+        default: 0.3
+      calibrated:
+        description: choose the input radius from the shipped hydrodynamic-radius calibration
+        type: boolean
+        default: true
+  interactions:
+    description: short-range interactions between spheres and with walls (Appendix of the seed)
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      lubrication:
+        description: radial sphere-sphere lubrication correction (eqs A2/A3)
+        type: boolean
+        default: true
+      lubrication_wall:
+        description: sphere-wall lubrication correction (C = 6 pi)
+        type: boolean
+        default: false
+      prefactor:
+        description: lubrication prefactor, classical 3 pi / 2 or the seed's printed 3 pi
+        enum: [classical, seed]
+        default: classical
+      s0_over_a:
+        description: lubrication cut-off gap over a
+        type: number
+        exclusiveMinimum: 0
+        maximum: 2
+        default: 0.2
+      delta_over_a:
+        description: lubrication saturation gap over a
+        type: number
+        exclusiveMinimum: 0
+        maximum: 0.1
+        default: 0.0002
+      soft_sphere:
+        description: soft-sphere repulsion between spheres (eq. A4)
+        type: boolean
+        default: true
+      soft_sphere_wall:
+        description: soft-sphere repulsion from walls and ridge
+        type: boolean
+        default: true
+      delta0_over_a:
+        description: sphere-sphere spring range over a
+        type: number
+        exclusiveMinimum: 0
+        maximum: 0.5
+        default: 0.015
+      delta0_wall_over_a:
+        description: sphere-wall spring range over a
+        type: number
+        exclusiveMinimum: 0
+        maximum: 0.5
+        default: 0.0075
+      stiffness_factor:
+        description: spring work from s = delta0 to 0 over the kinetic energy m0 u_tau^2 / 2
+        type: number
+        exclusiveMinimum: 0
+        maximum: 1000
+        default: 0.75
+      steps_per_contact:
+        description: particle sub-steps per sphere-sphere contact half period (sets the sub-stepping)
+        type: integer
+        minimum: 4
+        maximum: 1000
+        default: 20

@@ -1,0 +1,252 @@
+"""Agglomerates carried by the fluid: one coupled lattice time step and the per-contact loads.
+
+Per lattice step (dt = 1):
+
+1. ``fluid.prepare()``; the immersed boundaries (``solver/ibm.py``) compute the hydrodynamic load
+   of every sphere, implicitly coupled to the rigid-body motion over the step, with the spring
+   forces at the start of the step as the other loads; ``fluid.step(ibm.force)``.
+2. The agglomerates move (eq. 2 of the seed, ``solver/rigid.py``) with the hydrodynamic load held
+   over the step. When no spring can engage within the step, that is one step; otherwise the step
+   is split into sub-steps (velocity Verlet for the soft-sphere springs of eq. A4, implicit
+   lubrication of eq. A3 before each drift; ``solver/interactions.py``). The number of sub-steps
+   resolves a sphere-sphere contact by ``steps_per_contact`` sub-steps.
+3. The interaction forces of the step (the spring force at its end, the lubrication impulse over
+   it, which is the mean lubrication force) are kept for eqs 3-4; the spring force also enters
+   the next step's coupling. Lubrication is an implicit velocity correction after the
+   hydrodynamic update, so the immersed boundaries see it one step late.
+
+Model only what the scene needs: with interactions switched off, or with nothing within their
+range, no sub-step is taken and no force kernel runs.
+"""
+import math
+
+import numpy as np
+
+from . import contacts, interactions, rigid
+
+
+class LostParticle(RuntimeError):
+    """An agglomerate left the fluid domain or its state is not finite."""
+
+
+class Suspension:
+    """Rigid agglomerates (``rigid.Agglomerates``) coupled to a ``Fluid`` by an ``ibm.IBM``,
+    with short-range ``interactions.Interactions`` (or None for none)."""
+
+    def __init__(self, fluid, bodies, ibm_obj, inter=None, steps_per_contact=20, fixed=False):
+        self.fluid = fluid
+        self.bodies = bodies
+        self.ibm = ibm_obj
+        self.inter = inter
+        self.fixed = bool(fixed)
+        nsph = bodies.r.shape[0]
+        self.f_soft = np.zeros((nsph, 3))
+        self.f_lub = np.zeros((nsph, 3))
+        self.Fh = np.zeros((nsph, 3))
+        self.Th = np.zeros((nsph, 3))
+        self._zeros = np.zeros((nsph, 3))
+        self.n_sub = 1
+        if inter is not None:
+            self.n_sub_contact = max(1, int(math.ceil(steps_per_contact / inter.params.contact_half_period_ss)))
+        self.collisions = 0  # contact events started so far
+        self._engaged = set()
+        self.max_overlap = 0.0  # largest overlap / a since the last sample
+        self.sub_steps_taken = 0
+
+    # -- one lattice step -----------------------------------------------------------------------
+    def step(self):
+        fl, b = self.fluid, self.bodies
+        fl.prepare()
+        if self.fixed:
+            Fh, Th = self.ibm.forces(b.r, np.zeros_like(b.r), np.zeros_like(b.r))
+        else:
+            # the spring forces at the start of the step stand for this step's (they are
+            # re-evaluated in the sub-steps); lubrication acts after, as an implicit correction
+            F_o, T_o = b.loads(self.f_soft, self._zeros) if self.f_soft.any() else (None, None)
+            Fh, Th = self.ibm.forces_for(b, F_o, T_o)
+        self.Fh, self.Th = Fh, Th
+        fl.step(self.ibm.force)
+        self.ibm.clear()
+        if self.fixed:
+            return
+        n = self._substeps_needed()
+        if n == 1 and not self.f_soft.any():
+            F, T = b.loads(Fh, Th)
+            b.advance(F, T, 1.0)
+            self.f_lub[:] = 0.0
+            self._lubricate_only()
+        else:
+            self._substep(n)
+        self._check()
+
+    def _substeps_needed(self):
+        """1 when no spring can engage within this step, else the contact-resolving count."""
+        inter = self.inter
+        if inter is None:
+            return 1
+        b = self.bodies
+        p = inter.params
+        inter.update_neighbours(b.r, b.agg)
+        if inter.pairs.shape[0] == 0 and inter.wall_list.shape[0] == 0:
+            return 1
+        vmax = float(np.sqrt((b.vs ** 2).sum(axis=1).max())) if b.vs.size else 0.0
+        reach = 2.0 * vmax + 1e-12
+        if inter.pairs.shape[0] and p.soft_sphere:
+            i, j = inter.pairs[:, 0], inter.pairs[:, 1]
+            d = b.r[i] - b.r[j]
+            g = inter.geometry
+            if g.periodic[0]:
+                d[:, 0] -= g.Lx * np.round(d[:, 0] / g.Lx)
+            gap = np.sqrt((d * d).sum(axis=1)).min() - 2.0 * p.a
+            if gap - reach < p.delta0_ss:
+                return self.n_sub_contact
+        if inter.wall_list.shape[0] and p.soft_sphere_wall:
+            gap = inter.wall_gaps(b.r[inter.wall_list]).min()
+            if gap - 0.5 * reach < p.delta0_sw:
+                return self.n_sub_contact
+        return 1
+
+    def _lubricate_only(self):
+        """Single step without springs: implicit lubrication over dt = 1 (if any link is close)."""
+        inter = self.inter
+        if inter is None or not (inter.params.lubrication or inter.params.lubrication_wall):
+            return
+        b = self.bodies
+        J = np.zeros_like(self.f_lub)
+        v, w = b.v.copy(), b.omega.copy()
+        n_links = inter.implicit_lubrication(1.0, b.r, b.agg, b.arm, v, w, 1.0 / b.m,
+                                             np.linalg.inv(b.inertia_world()), J)
+        if n_links:
+            FJ, TJ = b.loads(J, self._zeros)
+            b.v += FJ / b.m[:, None]
+            b.L += TJ
+            b.update_spheres()
+            self.f_lub[:] = J
+
+    def _substep(self, n):
+        """Velocity Verlet over n sub-steps with implicit lubrication (see module docstring)."""
+        b, inter = self.bodies, self.inter
+        h = 1.0 / n
+        FhA, ThA = b.loads(self.Fh, self.Th)
+        FsA, TsA = b.loads(self.f_soft, self._zeros)
+        J = np.zeros_like(self.f_lub)
+        lub = inter.params.lubrication or inter.params.lubrication_wall
+        for _ in range(n):
+            rigid.kick(b.v, b.L, b.m, FhA + FsA, ThA + TsA, 0.5 * h)
+            b.update_spheres()
+            if lub:
+                imp = np.zeros_like(J)
+                v, w = b.v.copy(), b.omega.copy()
+                if inter.implicit_lubrication(h, b.r, b.agg, b.arm, v, w, 1.0 / b.m,
+                                              np.linalg.inv(b.inertia_world()), imp):
+                    FJ, TJ = b.loads(imp, self._zeros)
+                    b.v += FJ / b.m[:, None]
+                    b.L += TJ
+                    J += imp
+            rigid.drift(b.x, b.v, b.q, b.L, b.Ib, h, b.Lx)
+            b.update_spheres()
+            st = inter.forces(b.r, b.vs, b.agg, self.f_soft, None, explicit_lubrication=False)
+            self._record(st)
+            FsA, TsA = b.loads(self.f_soft, self._zeros)
+            rigid.kick(b.v, b.L, b.m, FhA + FsA, ThA + TsA, 0.5 * h)
+        b.update_spheres()
+        self.f_lub[:] = J  # impulse over dt = 1: the mean lubrication force of the step
+        self.sub_steps_taken += n
+
+    def _record(self, st):
+        self.max_overlap = max(self.max_overlap, st.max_overlap)
+        inter = self.inter
+        now = set()
+        i, j, _ = inter.contacts_ss
+        now.update(zip(i.tolist(), j.tolist()))
+        i, q, _ = inter.contacts_sw
+        now.update((a, -1 - s) for a, s in zip(i.tolist(), q.tolist()))
+        self.collisions += len(now - self._engaged)
+        self._engaged = now
+
+    @property
+    def active_contacts(self):
+        return len(self._engaged)
+
+    def _check(self):
+        b = self.bodies
+        if not np.all(np.isfinite(b.x)) or not np.all(np.isfinite(b.v)):
+            k = int(np.flatnonzero(~np.isfinite(b.x).all(axis=1) | ~np.isfinite(b.v).all(axis=1))[0])
+            raise LostParticle(f"agglomerate {k} has a non-finite state")
+        if self.inter is not None:
+            gaps = self.inter.wall_gaps(b.r)
+            worst = gaps.min(axis=1)
+            k = int(np.argmin(worst))
+            if worst[k] < -0.5 * b.a:
+                raise LostParticle(f"sphere {k} of agglomerate {int(b.agg[k])} at {np.round(b.r[k], 2).tolist()} "
+                                   f"is {-worst[k] / b.a:.2f} a inside a wall")
+
+    # -- per-sphere and per-contact loads --------------------------------------------------------
+    def sphere_loads(self):
+        """All loads on the spheres of the last step: (F_i, T_i) (nsph, 3)."""
+        return self.Fh + self.f_soft + self.f_lub, self.Th
+
+    def contact_loads(self):
+        """Eqs 3-4 and the split per contact point: ``(Fc, Tc, per_kind)`` (``solver.contacts``)."""
+        Fi, Ti = self.sphere_loads()
+        return contacts.agglomerate_contacts(self.bodies, Fi, Ti)
+
+    # -- checkpoints ------------------------------------------------------------------------------
+    def get_state(self):
+        b = self.bodies
+        st = dict(x=b.x, v=b.v, q=b.q, L=b.L, f_soft=self.f_soft, f_lub=self.f_lub, Fh=self.Fh, Th=self.Th,
+                  collisions=np.array(self.collisions), max_overlap=np.array(self.max_overlap),
+                  engaged=np.array(sorted(self._engaged), dtype=np.int64).reshape(-1, 2))
+        for k, v in self.ibm.get_state().items():
+            if v is not None:
+                st[f"ibm_{k}"] = v
+        if self.inter is not None and self.inter._pos_ref is not None:
+            st.update(inter_pairs=self.inter.pairs, inter_wall=self.inter.wall_list,
+                      inter_pos_ref=self.inter._pos_ref, inter_agg_ref=self.inter._agg_ref)
+        return {k: np.array(v) for k, v in st.items()}
+
+    def set_state(self, st):
+        b = self.bodies
+        for k in ("x", "v", "q", "L"):
+            getattr(b, k)[:] = st[k]
+        b.update_spheres()
+        self.f_soft[:], self.f_lub[:], self.Fh[:], self.Th[:] = st["f_soft"], st["f_lub"], st["Fh"], st["Th"]
+        self.collisions = int(st["collisions"])
+        self.max_overlap = float(st["max_overlap"])
+        self._engaged = {tuple(int(v) for v in row) for row in st["engaged"]}
+        self.ibm.set_state({k[4:]: st[k] for k in st if k.startswith("ibm_")})
+        if self.inter is not None and "inter_pairs" in st:
+            self.inter.build(st["inter_pos_ref"], st["inter_agg_ref"])
+            self.inter.pairs = np.ascontiguousarray(st["inter_pairs"], dtype=np.int64)
+            self.inter.wall_list = np.ascontiguousarray(st["inter_wall"], dtype=np.int64)
+            self.inter._alloc_contacts(self.inter.pairs.shape[0], self.inter.wall_list.shape[0])
+
+
+def contact_table(bodies):
+    """Global numbering of the contact points: agglomerate of each contact (nc,), and its two
+    spheres (nc, 2) in global sphere numbering, in agglomerate order."""
+    agg, sph = [], []
+    for a, kind in enumerate(bodies.kinds):
+        _, pairs = rigid.shape(kind, bodies.a)
+        for i, j in pairs:
+            agg.append(a)
+            sph.append((bodies.first[a] + i, bodies.first[a] + j))
+    return np.array(agg, dtype=np.int64), np.array(sph, dtype=np.int64).reshape(-1, 2)
+
+
+def gather_contacts(bodies, per_kind, n_contacts):
+    """Per-contact normal force (nc,), force and torque vectors (nc, 3) in the order of
+    :func:`contact_table` from the per-kind results of ``contacts.agglomerate_contacts``."""
+    Fn = np.zeros(n_contacts)
+    Fv = np.zeros((n_contacts, 3))
+    Tv = np.zeros((n_contacts, 3))
+    start = np.zeros(bodies.n + 1, dtype=np.int64)
+    for a, kind in enumerate(bodies.kinds):
+        start[a + 1] = start[a] + len(rigid.shape(kind, bodies.a)[1])
+    for kind, (sel, cl) in per_kind.items():
+        nc = cl.normal.shape[1]
+        idx = start[sel][:, None] + np.arange(nc)[None, :]
+        Fn[idx] = cl.normal
+        Fv[idx] = cl.force
+        Tv[idx] = cl.torque
+    return Fn, Fv, Tv

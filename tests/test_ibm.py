@@ -1,0 +1,415 @@
+"""Immersed boundaries (solver.ibm) and the hydrodynamic-radius calibration (solver.calibration).
+
+Fast tests check every claim at a = 3 on small boxes; the slow ones (pytest -m slow) repeat the
+physics at the production resolution a = 6.
+"""
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from solver import calibration as cal
+from solver import collision, fluid, geometry, ibm, rigid
+from solver.ibm import IBM
+
+NU3 = cal.nu_production(3.0)  # 0.807: production viscosity at a = 3
+NU6 = cal.nu_production(6.0)  # 1.614: the seed's
+
+
+def periodic_box(L, nu, g=(0.0, 0.0, 0.0)):
+    geo = geometry.Geometry(L, L, L, periodic=(True, True, True))
+    return fluid.Fluid(geo, collision.rates(nu), body_force=g)
+
+
+def node_coords(geo, idx):
+    """Continuous coordinates (x, y, z) of flat padded node indices."""
+    NZ, NY, NX = geo.shape
+    pz, r = np.divmod(idx, NY * NX)
+    py, px = np.divmod(r, NX)
+    return np.stack([px - 0.5, py - 0.5, pz - 0.5], axis=-1)
+
+
+# ---------------------------------------------------------------------------------------------
+# markers and kernels
+# ---------------------------------------------------------------------------------------------
+def test_markers_cover_the_shell_evenly():
+    for r in (2.7, 5.7, 11.7):
+        n = ibm.marker_count(r)
+        assert n == round(math.pi / 3 * (12 * r * r + 1))
+        assert ibm.marker_volume(r, n) == pytest.approx(1.0, abs=0.01)  # one lattice volume each
+        p = ibm.fibonacci_sphere(n) * r
+        assert_allclose(np.linalg.norm(p, axis=1), r)
+        assert np.linalg.norm(p.mean(axis=0)) < 1e-2 * r
+        d = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.eye(n) * 1e9
+        nearest = d.min(axis=1)
+        spacing = math.sqrt(4 * math.pi * r * r / n)  # ~1 lattice spacing
+        assert 0.75 * spacing < nearest.min() and nearest.max() < 1.25 * spacing
+
+
+@pytest.mark.parametrize("kernel", ibm.KERNELS)
+def test_kernel_partition_of_unity_and_first_moment(kernel):
+    """sum_p phi(p - x) = 1 and sum_p (p - x) phi(p - x) = 0 for any offset, in 1-D."""
+    p = np.arange(-4, 5, dtype=float)
+    for x in np.linspace(-0.5, 0.5, 23):
+        w = ibm.delta_1d(p - x, kernel)
+        assert w.sum() == pytest.approx(1.0, abs=1e-14)
+        assert np.dot(p - x, w) == pytest.approx(0.0, abs=1e-14)
+        assert np.all(w >= 0.0)
+    width = ibm.KERNEL_WIDTH[kernel] / 2
+    assert ibm.delta_1d(np.array([width, -width, width + 0.3]), kernel) == pytest.approx(0.0, abs=1e-14)
+
+
+@pytest.mark.parametrize("kernel", ibm.KERNELS)
+def test_stencil_moments_in_3d_with_periodic_wrap(kernel):
+    """3-D weights sum to one and have zero first moment, also for points whose stencil wraps
+    across the periodic boundaries (x near 0, y near L)."""
+    L = 10
+    geo = geometry.Geometry(L, L, L, periodic=(True, True, True))
+    rng = np.random.default_rng(1)
+    X = np.vstack([rng.uniform(2, 8, (20, 3)), [[0.1, 9.9, 5.3], [9.95, 0.2, 0.4], [0.0, 5.0, 10.0]]])
+    idx, w = ibm.stencils(X, geo, kernel)
+    assert np.all(idx[w > 0] >= 0)
+    assert_allclose(w.sum(axis=1), 1.0, atol=1e-14)
+    xs = node_coords(geo, np.where(idx >= 0, idx, 0))
+    d = xs - X[:, None, :]
+    d -= L * np.round(d / L)  # minimum image
+    assert_allclose(np.einsum("ms,msk->mk", w, d), 0.0, atol=1e-13)
+    # wrapped nodes lie inside the box
+    px = idx[idx >= 0] % geo.shape[2]
+    assert px.min() >= 1 and px.max() <= L
+
+
+def test_interpolation_of_a_linear_field_is_exact():
+    geo = geometry.Geometry(12, 10, 14, periodic=(False, False, False))
+    n = np.arange(np.prod(geo.shape))
+    x = node_coords(geo, n)
+    A = np.array([0.3, -1.2, 0.7])
+    B = np.array([[0.1, 0.2, -0.3], [0.05, -0.4, 0.2], [-0.25, 0.15, 0.3]])
+    field = (A[:, None] + B @ x.T)  # (3, N)
+    rng = np.random.default_rng(2)
+    X = rng.uniform(3.0, 7.0, (50, 3))
+    for kernel in ibm.KERNELS:
+        idx, w = ibm.stencils(X, geo, kernel)
+        assert_allclose(ibm.interpolate(idx, w, field), A + X @ B.T, atol=1e-12)
+
+
+def test_spreading_conserves_force_and_torque():
+    L = 16
+    geo = geometry.Geometry(L, L, L, periodic=(True, True, True))
+    N = int(np.prod(geo.shape))
+    rng = np.random.default_rng(3)
+    X = rng.uniform(4, 12, (40, 3))
+    Fm = rng.normal(size=(40, 3))
+    dV = 0.9
+    c = np.array([7.7, 8.1, 8.6])
+    for kernel in ibm.KERNELS:
+        idx, w = ibm.stencils(X, geo, kernel)
+        f = ibm.spread(idx, w, Fm, dV, N)
+        assert_allclose(f.sum(axis=1), dV * Fm.sum(axis=0), atol=1e-13)
+        xs = node_coords(geo, np.arange(N)) - c
+        assert_allclose(np.cross(xs, f.T).sum(axis=0), dV * np.cross(X - c, Fm).sum(axis=0), atol=1e-12)
+        # adjoint: <spread(F), u> = dV <F, interpolate(u)>
+        u = rng.normal(size=(3, N))
+        assert np.sum(f * u) == pytest.approx(dV * np.sum(Fm * ibm.interpolate(idx, w, u)), rel=1e-12)
+
+
+def test_wall_and_ridge_nodes_get_no_force():
+    """Near a wall the solid nodes carry no weight, the rest is renormalised: total force kept."""
+    geo = geometry.Geometry(20, 12, 12, periodic=(True, False, False), ridge=geometry.Ridge(3, 8, 12))
+    N = int(np.prod(geo.shape))
+    X = np.array([[5.0, 0.3, 6.0], [10.0, 6.0, 3.4], [3.0, 6.0, 11.8], [0.2, 11.6, 0.5]])
+    idx, w = ibm.stencils(X, geo)
+    assert_allclose(w.sum(axis=1), 1.0, atol=1e-14)
+    solid = geo.solid.ravel()
+    assert not solid[idx[w > 0]].any()
+    assert np.all(w[idx < 0] == 0.0)
+    Fm = np.arange(12, dtype=float).reshape(4, 3) - 4.0
+    f = ibm.spread(idx, w, Fm, 1.0, N)
+    assert_allclose(f.sum(axis=1), Fm.sum(axis=0), atol=1e-13)
+    assert np.all(f[:, solid] == 0.0)
+
+
+def test_no_spheres_cost_nothing():
+    fl = periodic_box(8, 0.5)
+    ib = IBM(fl, 2.0)
+    F, T = ib.forces(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
+    assert F.shape == (0, 3) and T.shape == (0, 3)
+    assert ib.force is None and ib._field is None
+    fl.step(ib.force)
+    ib.clear()
+
+
+def test_settings_are_checked():
+    fl = periodic_box(8, 0.5)
+    for kw in (dict(kernel="cubic"), dict(n_iter=0), dict(retraction=-0.1), dict(inner="rigid")):
+        with pytest.raises(ibm.IBMError):
+            IBM(fl, 2.0, **kw)
+
+
+# ---------------------------------------------------------------------------------------------
+# the calibration table
+# ---------------------------------------------------------------------------------------------
+def test_table_interpolation_and_range():
+    tab = cal.load_table()
+    assert cal.settings_match(cal.default_settings(), tab["settings"])
+    radii = sorted({e["a"] for e in tab["entries"]})
+    assert {3.0, 4.0, 6.0, 8.0, 12.0} <= set(radii)
+    e6 = [e for e in tab["entries"] if e["a"] == 6.0 and abs(e["nu"] - cal.NU_SEED) < 1e-9][0]
+    assert cal.input_radius(6.0, cal.NU_SEED) == pytest.approx(6.0 - e6["offset"], abs=1e-12)
+    assert cal.input_radius(6.0, cal.NU_SEED) == pytest.approx(e6["a_input"], abs=1e-3)
+    for e in tab["entries"]:
+        assert e["converged"] and abs(e["a_h"] - e["a"]) < 3e-3
+        assert 0.0 < e["offset"] < 0.5  # the diffuse shell looks larger than the marker shell
+    # in between: between the neighbours' offsets
+    a5 = cal.input_radius(5.0, 1.3)
+    o4, o6 = 4.0 - cal.input_radius(4.0, 1.3), 6.0 - cal.input_radius(6.0, 1.3)
+    assert min(o4, o6) - 1e-12 <= 5.0 - a5 <= max(o4, o6) + 1e-12
+    with pytest.raises(cal.CalibrationError, match="outside the calibrated range"):
+        cal.input_radius(2.0, 1.0)
+    with pytest.raises(cal.CalibrationError, match="outside the calibrated range"):
+        cal.input_radius(6.0, 10.0)
+    with pytest.raises(cal.CalibrationError, match="settings"):
+        cal.input_radius(6.0, 1.6, dict(kernel="peskin4"))
+    with pytest.raises(cal.CalibrationError, match="settings"):
+        cal.input_radius(6.0, 1.6, dict(warm_start=False))
+    # with warm start n_iter is not part of the calibration
+    assert cal.input_radius(6.0, 1.6, dict(n_iter=5)) == cal.input_radius(6.0, 1.6)
+
+
+def test_sangani_acrivos_series():
+    assert cal.drag_coefficient_sc(cal.solid_fraction(6.0, 32.0)) == pytest.approx(2.0215, abs=1e-4)
+    assert cal.drag_coefficient_sc(cal.solid_fraction(6.0, 48.0)) == pytest.approx(1.5304, abs=1e-4)
+    assert cal.drag_coefficient_sc(0.064) == pytest.approx(2.810, abs=2e-3)
+    # the inversion returns the radius the drag was made with
+    a, L, mu, U = 4.3, 20.0, 0.7, 1e-3
+    F = 6 * np.pi * mu * a * U * cal.drag_coefficient_sc(cal.solid_fraction(a, L))
+    assert cal.hydrodynamic_radius(F, U, mu, L) == pytest.approx(a, rel=1e-10)
+
+
+# ---------------------------------------------------------------------------------------------
+# a sphere held fixed in a periodic box (Ladd)
+# ---------------------------------------------------------------------------------------------
+def ladd_drag_error(a, L, nu, **kw):
+    """Relative error of the drag of a calibrated sphere against the simple-cubic-array value."""
+    r = cal.ladd_run(cal.input_radius(a, nu), L, nu, **kw)
+    assert r.converged
+    K_ref = cal.drag_coefficient_sc(cal.solid_fraction(a, L))
+    K = r.F / (6 * np.pi * nu * a * r.U)
+    assert r.F_ibm == pytest.approx(r.F, rel=1e-4)  # -sum F_IBM = rho g L^3 at steady state
+    return K / K_ref - 1.0, r
+
+
+@pytest.mark.parametrize("L", [12, 22])  # phi = 0.065 (the calibration box) and 0.011
+def test_calibrated_drag_a3(L):
+    err, r = ladd_drag_error(3.0, L, NU3, tol=3e-5)
+    print(f"a = 3, L = {L}: K error {err:+.4%}, {r.steps} steps")
+    assert abs(err) < 0.05  # stated tolerance at a = 3 (measured: a few 0.1%)
+    assert abs(err) < 0.01
+
+
+def test_float32_fluid():
+    """The force field follows the fluid dtype; the drag is the same in single precision."""
+    r = cal.ladd_run(cal.input_radius(3.0, NU3), 12, NU3, dtype=np.float32, tol=1e-4, max_steps=3000)
+    assert r.converged and r.a_h == pytest.approx(3.0, abs=2e-3)
+
+
+def test_drag_across_the_periodic_corner_and_position_dependence():
+    """A sphere straddling the periodic corner x = y = z = 0 has exactly the drag of the same
+    sphere inside the box (same offsets to the lattice); moving it relative to the lattice
+    changes a_h by a few thousandths."""
+    a_in = cal.input_radius(3.0, NU3)
+    corner = cal.ladd_run(a_in, 12, NU3, tol=3e-5, centre=(0.2, 11.9, 0.45))
+    inside = cal.ladd_run(a_in, 12, NU3, tol=3e-5, centre=(6.2, 5.9, 6.45))
+    node = cal.ladd_run(a_in, 12, NU3, tol=3e-5, centre=(6.5, 6.5, 6.5))
+    assert corner.a_h == pytest.approx(inside.a_h, abs=1e-9)
+    assert node.a_h == pytest.approx(3.0, abs=0.01)
+
+
+def test_warm_started_steady_state_does_not_depend_on_n_iter():
+    r30 = cal.ladd_run(2.72, 12, NU3, n_iter=30, tol=3e-5)
+    r6 = cal.ladd_run(2.72, 12, NU3, n_iter=6, tol=3e-5)
+    assert r6.a_h == pytest.approx(r30.a_h, abs=2e-3)
+    assert r30.max_slip_over_U < 1e-3
+
+
+# ---------------------------------------------------------------------------------------------
+# free spheres: momentum, implicit coupling, density ratio
+# ---------------------------------------------------------------------------------------------
+def free_step(fl, ib, agg, F_o=None, T_o=None):
+    fl.prepare()
+    Fh, Th = ib.forces_for(agg, F_o, T_o)
+    F, T = agg.loads(Fh, Th)
+    if F_o is not None:
+        F = F + F_o
+    if T_o is not None:
+        T = T + T_o
+    agg.advance(F, T, 1.0)
+    fl.step(ib.force)
+    ib.clear()
+    return Fh, Th
+
+
+@pytest.mark.parametrize("kind", ["sphere", "doublet"])
+def test_total_momentum_grows_by_the_applied_force(kind):
+    """Fluid + solid momentum (minus the inner fluid counted in both) grows by exactly the body
+    force on the fluid plus the external force on the agglomerate, every step."""
+    L, nu, a = 16, 0.6, 2.5
+    g = np.array([2e-6, -1e-6, 5e-7])
+    fl = periodic_box(L, nu, g)
+    ib = IBM(fl, a)
+    agg = rigid.Agglomerates.create(kind, [[3.1, 7.7, 8.4]], rigid.quat_from_axis([1.0, 1.0, 0.3]), a, 1.5,
+                                    Lx=L, v=[2e-3, 1e-3, -1e-3], omega=[1e-4, -2e-4, 3e-4])
+    F_o = np.array([[1e-3, 2e-3, -1e-3]])
+    T_o = np.array([[0.0, 1e-3, 0.0]])
+    nodes = fl.fluid_nodes
+    applied = g * nodes.size + F_o[0]
+    prev = None
+    for n in range(40):
+        fl.prepare()
+        _, j = fl.moments_at(nodes)
+        inner = np.zeros(3) if ib.P_inner is None else ib.P_inner.sum(axis=0)
+        total = j.sum(axis=1) + agg.m[0] * agg.v[0] - inner
+        if prev is not None and n > 1:
+            assert_allclose(total - prev, applied, rtol=0, atol=1e-13)
+        prev = total
+        free_step(fl, ib, agg, F_o, T_o)
+        assert_allclose(agg.v, ib.v_end, rtol=0, atol=1e-15)  # implicit target = integrated velocity
+        assert_allclose(agg.L, ib.L_end, rtol=1e-12, atol=1e-15)
+    assert np.all(np.isfinite(agg.x))
+
+
+def test_explicit_coupling_is_unstable_implicit_is_not():
+    """Why forces_for is implicit: a sphere spinning down at a = 3, rho_s / rho = 1.5."""
+    out = {}
+    for implicit in (False, True):
+        fl = periodic_box(16, NU3)
+        ib = IBM(fl, 2.72)
+        agg = rigid.Agglomerates.create("sphere", [[8.2, 8.3, 8.1]], (1, 0, 0, 0), 3.0, 1.5, omega=[0, 1e-3, 0])
+        w = []
+        for _ in range(40):
+            fl.prepare()
+            Fh, Th = ib.forces_for(agg, implicit=implicit)
+            agg.advance(*agg.loads(Fh, Th), 1.0)
+            fl.step(ib.force)
+            ib.clear()
+            w.append(agg.omega[0, 1] / 1e-3)
+        out[implicit] = np.abs(w)
+    assert not (out[False][-1] < 10.0)  # grows without bound (or overflows)
+    assert out[True][-1] < 1e-2 and np.all(out[True][5:] < 0.1)
+
+
+def settle(a, L, nu, rho_s, steps, Ue=1e-3):
+    """A free sphere pulled by a constant force in a periodic box whose fluid carries the opposite
+    force (zero total momentum). Returns the histories of v_x and of the relative velocity
+    v_x - <u_x> (in units of the velocity a fixed sphere of radius a would have)."""
+    K = cal.drag_coefficient_sc(cal.solid_fraction(a, L))
+    Fe = 6 * np.pi * nu * a * K * Ue
+    gf = -Fe / L ** 3
+    fl = periodic_box(L, nu, (gf, 0.0, 0.0))
+    ib = IBM(fl, cal.input_radius(a, nu))
+    agg = rigid.Agglomerates.create("sphere", [[L / 2 + 0.23, L / 2 + 0.37, L / 2 + 0.1]], (1, 0, 0, 0), a,
+                                    rho_s, Lx=L)
+    F_o = np.array([[Fe, 0.0, 0.0]])
+    nodes = fl.fluid_nodes
+    v, rel = [], []
+    for n in range(steps):
+        fl.prepare()
+        Fh, Th = ib.forces_for(agg, F_o, None)
+        if n % 10 == 0 or n == steps - 1:
+            rho, j = fl.moments_at(nodes)
+            Um = np.mean((j[0] + 0.5 * (ib.force[0].reshape(-1)[nodes] + gf)) / rho)
+            rel.append((agg.v[0, 0] - Um) / Ue)
+        F, T = agg.loads(Fh, Th)
+        agg.advance(F + F_o, T, 1.0)
+        fl.step(ib.force)
+        ib.clear()
+        v.append(agg.v[0, 0] / Ue)
+    return np.array(v), np.array(rel)
+
+
+def test_density_ratio_1p5_settling_is_stable_and_has_the_calibrated_drag():
+    v, rel = settle(3.0, 12, NU3, 1.5, 300)
+    assert np.all(np.isfinite(v))
+    assert np.max(np.abs(np.diff(v[100:]))) < 1e-3  # no oscillation once settled
+    # terminal drag of the free sphere = drag of the held sphere of the calibration
+    assert rel[-1] == pytest.approx(1.0, abs=0.01)
+
+
+def test_density_ratio_1p5_spin_and_translation_decay():
+    for w0, v0 in (([0, 1e-3, 0], [0, 0, 0]), ([0, 0, 0], [1e-3, 0, 0])):
+        fl = periodic_box(16, NU3)
+        ib = IBM(fl, 2.72)
+        agg = rigid.Agglomerates.create("sphere", [[8.2, 8.3, 8.1]], (1, 0, 0, 0), 3.0, 1.5, v=v0, omega=w0)
+        hist = []
+        for _ in range(80):
+            free_step(fl, ib, agg)
+            hist.append(np.abs(np.r_[agg.v[0], agg.omega[0]]).max() / 1e-3)
+        hist = np.array(hist)
+        assert np.all(np.isfinite(hist)) and hist.max() < 1.0
+        # rotation decays to zero; translation to the momentum-sharing value m v0 / (m + m_fluid)
+        m = agg.m[0]
+        final = 0.0 if w0[1] else m / (m + 16 ** 3 - 4 * np.pi / 3 * 27)
+        assert hist[-1] == pytest.approx(final, abs=0.01)
+
+
+# ---------------------------------------------------------------------------------------------
+# a free sphere in simple shear
+# ---------------------------------------------------------------------------------------------
+def couette_rotation(a, box, nu, rho_s, steps, gamma=None):
+    """Free sphere at the centre of a Couette cell (walls z = 0, z = H at -U, +U), fluid started
+    as the linear profile. Returns omega_y / (gamma / 2) over time."""
+    gamma = 2e-4 * 30 / box if gamma is None else gamma
+    U = gamma * box / 2
+    geo = geometry.Geometry(box, box, box, periodic=(True, True, False),
+                            wall_velocity={"z-": (-U, 0.0, 0.0), "z+": (U, 0.0, 0.0)})
+    fl = fluid.Fluid(geo, collision.rates(nu))
+    nodes = fl.fluid_nodes
+    NZ, NY, NX = fl.shape
+    z = nodes // (NY * NX) - 0.5
+    u0 = np.zeros((3, nodes.size))
+    u0[0] = gamma * (z - box / 2)
+    fl.initialise(np.ones(nodes.size), u0)
+    ib = IBM(fl, cal.input_radius(a, nu))
+    agg = rigid.Agglomerates.create("sphere", [[box / 2 + 0.23, box / 2 + 0.37, box / 2]], (1, 0, 0, 0), a,
+                                    rho_s, Lx=box)
+    w = []
+    for _ in range(steps):
+        free_step(fl, ib, agg)
+        w.append(agg.omega[0, 1] / (gamma / 2))
+    return np.array(w), agg
+
+
+def test_sphere_in_shear_rotates_at_half_the_shear_rate_a3():
+    w, agg = couette_rotation(3.0, 30, NU3, 2.5, 500)
+    print(f"a = 3: omega / (gamma/2) = {w[-1]:.5f}")
+    assert abs(w[-1] - 1.0) < 0.02  # stated tolerance at a = 3 (measured 0.1%)
+    assert abs(w[-1] - w[-50]) < 1e-3  # steady
+    assert np.abs(agg.omega[0, [0, 2]]).max() < 1e-3 * abs(agg.omega[0, 1])
+
+
+# ---------------------------------------------------------------------------------------------
+# full size (pytest -m slow)
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.slow
+@pytest.mark.parametrize("L", [24, 45])  # phi = 0.065 and 0.0099
+def test_calibrated_drag_a6(L):
+    err, r = ladd_drag_error(6.0, L, NU6, tol=1e-5)
+    print(f"a = 6, L = {L}: K error {err:+.4%}, {r.steps} steps")
+    assert abs(err) < 0.02
+
+
+@pytest.mark.slow
+def test_sphere_in_shear_rotates_at_half_the_shear_rate_a6():
+    w, agg = couette_rotation(6.0, 60, NU6, 2.5, 1500)
+    print(f"a = 6: omega / (gamma/2) = {w[-1]:.5f}")
+    assert abs(w[-1] - 1.0) < 0.02
+    assert abs(w[-1] - w[-100]) < 1e-3
+
+
+@pytest.mark.slow
+def test_density_ratio_1p5_settling_a6():
+    v, rel = settle(6.0, 24, NU6, 1.5, 800)
+    assert np.all(np.isfinite(v))
+    assert np.max(np.abs(np.diff(v[300:]))) < 1e-3
+    assert rel[-1] == pytest.approx(1.0, abs=0.01)
