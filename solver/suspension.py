@@ -196,6 +196,7 @@ class Suspension:
         b = self.bodies
         st = dict(x=b.x, v=b.v, q=b.q, L=b.L, f_soft=self.f_soft, f_lub=self.f_lub, Fh=self.Fh, Th=self.Th,
                   collisions=np.array(self.collisions), max_overlap=np.array(self.max_overlap),
+                  sub_steps_taken=np.array(self.sub_steps_taken),
                   engaged=np.array(sorted(self._engaged), dtype=np.int64).reshape(-1, 2))
         for k, v in self.ibm.get_state().items():
             if v is not None:
@@ -212,6 +213,7 @@ class Suspension:
         b.update_spheres()
         self.f_soft[:], self.f_lub[:], self.Fh[:], self.Th[:] = st["f_soft"], st["f_lub"], st["Fh"], st["Th"]
         self.collisions = int(st["collisions"])
+        self.sub_steps_taken = int(st["sub_steps_taken"])
         self.max_overlap = float(st["max_overlap"])
         self._engaged = {tuple(int(v) for v in row) for row in st["engaged"]}
         self.ibm.set_state({k[4:]: st[k] for k in st if k.startswith("ibm_")})
