@@ -20,6 +20,9 @@ from . import scenes, suspension
 
 log = logging.getLogger("solver")
 
+#: bins of the F_n* histogram collected after the spin-up (outside counts go to the end bins)
+FN_EDGES = np.linspace(-200.0, 200.0, 801)
+
 
 class SimulationError(RuntimeError):
     """The run went unstable or lost track of its state."""
@@ -133,6 +136,10 @@ class CaseRun:
             s.declare("active_collisions", t, "1", "soft-sphere contacts engaged at the sample")
             s.declare("max_overlap_over_a", t, "1", "largest sphere overlap / a since the previous sample")
             s.declare("contact_residual", t, "1", "largest residual of the per-contact split / (mu gamma a^2)")
+            # statistics, collected after the spin-up only: histogram of F_n* over all contacts
+            s.coord("Fn_star_bin", 0.5 * (FN_EDGES[1:] + FN_EDGES[:-1]), "1", "centre of the F_n* histogram bin")
+            s.static("Fn_star_bin_edges", ("Fn_star_edge",), FN_EDGES, "1", "edges of the F_n* histogram bins")
+            self.fn_counts = np.zeros(FN_EDGES.size - 1, dtype=np.int64)
         for name in self.scene.extras:
             long = {"drag_force": ("lattice units", "hydrodynamic force on the sphere along the flow"),
                     "superficial_velocity": ("lattice units", "mean velocity over all nodes (volume flux per area)"),
@@ -177,6 +184,7 @@ class CaseRun:
         arrays = {f"series__{k}": v for k, v in self.series.state().items()}
         if self.susp is not None:
             arrays.update({f"susp__{k}": v for k, v in self.susp.get_state().items()})
+            arrays["fn_counts"] = self.fn_counts
         np.savez(tmp, f=self.fluid.f, parity=self.fluid.parity, time=self.fluid.time,
                  wall_s=self.wall_s, case_hash=_case_hash(self.case), **arrays)
         os.replace(tmp, self.ckpt)
@@ -193,9 +201,13 @@ class CaseRun:
             self.series.restore({k[8:]: z[k] for k in z.files if k.startswith("series__")})
             if self.susp is not None:
                 self.susp.set_state({k[6:]: z[k] for k in z.files if k.startswith("susp__")})
+                self.fn_counts[:] = z["fn_counts"]
         log.info("resumed from %s at step %d", self.ckpt, self.fluid.time)
 
     def write(self, status):
+        if self.susp is not None:
+            self.series.static("Fn_star_counts", ("Fn_star_bin",), self.fn_counts, "1",
+                               "samples of F_n* per bin over all contacts, after the spin-up")
         output.write(self.out, self.series, self.attrs(status))
 
     # -- sampling -----------------------------------------------------------------------------
@@ -235,6 +247,8 @@ class CaseRun:
             kinetic_energy_solids=float(b.kinetic_energy().sum()), collisions=sp.collisions,
             active_collisions=sp.active_contacts, max_overlap_over_a=sp.max_overlap, contact_residual=resid / fu)
         sp.max_overlap = 0.0
+        if self.fluid.time > self.n_spinup:
+            self.fn_counts += np.histogram(np.clip(Fn / fu, FN_EDGES[0], FN_EDGES[-1]), FN_EDGES)[0]
         return row
 
     def _sample_box(self, s):

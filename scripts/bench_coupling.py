@@ -1,0 +1,171 @@
+"""Cost of the particle coupling per time step against the fluid-only step, on the paper's channel.
+
+Builds the channel case through the project's own code path (``solver.case.validate`` of a case
+dict, ``solver.run.CaseRun``: scene, packing, calibrated input radius, Fluid, IBM, Interactions,
+Suspension), starts it from the developed single-phase flow, runs a few warm-up steps (JIT and
+the warm start of the forcing), then, in each repeat, times
+
+(a) ``fluid``: the fluid-only step ``fluid.step(None)`` on the same fluid,
+(b) ``ibm``: the immersed-boundary part of ``Suspension.step`` (``IBM.forces_for`` + ``IBM.clear``),
+(c) ``rest``: the rest of ``Suspension.step`` (rigid-body update, interactions, checks), of which
+    ``interactions``: everything that runs in ``solver/interactions.py`` (neighbour lists,
+    lubrication, soft-sphere forces, wall gaps),
+(d) ``coupled``: the whole ``Suspension.step``, of which ``fluid_forced``: ``fluid.step(force)``
+    (the fluid step with the IBM force field, ``prepare`` included),
+
+per step, and prints the median over all timed steps and the median of the per-repeat medians,
+with the ratios to the fluid-only step. The parts are timed by wrapping the methods of the
+objects of this run (no change to the solver); the wrappers cost ~1 us each.
+
+    python scripts/bench_coupling.py --phi 0.093 --kind quadruplet --a 6 --steps 20 --threads 2 \
+        --json bench.json
+"""
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+
+class Clock:
+    """Accumulates wall time per key over the calls of wrapped methods (outermost call only)."""
+
+    def __init__(self):
+        self.acc = {}
+        self.depth = 0
+
+    def wrap(self, obj, name, key):
+        fn = getattr(obj, name)
+
+        def timed(*args, **kw):
+            if self.depth:
+                return fn(*args, **kw)
+            self.depth += 1
+            t = time.perf_counter()
+            try:
+                return fn(*args, **kw)
+            finally:
+                self.acc[key] = self.acc.get(key, 0.0) + time.perf_counter() - t
+                self.depth -= 1
+
+        setattr(obj, name, timed)
+
+    def take(self):
+        out, self.acc = self.acc, {}
+        return out
+
+
+def build(args):
+    from solver import case as case_mod, run as run_mod
+
+    raw = {"scene": "channel", "agglomerate": args.kind, "phi": args.phi, "resolution": {"a": args.a},
+           "precision": args.precision, "initial_flow": "developed", "seed": args.seed}
+    case = case_mod.validate(raw)
+    out = os.path.join(tempfile.mkdtemp(prefix="bench_coupling_"), "bench.nc")
+    cr = run_mod.CaseRun(case, out)
+    cr.initialise()
+    return cr
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--phi", type=float, default=0.093)
+    ap.add_argument("--kind", default="quadruplet", choices=["sphere", "doublet", "triplet", "quadruplet"])
+    ap.add_argument("--a", type=float, default=6.0, help="sphere radius in lattice units (sets H = a / a_over_H)")
+    ap.add_argument("--steps", type=int, default=20, help="timed steps of each kind per repeat")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--warmup", type=int, default=10, help="coupled steps before timing")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--precision", default="float32", choices=["float32", "float64"])
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--json", default=None, help="write the results to this file")
+    args = ap.parse_args(argv)
+
+    import numba
+    import numpy as np
+
+    numba.set_num_threads(args.threads)
+    t0 = time.perf_counter()
+    cr = build(args)
+    t_build = time.perf_counter() - t0
+    fl, sp = cr.fluid, cr.susp
+    b, ib = sp.bodies, sp.ibm
+    geo = cr.geometry
+    print(f"channel {geo.nx}x{geo.ny}x{geo.nz} {args.precision}, {b.n} {args.kind}s = {b.r.shape[0]} spheres, "
+          f"{ib.n_markers} markers each, n_iter {ib.n_iter}, {args.threads} threads (built in {t_build:.1f} s)")
+
+    clock = Clock()
+    clock.wrap(fl, "prepare", "fluid_forced")
+    clock.wrap(fl, "step", "fluid_forced")
+    clock.wrap(ib, "forces_for", "ibm")
+    clock.wrap(ib, "forces", "ibm")
+    clock.wrap(ib, "clear", "ibm")
+    if sp.inter is not None:
+        for name in ("update_neighbours", "build", "forces", "implicit_lubrication", "wall_gaps"):
+            clock.wrap(sp.inter, name, "interactions")
+
+    t0 = time.perf_counter()
+    for _ in range(args.warmup):
+        sp.step()
+    for _ in range(2):
+        fl.step(None)
+    clock.take()
+    t_warm = time.perf_counter() - t0
+    print(f"warm-up ({args.warmup} coupled steps, JIT included): {t_warm:.1f} s")
+
+    keys = ("fluid", "ibm", "rest", "interactions", "coupled", "fluid_forced")
+    per_rep = {k: [] for k in keys}
+    all_steps = {k: [] for k in keys}
+    for rep in range(args.repeats):
+        steps = {k: [] for k in keys}
+        # fluid only (the suspension is frozen for these steps: a small perturbation that the
+        # warm-started forcing removes within a step or two)
+        for _ in range(args.steps):
+            t = time.perf_counter()
+            fl.step(None)
+            steps["fluid"].append(time.perf_counter() - t)
+        clock.take()
+        for _ in range(args.steps):
+            t = time.perf_counter()
+            sp.step()
+            dt = time.perf_counter() - t
+            parts = clock.take()
+            steps["coupled"].append(dt)
+            steps["ibm"].append(parts.get("ibm", 0.0))
+            steps["fluid_forced"].append(parts.get("fluid_forced", 0.0))
+            steps["interactions"].append(parts.get("interactions", 0.0))
+            steps["rest"].append(dt - parts.get("ibm", 0.0) - parts.get("fluid_forced", 0.0))
+        for k in keys:
+            per_rep[k].append(statistics.median(steps[k]))
+            all_steps[k] += steps[k]
+        print(f"  repeat {rep + 1}: " + "  ".join(f"{k} {1e3 * per_rep[k][-1]:.2f}" for k in keys) + "  (ms)")
+
+    med = {k: statistics.median(all_steps[k]) for k in keys}
+    med_rep = {k: statistics.median(per_rep[k]) for k in keys}
+    f = med["fluid"]
+    print(f"\nper step, median of {args.repeats} x {args.steps} steps (median of repeat medians), ms; ratio to fluid-only")
+    for k in keys:
+        print(f"  {k:<13} {1e3 * med[k]:8.2f}  ({1e3 * med_rep[k]:8.2f})   {med[k] / f:7.3f}")
+    mlups = geo.fluid_count / f / 1e6
+    print(f"  fluid-only: {mlups:.1f} MLUPS")
+    res = dict(
+        args=vars(args), machine=dict(node=platform.node(), processor=platform.processor(), cpus=os.cpu_count(),
+                                      python=platform.python_version(), numba=numba.__version__),
+        grid=[geo.nx, geo.ny, geo.nz], n_agglomerates=int(b.n), n_spheres=int(b.r.shape[0]),
+        markers_per_sphere=int(ib.n_markers), n_iter=int(ib.n_iter), fluid_mlups=mlups,
+        median_ms={k: 1e3 * v for k, v in med.items()}, median_of_repeats_ms={k: 1e3 * v for k, v in med_rep.items()},
+        per_repeat_ms={k: [1e3 * v for v in per_rep[k]] for k in keys},
+        ratio_to_fluid={k: med[k] / f for k in keys})
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(res, fh, indent=2)
+    return res
+
+
+if __name__ == "__main__":
+    main()
