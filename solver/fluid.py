@@ -164,6 +164,21 @@ class Fluid:
         kernels.moments(self.f, self.src_off[self.parity], self.shape[2], self._read_wrap, nodes, lattice.c.astype(float), rho, j)
         return rho, j
 
+    def moments_on_runs(self, row, x0, length, base, out):
+        """Pre-collision density and momentum (without the F/2 shift) on x-runs of nodes.
+
+        Run r: ``length[r]`` nodes of the padded row ``row[r]`` (= z * NY + y) from padded x index
+        ``x0[r]`` (1..nx) on, continuing at x = 1 after x = nx when x is periodic (a run must stay
+        within the interior nodes 1..n of each axis). Writes ``out[base[r] + i] = (jx, jy, jz,
+        rho)`` (``out`` (K, 4) float64). Reads each run's 19 population rows contiguously (the
+        layout f[z][y][q][x]), which is what makes it cheaper per node than ``moments_at``.
+        """
+        self.prepare()
+        nx_per = self.geometry.nx if self.geometry.periodic[0] else 0
+        nblk = max(1, min(row.size, numba.get_num_threads() * _BLOCKS_PER_THREAD))
+        kernels.moments_runs(self.f, self.src_off[self.parity], self.shape[2], self._read_wrap, nx_per,
+                             row, x0, length, base, nblk, out)
+
     def populations_at(self, nodes):
         """Pre-collision populations f_q (full, not deviations) at flat padded ``nodes``: (19, n)."""
         self.prepare()

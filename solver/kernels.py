@@ -343,3 +343,83 @@ def gather_populations(f, src_off, NX, wrap, nodes, out):
         n = nodes[k]
         for q in range(out.shape[0]):
             out[q, k] = f[_read_index(src_off, q, n, _CX[q], NX, wrap)]
+
+
+#: chunk length of ``moments_runs`` (compile-time constant of its local buffer)
+CHM = 64
+for _k in range(1, NQ):
+    globals()[f"O{_k}C"] = np.uint64(_k * CHM)
+
+
+@njit(parallel=True, cache=True)
+def moments_runs(f, src_off, NX, wrap, nx_periodic, run_row, run_x0, run_len, run_base, nblk, out):
+    """Density and momentum of the pre-collision populations on x-runs of nodes (no force shift).
+
+    Run r covers ``run_len[r]`` nodes of row ``run_row[r]`` (= z*NY + y, padded) from padded x
+    index ``run_x0[r]`` on; with ``nx_periodic`` = nx > 0 a run may pass x = nx and go on at
+    x = 1 (periodic x). Node i of run r gets ``out[run_base[r] + i] = (jx, jy, jz, rho)``
+    (float64). The 19 populations of a (z, y) row are adjacent rows of ``f`` (layout
+    f[z][y][q][x]), so each run is read as 19 contiguous pieces (copied into a local buffer, then
+    summed: both loops vectorise); ``wrap`` folds the periodic-x neighbours of the odd parity as in
+    :func:`moments`. Parallel over ``nblk`` blocks of consecutive runs.
+    """
+    nrun = run_row.size
+    for b in prange(nblk):
+        buf = np.empty(NQ * CHM, dtype=f.dtype)
+        acc = np.empty((4, CHM))
+        for r in range((b * nrun) // nblk, ((b + 1) * nrun) // nblk):
+            row = run_row[r]
+            x0 = run_x0[r]
+            ln = run_len[r]
+            done = 0
+            while done < ln:
+                xs = x0 + done
+                if nx_periodic > 0 and xs > nx_periodic:
+                    xs -= nx_periodic
+                m = min(ln - done, CHM)
+                if nx_periodic > 0:
+                    m = min(m, nx_periodic + 1 - xs)  # a piece stops at x = nx
+                n = np.uint64(m)
+                node = row * NQ * NX + xs
+                for q in range(NQ):
+                    so = np.uint64(src_off[q] + node)
+                    qo = np.uint64(q * CHM)
+                    for i in range(n):
+                        buf[qo + i] = f[so + i]
+                    if wrap > 0:
+                        if xs == 1 and _CX[q] == 1:
+                            buf[qo] = f[so + np.uint64(wrap)]
+                        if xs + m - 1 == wrap and _CX[q] == -1:
+                            buf[qo + n - np.uint64(1)] = f[so + n - np.uint64(1 + wrap)]
+                for i in range(n):
+                    g0 = np.float64(buf[i])
+                    g1 = np.float64(buf[i + O1C])
+                    g2 = np.float64(buf[i + O2C])
+                    g3 = np.float64(buf[i + O3C])
+                    g4 = np.float64(buf[i + O4C])
+                    g5 = np.float64(buf[i + O5C])
+                    g6 = np.float64(buf[i + O6C])
+                    g7 = np.float64(buf[i + O7C])
+                    g8 = np.float64(buf[i + O8C])
+                    g9 = np.float64(buf[i + O9C])
+                    g10 = np.float64(buf[i + O10C])
+                    g11 = np.float64(buf[i + O11C])
+                    g12 = np.float64(buf[i + O12C])
+                    g13 = np.float64(buf[i + O13C])
+                    g14 = np.float64(buf[i + O14C])
+                    g15 = np.float64(buf[i + O15C])
+                    g16 = np.float64(buf[i + O16C])
+                    g17 = np.float64(buf[i + O17C])
+                    g18 = np.float64(buf[i + O18C])
+                    acc[0, i] = g1 - g2 + g7 - g8 + g9 - g10 + g11 - g12 + g13 - g14
+                    acc[1, i] = g3 - g4 + g7 - g8 - g9 + g10 + g15 - g16 + g17 - g18
+                    acc[2, i] = g5 - g6 + g11 - g12 - g13 + g14 + g15 - g16 - g17 + g18
+                    acc[3, i] = 1.0 + (g0 + g1 + g2 + g3 + g4 + g5 + g6 + g7 + g8 + g9 + g10 + g11 + g12
+                                       + g13 + g14 + g15 + g16 + g17 + g18)
+                ob = run_base[r] + done
+                for i in range(m):
+                    out[ob + i, 0] = acc[0, i]
+                    out[ob + i, 1] = acc[1, i]
+                    out[ob + i, 2] = acc[2, i]
+                    out[ob + i, 3] = acc[3, i]
+                done += m

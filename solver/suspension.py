@@ -48,6 +48,9 @@ class Suspension:
         self.n_sub = 1
         if inter is not None:
             self.n_sub_contact = max(1, int(math.ceil(steps_per_contact / inter.params.contact_half_period_ss)))
+        #: external loads per agglomerate (N, 3): force and torque held constant (e.g. a drive), or None
+        self.F_ext = None
+        self.T_ext = None
         self.collisions = 0  # contact events started so far
         self._engaged = set()
         self.max_overlap = 0.0  # largest overlap / a since the last sample
@@ -63,6 +66,9 @@ class Suspension:
             # the spring forces at the start of the step stand for this step's (they are
             # re-evaluated in the sub-steps); lubrication acts after, as an implicit correction
             F_o, T_o = b.loads(self.f_soft, self._zeros) if self.f_soft.any() else (None, None)
+            if self.F_ext is not None:
+                F_o = self.F_ext if F_o is None else F_o + self.F_ext
+                T_o = self.T_ext if T_o is None else T_o + self.T_ext
             Fh, Th = self.ibm.forces_for(b, F_o, T_o)
         self.Fh, self.Th = Fh, Th
         fl.step(self.ibm.force)
@@ -72,6 +78,8 @@ class Suspension:
         n = self._substeps_needed()
         if n == 1 and not self.f_soft.any():
             F, T = b.loads(Fh, Th)
+            if self.F_ext is not None:
+                F, T = F + self.F_ext, T + self.T_ext
             b.advance(F, T, 1.0)
             self.f_lub[:] = 0.0
             self._lubricate_only()
@@ -128,6 +136,8 @@ class Suspension:
         b, inter = self.bodies, self.inter
         h = 1.0 / n
         FhA, ThA = b.loads(self.Fh, self.Th)
+        if self.F_ext is not None:
+            FhA, ThA = FhA + self.F_ext, ThA + self.T_ext
         FsA, TsA = b.loads(self.f_soft, self._zeros)
         J = np.zeros_like(self.f_lub)
         lub = inter.params.lubrication or inter.params.lubrication_wall
