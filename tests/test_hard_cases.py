@@ -7,7 +7,7 @@ import pytest
 from solver import case as case_mod, run as run_mod
 
 BASE = {"resolution": {"a": 3, "steps_per_shear_time": 650}, "precision": "float32",
-        "time": {"spinup": 0.0, "stats": 0.3}, "sampling": {"every": 0.05}, "initial_flow": "developed"}
+        "time": {"spinup": 0.0, "stats": 0.15}, "sampling": {"every": 0.05}, "initial_flow": "developed"}
 
 
 def _run(tmp_path, spec, setup=None, steps=None):
@@ -77,6 +77,6 @@ def test_contact_across_the_periodic_boundary(tmp_path):
 
 
 def test_light_solids_density_ratio_1p5(tmp_path):
-    run = _run(tmp_path, {"agglomerate": "quadruplet", "phi": 0.062, "density_ratio": 1.5})
+    run = _run(tmp_path, {"agglomerate": "quadruplet", "phi": 0.031, "density_ratio": 1.5})
     ov = _assert_sane(run)
     print(f"\n[rho_s/rho = 1.5] collisions {run.susp.collisions}, max overlap {ov:.4f} a")

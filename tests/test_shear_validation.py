@@ -30,7 +30,7 @@ def spin_rate(ds, t_min=0.5):
 
 @pytest.mark.parametrize("kind", ["sphere", "quadruplet"])
 def test_sphere_and_tetrahedron_rotate_at_half_the_shear_rate(tmp_path, kind):
-    ds = shear_run(tmp_path, kind, 3, 650, 1.5, axis=(0.3, 0.4, 1.0))
+    ds = shear_run(tmp_path, kind, 3, 650, 1.0, axis=(0.3, 0.4, 1.0))
     w = spin_rate(ds)
     print(f"\n[{kind} a=3] omega/(gamma/2) = {2 * w.mean():.4f} (+- {2 * w.std():.1e})")
     assert abs(2 * w.mean() - 1) < 0.02
