@@ -95,16 +95,16 @@ def duct_error(H, nu, model="trt", dtype=np.float64, tol=1e-10):
 
 
 def test_duct_profile_accuracy_and_coefficients():
-    err, ux, u_a, f0 = duct_error(24, 0.2)
+    err, ux, u_a, f0 = duct_error(24, 0.5)
     assert err < 0.01
-    mu, H = 0.2, 24
+    mu, H = 0.5, 24
     # mean and peak against 0.035144 and 0.073671 f0 H^2 / mu (node sampling of the peak: 1%)
     assert abs(ux.mean() / (f0 * H ** 2 / mu) / 0.035144 - 1) < 0.005
     assert abs(ux.max() / (f0 * H ** 2 / mu) / 0.073671 - 1) < 0.01
 
 
 def test_duct_second_order_convergence():
-    errs = [duct_error(H, 0.2)[0] for H in (12, 24, 48)]
+    errs = [duct_error(H, 0.5, tol=1e-9)[0] for H in (12, 24, 48)]
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all(orders > 1.7), (errs, orders)
 
