@@ -12,6 +12,8 @@ the warm start of the forcing), then, in each repeat, times
     lubrication, soft-sphere forces, wall gaps),
 (d) ``coupled``: the whole ``Suspension.step``, of which ``fluid_forced``: ``fluid.step(force)``
     (the fluid step with the IBM force field, ``prepare`` included),
+and, apart, the particle update of a step with a contact within reach (the sub-stepped path,
+``Suspension._substep``, timed with the state restored),
 
 per step, and prints the median over all timed steps and the median of the per-repeat medians,
 with the ratios to the fluid-only step. The parts are timed by wrapping the methods of the
@@ -65,10 +67,22 @@ def build(args):
 
     raw = {"scene": "channel", "agglomerate": args.kind, "phi": args.phi, "resolution": {"a": args.a},
            "precision": args.precision, "initial_flow": "developed", "seed": args.seed}
+    if getattr(args, "n_iter", None):
+        raw["ibm"] = {"n_iter": args.n_iter}
     case = case_mod.validate(raw)
     out = os.path.join(tempfile.mkdtemp(prefix="bench_coupling_"), "bench.nc")
     cr = run_mod.CaseRun(case, out)
     cr.initialise()
+    if getattr(args, "reference", False):
+        sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
+        try:
+            import reference_ibm
+        except ImportError:
+            raise SystemExit("--reference needs tests/reference_ibm.py (solver/ibm.py as of commit 16d084d)")
+
+        ib = cr.susp.ibm
+        cr.susp.ibm = reference_ibm.IBM(cr.fluid, ib.a_input, n_iter=ib.n_iter, kernel=ib.kernel,
+                                        retraction=ib.retraction, inner=ib.inner, warm_start=ib.warm_start)
     return cr
 
 
@@ -83,6 +97,9 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--precision", default="float32", choices=["float32", "float64"])
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--n-iter", type=int, default=None, help="multi-direct forcing passes (case default: 3)")
+    ap.add_argument("--reference", action="store_true",
+                    help="time the reference IBM (tests/reference_ibm.py, the implementation before the rewrite)")
     ap.add_argument("--json", default=None, help="write the results to this file")
     args = ap.parse_args(argv)
 
@@ -97,7 +114,8 @@ def main(argv=None):
     b, ib = sp.bodies, sp.ibm
     geo = cr.geometry
     print(f"channel {geo.nx}x{geo.ny}x{geo.nz} {args.precision}, {b.n} {args.kind}s = {b.r.shape[0]} spheres, "
-          f"{ib.n_markers} markers each, n_iter {ib.n_iter}, {args.threads} threads (built in {t_build:.1f} s)")
+          f"{ib.n_markers} markers each, n_iter {ib.n_iter}, {args.threads} threads, "
+          f"{'reference' if args.reference else 'current'} IBM (built in {t_build:.1f} s)")
 
     clock = Clock()
     clock.wrap(fl, "prepare", "fluid_forced")
@@ -119,6 +137,10 @@ def main(argv=None):
     print(f"warm-up ({args.warmup} coupled steps, JIT included): {t_warm:.1f} s")
 
     keys = ("fluid", "ibm", "rest", "interactions", "coupled", "fluid_forced")
+    has_stages = hasattr(ib, "timing")
+    if has_stages:
+        ib.timing = {}
+    coupled_steps = 0
     per_rep = {k: [] for k in keys}
     all_steps = {k: [] for k in keys}
     for rep in range(args.repeats):
@@ -140,11 +162,28 @@ def main(argv=None):
             steps["fluid_forced"].append(parts.get("fluid_forced", 0.0))
             steps["interactions"].append(parts.get("interactions", 0.0))
             steps["rest"].append(dt - parts.get("ibm", 0.0) - parts.get("fluid_forced", 0.0))
+            coupled_steps += 1
         for k in keys:
             per_rep[k].append(statistics.median(steps[k]))
             all_steps[k] += steps[k]
         print(f"  repeat {rep + 1}: " + "  ".join(f"{k} {1e3 * per_rep[k][-1]:.2f}" for k in keys) + "  (ms)")
 
+    # the particle update when a contact is within reach: the sub-stepped path of
+    # Suspension.step (velocity Verlet with implicit lubrication; solver/suspension.py), timed on
+    # its own with the state restored after each call
+    sub = []
+    if sp.inter is not None and not sp.fixed:
+        state = [a.copy() for a in (b.x, b.v, b.q, b.L)]
+        f_soft, f_lub = sp.f_soft.copy(), sp.f_lub.copy()
+        for _ in range(5 * args.repeats):
+            t = time.perf_counter()
+            sp._substep(sp.n_sub_contact)
+            sub.append(time.perf_counter() - t)
+            for a, v in zip((b.x, b.v, b.q, b.L), state):
+                a[:] = v
+            b.update_spheres()
+            sp.f_soft[:], sp.f_lub[:] = f_soft, f_lub
+        clock.take()
     med = {k: statistics.median(all_steps[k]) for k in keys}
     med_rep = {k: statistics.median(per_rep[k]) for k in keys}
     f = med["fluid"]
@@ -153,14 +192,23 @@ def main(argv=None):
         print(f"  {k:<13} {1e3 * med[k]:8.2f}  ({1e3 * med_rep[k]:8.2f})   {med[k] / f:7.3f}")
     mlups = geo.fluid_count / f / 1e6
     print(f"  fluid-only: {mlups:.1f} MLUPS")
+    sub_ms = 1e3 * statistics.median(sub) if sub else None
+    if sub:
+        print(f"  particle update with a contact in reach ({sp.n_sub_contact} sub-steps): {sub_ms:.2f} ms"
+              f" = {sub_ms / (1e3 * f):.3f} of the fluid step")
+    stages = {}
+    if has_stages and ib.timing:
+        stages = {k: 1e3 * v / coupled_steps for k, v in ib.timing.items()}
+        print("  IBM stages (mean ms per step): " + "  ".join(f"{k} {v:.2f}" for k, v in stages.items()))
     res = dict(
-        args=vars(args), machine=dict(node=platform.node(), processor=platform.processor(), cpus=os.cpu_count(),
+        implementation="reference" if args.reference else "current", args=vars(args), machine=dict(node=platform.node(), processor=platform.processor(), cpus=os.cpu_count(),
                                       python=platform.python_version(), numba=numba.__version__),
         grid=[geo.nx, geo.ny, geo.nz], n_agglomerates=int(b.n), n_spheres=int(b.r.shape[0]),
         markers_per_sphere=int(ib.n_markers), n_iter=int(ib.n_iter), fluid_mlups=mlups,
         median_ms={k: 1e3 * v for k, v in med.items()}, median_of_repeats_ms={k: 1e3 * v for k, v in med_rep.items()},
         per_repeat_ms={k: [1e3 * v for v in per_rep[k]] for k in keys},
-        ratio_to_fluid={k: med[k] / f for k in keys})
+        ratio_to_fluid={k: med[k] / f for k in keys}, ibm_stages_mean_ms=stages,
+        substep_ms=sub_ms, n_sub_contact=int(getattr(sp, "n_sub_contact", 0)))
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(res, fh, indent=2)

@@ -49,8 +49,42 @@ the slip left after ``n_iter`` passes (11% of the velocity scale with 3 passes) 
 shell, and a free sphere sees a drag a few percent different from a held one.
 
 The node force goes into a dense (3, N) field in the fluid dtype that the caller passes to
-``Fluid.step``; only stencil nodes are written and their list is kept, so ``clear`` resets just
-those. Spreading is serial (a parallel scatter would race); interpolation runs in parallel.
+``Fluid.step``; only the nodes of the spheres' footprints are written (as x-runs), so ``clear``
+resets just those.
+
+How a step is computed (docs/performance-coupling.md has the measurements)
+---------------------------------------------------------------------------
+The arithmetic is that of the description above (tests/test_ibm.py checks it against the
+implementation it replaced, tests/reference_ibm.py, to round-off); the work is laid out for the
+cache:
+
+* Footprints and x-runs. Every sphere owns a box of B^3 padded nodes holding its footprint: the
+  stencil nodes of its markers and its inner cells, per (z, y) row an x-interval. The intervals
+  of all spheres are merged row by row into x-runs of distinct nodes; the runs number the local
+  "slots". ``Fluid.moments_on_runs`` reads rho and j on the runs, each run as 19 contiguous rows
+  of the population array (layout f[z][y][q][x]), once per step. A per-sphere table maps box
+  nodes to slots; per slot the velocity and 1/(2 rho) sit together (U = (ux, uy, uz, h)), solid
+  nodes and nodes outside the fluid hold zeros, so they take no weight and get no force.
+* Stencils are separable: per marker three 1-D weight triples (Roma: one square root per axis,
+  from the kernel's moment conditions), computed once per step with the normalisation over fluid
+  nodes folded in, and reused by every pass. Interpolation and spreading work on the 4-wide
+  (x, y, z, h) slots with explicit vector instructions.
+* Clusters. Spheres closer than 2 (r_m + hw sqrt 3) may share stencil nodes; the connected
+  groups of such spheres (and of the spheres of one agglomerate) share none with the others. The
+  multi-direct passes of a cluster only read and write its own nodes, so each cluster runs its
+  whole step (per-sphere setup, warm start, all passes, the per-agglomerate 6x6 solves) alone,
+  on one thread, on data that stays in cache; the slots are numbered cluster by cluster. Threads
+  take lists of clusters balanced by size. Results do not depend on the thread count (tested).
+  Spreading needs no atomics: no two threads touch the same node (but the dummy slot of the
+  nodes outside the fluid, which only ever receives zeros).
+* Inner cells: per sphere the volume fractions (level set over the cell corners, evaluated on
+  the corner grid of the box) give the inner momentum before forcing; the inner cells' share of
+  a spread marker force is linear in the force, so per marker ``gam = sum w alpha`` and its
+  first moment are computed once per step (for the marker's own sphere and, as "cross entries",
+  for the touching neighbours whose cells its stencil reaches). The loads of each pass and the
+  inner momentum after forcing follow from the marker forces alone, and the node force is
+  ``F = 2 rho (u - u0)`` from the final slot velocities.
+* Small problems (fewer than ``IBM.SERIAL_MARKERS`` markers) run on one thread.
 
 Hydrodynamic loads and the inner fluid
 --------------------------------------
@@ -109,9 +143,14 @@ Use, per time step::
     ibm.clear()
 """
 import math
+import time
 
+import numba
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 KERNELS = ("roma3", "peskin4")
 KERNEL_WIDTH = {"roma3": 3, "peskin4": 4}
@@ -301,101 +340,1233 @@ def spread(idx, w, Fm, dV, N):
 
 # ---------------------------------------------------------------------------------------------
 # per-step kernels
+#
+# Work layout. Every sphere owns a box of B^3 padded nodes (origin ``o``, (nsph, 3)) that holds
+# its footprint: the stencil nodes of its markers and its inner cells. The footprints of all
+# spheres, row by row, are merged into x-runs of distinct nodes; the runs number the local
+# "slots" 0..K-1 (slot K is a dummy that stands for nodes outside the fluid interior).
+# ``Tbox`` (nsph, B^3) int32 maps a node of a sphere's box to its slot. Per slot: ``G`` =
+# (jx, jy, jz, rho) from the lattice, ``U`` = (ux, uy, uz, h) with h = 1/(2 rho); solid nodes
+# and the dummy hold zeros (so they carry no weight and receive no force). Stencil weights are
+# recomputed from the marker position when needed (three 1-D weights per axis).
 # ---------------------------------------------------------------------------------------------
-@njit(cache=True)
-def _register(idx, slot, nodes, count, loc):
-    """Map the stencil nodes to local slots (first seen, first numbered); returns the new count."""
-    for m in range(idx.shape[0]):
-        for s in range(idx.shape[1]):
-            n = idx[m, s]
-            if n < 0:
-                loc[m, s] = -1
-                continue
-            k = slot[n]
-            if k < 0:
-                k = count
-                slot[n] = k
-                nodes[k] = n
-                count += 1
-            loc[m, s] = k
-    return count
+# 4-wide float64 vector operations on (x, y, z, h)-quadruplets of flat arrays (explicit LLVM
+# vector code: numba's loop vectoriser does not touch these short, indirect loops)
+_V4 = ir.VectorType(ir.DoubleType(), 4)
+_I32 = ir.IntType(32)
+_T4 = types.UniTuple(types.float64, 4)
 
 
-@njit(cache=True)
-def _inner_cells(centres, R, dims, periodic, solid, NY, NX, slot, nodes, count,
-                 e_loc, e_sph, e_alpha, e_off):
-    """Lattice cells (partly) inside each sphere of radius R: local slot, sphere, volume
-    fraction (level set over the 8 cell corners) and offset node - centre. Returns
-    (number of entries, new node count)."""
-    ne = 0
-    lo = np.empty(3, dtype=np.int64)
-    hi = np.empty(3, dtype=np.int64)
-    pp = np.empty(3, dtype=np.int64)
-    for i in range(centres.shape[0]):
+def _vptr(context, builder, aryty, ary_v, idx_v):
+    ary = context.make_array(aryty)(context, builder, ary_v)
+    ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [idx_v], wraparound=False)
+    return builder.bitcast(ptr, _V4.as_pointer())
+
+
+def _splat(builder, x):
+    v = builder.insert_element(ir.Constant(_V4, ir.Undefined), x, ir.Constant(_I32, 0))
+    return builder.shuffle_vector(v, v, ir.Constant(ir.VectorType(_I32, 4), [0, 0, 0, 0]))
+
+
+def _to_vec(builder, tup):
+    v = ir.Constant(_V4, ir.Undefined)
+    for k in range(4):
+        v = builder.insert_element(v, builder.extract_value(tup, k), ir.Constant(_I32, k))
+    return v
+
+
+def _to_tuple(context, builder, v):
+    out = cgutils.get_null_value(context.get_value_type(_T4))
+    for k in range(4):
+        out = builder.insert_value(out, builder.extract_element(v, ir.Constant(_I32, k)), k)
+    return out
+
+
+def _fma(builder, a, b, c):
+    fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_V4, [_V4, _V4, _V4]), "llvm.fma.v4f64")
+    return builder.call(fn, [a, b, c])
+
+
+@intrinsic
+def _vfma(typingctx, acc, w, arr, idx):
+    """acc + w * arr[idx:idx + 4] (acc a 4-tuple)."""
+    sig = _T4(_T4, types.float64, arr, idx)
+
+    def codegen(context, builder, signature, args):
+        acc_v, w_v, arr_v, idx_v = args
+        v = builder.load(_vptr(context, builder, signature.args[2], arr_v, idx_v), align=8)
+        return _to_tuple(context, builder, _fma(builder, _splat(builder, w_v), v, _to_vec(builder, acc_v)))
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def _axis_weights(x, kid, w):
+    """1-D weights of the stencil of a point at ``x`` along one axis into ``w`` (3 or 4);
+    returns the padded index of the first stencil node. Roma 3-point from its moment
+    conditions (sum w = 1, sum r w = 0: one square root), Peskin 4-point from ``_phi``."""
+    if kid == 0:
+        p = math.floor(x)
+        r1 = p + 0.5 - x
+        w1 = (1.0 + math.sqrt(1.0 - 3.0 * r1 * r1)) / 3.0
+        w[0] = 0.5 * (1.0 - w1 + r1)
+        w[1] = w1
+        w[2] = 0.5 * (1.0 - w1 - r1)
+        return int(p)
+    base = int(math.floor(x + 0.5)) - 1
+    for s in range(4):
+        w[s] = _phi((base + s - 0.5) - x, 1)
+    return base
+
+
+@njit(cache=True, inline="always")
+def _w3(x):
+    """Roma 3-point weights along one axis as scalars: (first node, w0, w1, w2) (as
+    :func:`_axis_weights`)."""
+    p = math.floor(x)
+    r1 = p + 0.5 - x
+    w1 = (1.0 + math.sqrt(1.0 - 3.0 * r1 * r1)) / 3.0
+    return int(p), 0.5 * (1.0 - w1 + r1), w1, 0.5 * (1.0 - w1 - r1)
+
+
+@njit(parallel=True, cache=True)
+def _footprints(c, ext, r_m, hw, R_in, B, dims, periodic, NY, o, row_id, xa, xb):
+    """Box origin ``o`` (nsph, 3) of every sphere and, per box row (dz, dy), the physical row
+    (z * NY + y, -1 outside the interior) and the box-local x-interval [xa, xb] (empty when
+    xa > xb) of the nodes the sphere may touch: stencil nodes of markers on the shell of radius
+    r_m (within hw of a marker along every axis) and cells within R_in of the centre. Nodes
+    outside the interior (rows with row_id -1, x beyond the walls) stay in the intervals: they
+    map to the dummy slot."""
+    nsph = c.shape[0]
+    eps = 1e-9
+    for i in prange(nsph):
         for k in range(3):
-            lo[k] = int(math.floor(centres[i, k] - R))
-            hi[k] = int(math.floor(centres[i, k] + R)) + 1
-        for pz in range(lo[2], hi[2] + 1):
-            dz = pz - 0.5 - centres[i, 2]
-            for py in range(lo[1], hi[1] + 1):
-                dy = py - 0.5 - centres[i, 1]
-                for px in range(lo[0], hi[0] + 1):
-                    dx = px - 0.5 - centres[i, 0]
-                    dc = math.sqrt(dx * dx + dy * dy + dz * dz)
-                    if dc >= R + HALF_DIAG:  # all corners outside
+            o[i, k] = int(math.ceil(c[i, k] + 0.5 - ext))
+        for dz in range(B):
+            pz = o[i, 2] + dz
+            Dz = pz - 0.5 - c[i, 2]
+            okz = True
+            if periodic[2] != 0:
+                pz = (pz - 1) % dims[2] + 1
+            elif pz < 1 or pz > dims[2]:
+                okz = False
+            for dy in range(B):
+                py = o[i, 1] + dy
+                Dy = py - 0.5 - c[i, 1]
+                ok = okz
+                if periodic[1] != 0:
+                    py = (py - 1) % dims[1] + 1
+                elif py < 1 or py > dims[1]:
+                    ok = False
+                half = -1.0
+                ey = max(abs(Dy) - hw, 0.0)
+                ez = max(abs(Dz) - hw, 0.0)
+                q = (r_m + eps) ** 2 - ey * ey - ez * ez
+                if q >= 0.0:
+                    half = hw + math.sqrt(q) + eps
+                q = R_in * R_in - Dy * Dy - Dz * Dz
+                if q > 0.0:
+                    half = max(half, math.sqrt(q) + eps)
+                a = 0
+                b = -1
+                if half >= 0.0:
+                    a = max(int(math.ceil(c[i, 0] + 0.5 - half)) - o[i, 0], 0)
+                    b = min(int(math.floor(c[i, 0] + 0.5 + half)) - o[i, 0], B - 1)
+                row_id[i, dz, dy] = pz * NY + py if (ok and a <= b) else -1
+                xa[i, dz, dy] = a
+                xb[i, dz, dy] = b
+
+
+@njit(cache=True)
+def _merge_runs(row_id, xa, xb, o, nx, per_x, nrows, sph_cl, ncl, cnt, ent_s, ent_l, ent_c,
+                run_row, run_x0, run_len, run_base, run_cl, row_first):
+    """Merge the footprint intervals of all spheres into x-runs of distinct nodes, row by row
+    (circularly when x is periodic). Returns (number of runs, number of slots K). Runs are
+    sorted by row; ``row_first`` (nrows + 1) indexes them per row. The slots are numbered
+    cluster by cluster (``sph_cl``: cluster of each sphere; a run belongs to the cluster of its
+    first interval), so that the data of a cluster is contiguous."""
+    nsph, B = row_id.shape[0], row_id.shape[1]
+    for r in range(nrows + 1):
+        cnt[r] = 0
+    for i in range(nsph):
+        for dz in range(B):
+            for dy in range(B):
+                r = row_id[i, dz, dy]
+                if r >= 0:
+                    cnt[r + 1] += 1
+    for r in range(nrows):
+        cnt[r + 1] += cnt[r]
+    fill = row_first  # used as a fill pointer, rebuilt below
+    for r in range(nrows):
+        fill[r] = cnt[r]
+    for i in range(nsph):
+        for dz in range(B):
+            for dy in range(B):
+                r = row_id[i, dz, dy]
+                if r < 0:
+                    continue
+                pa = o[i, 0] + xa[i, dz, dy]
+                ln = xb[i, dz, dy] - xa[i, dz, dy] + 1
+                if per_x:
+                    pa = (pa - 1) % nx + 1
+                    ln = min(ln, nx)
+                else:
+                    pb = min(pa + ln - 1, nx)
+                    pa = max(pa, 1)
+                    ln = pb - pa + 1
+                    if ln <= 0:
+                        ln = 0
+                        pa = 1
+                p = fill[r]
+                ent_s[p] = pa
+                ent_l[p] = ln
+                ent_c[p] = sph_cl[i]
+                fill[r] = p + 1
+    nr = 0
+    K = 0
+    for r in range(nrows):
+        lo, hi = cnt[r], cnt[r + 1]
+        row_first[r] = nr
+        # drop empty entries (intervals entirely beyond a wall along x)
+        q = lo
+        for p in range(lo, hi):
+            if ent_l[p] > 0:
+                ent_s[q] = ent_s[p]
+                ent_l[q] = ent_l[p]
+                ent_c[q] = ent_c[p]
+                q += 1
+        hi = q
+        if hi == lo:
+            continue
+        # insertion sort of the row's intervals by start
+        for p in range(lo + 1, hi):
+            s, ln, cl = ent_s[p], ent_l[p], ent_c[p]
+            q = p - 1
+            while q >= lo and ent_s[q] > s:
+                ent_s[q + 1] = ent_s[q]
+                ent_l[q + 1] = ent_l[q]
+                ent_c[q + 1] = ent_c[q]
+                q -= 1
+            ent_s[q + 1] = s
+            ent_l[q + 1] = ln
+            ent_c[q + 1] = cl
+        first = nr
+        s0 = ent_s[lo]
+        e0 = s0 + ent_l[lo] - 1
+        c0 = ent_c[lo]
+        for p in range(lo + 1, hi):
+            s = ent_s[p]
+            e = s + ent_l[p] - 1
+            if s <= e0 + 1:
+                e0 = max(e0, e)
+            else:
+                run_row[nr] = r
+                run_x0[nr] = s0
+                run_len[nr] = e0 - s0 + 1
+                run_cl[nr] = c0
+                nr += 1
+                s0, e0, c0 = s, e, ent_c[p]
+        run_row[nr] = r
+        run_x0[nr] = s0
+        run_len[nr] = e0 - s0 + 1
+        run_cl[nr] = c0
+        nr += 1
+        if per_x:
+            # the last run may pass x = nx: fold the runs it reaches at the start of the row
+            last = nr - 1
+            while last > first and run_x0[last] + run_len[last] - 1 - nx >= run_x0[first] - 1:
+                e = max(run_x0[last] + run_len[last] - 1, run_x0[first] + run_len[first] - 1 + nx)
+                run_len[last] = e - run_x0[last] + 1
+                for q in range(first, last):
+                    run_row[q] = run_row[q + 1]
+                    run_x0[q] = run_x0[q + 1]
+                    run_len[q] = run_len[q + 1]
+                    run_cl[q] = run_cl[q + 1]
+                last -= 1
+                nr -= 1
+            if run_len[last] >= nx:  # the whole row
+                run_x0[last] = 1
+                run_len[last] = nx
+    row_first[nrows] = nr
+    # slot bases, cluster by cluster
+    start = np.zeros(ncl + 1, dtype=np.int64)
+    for q in range(nr):
+        start[run_cl[q] + 1] += run_len[q]
+    for k in range(ncl):
+        start[k + 1] += start[k]
+    for q in range(nr):
+        run_base[q] = start[run_cl[q]]
+        start[run_cl[q]] += run_len[q]
+    K = start[ncl] if ncl > 0 else 0
+    for q in range(nr):
+        K = max(K, run_base[q] + run_len[q])
+    return nr, K
+
+
+@njit(parallel=True, cache=True)
+def _fill_boxes(row_id, xa, xb, o, nx, per_x, run_x0, run_len, run_base, row_first, dummy, Tbox):
+    """Slot of every node of the footprint of every sphere's box (``dummy`` for the nodes
+    outside the fluid interior; the rest of the box is not used)."""
+    nsph, B = row_id.shape[0], row_id.shape[1]
+    for i in prange(nsph):
+        for dz in range(B):
+            for dy in range(B):
+                t = (dz * B + dy) * B
+                r = row_id[i, dz, dy]
+                a0, b0 = xa[i, dz, dy], xb[i, dz, dy]
+                if r < 0:
+                    for dx in range(a0, b0 + 1):
+                        Tbox[i, t + dx] = dummy
+                    continue
+                a, b = a0, b0
+                if not per_x:  # only the nodes 1..nx have slots
+                    a = max(a, 1 - o[i, 0])
+                    b = min(b, nx - o[i, 0])
+                    for dx in range(a0, min(a, b0 + 1)):
+                        Tbox[i, t + dx] = dummy
+                    for dx in range(max(b + 1, a0), b0 + 1):
+                        Tbox[i, t + dx] = dummy
+                    if a > b:
                         continue
-                    if dc <= R - HALF_DIAG:  # all corners inside
-                        alpha = 1.0
-                    else:
+                pa = o[i, 0] + a
+                if per_x:
+                    pa = (pa - 1) % nx + 1
+                q = row_first[r]
+                while q < row_first[r + 1] - 1:
+                    d = pa - run_x0[q]
+                    if per_x and d < 0:
+                        d += nx
+                    if 0 <= d < run_len[q]:
+                        break
+                    q += 1
+                d = pa - run_x0[q]
+                if per_x and d < 0:
+                    d += nx
+                base = run_base[q]
+                for dx in range(a, b + 1):
+                    Tbox[i, t + dx] = base + d
+                    d += 1
+                    if per_x and d == nx:
+                        d = 0
+
+
+@njit(cache=True, inline="always")
+def _velocity(j, inv_rho, hg):
+    return (j + hg) * inv_rho
+
+
+@njit(parallel=True, cache=True)
+def _node_state(run_row, run_x0, run_len, run_base, NX, nx, per_x, solid, g, K, G, U):
+    """Per slot: zero the solid nodes' moments; U = ((j + g/2) / rho, 1 / (2 rho)) (zeros at
+    solid nodes and at the dummy slot K)."""
+    hx, hy, hz = 0.5 * g[0], 0.5 * g[1], 0.5 * g[2]
+    for r in prange(run_row.size):
+        row = run_row[r]
+        px = run_x0[r]
+        k = run_base[r]
+        for i in range(run_len[r]):
+            if solid[row * NX + px]:
+                for c in range(4):
+                    G[k, c] = 0.0
+                    U[k, c] = 0.0
+            else:
+                inv = 1.0 / G[k, 3]
+                U[k, 0] = _velocity(G[k, 0], inv, hx)
+                U[k, 1] = _velocity(G[k, 1], inv, hy)
+                U[k, 2] = _velocity(G[k, 2], inv, hz)
+                U[k, 3] = 0.5 * inv
+            k += 1
+            px += 1
+            if per_x and px > nx:
+                px = 1
+    for c in range(4):
+        G[K, c] = 0.0
+        U[K, c] = 0.0
+
+
+@intrinsic
+def _vspread(typingctx, arr, idx, w, f):
+    """arr[idx:idx + 4] += (w * arr[idx + 3]) * f (f a 4-tuple with f[3] = 0: the h lane is kept)."""
+    sig = types.void(arr, idx, types.float64, _T4)
+
+    def codegen(context, builder, signature, args):
+        arr_v, idx_v, w_v, f_v = args
+        p = _vptr(context, builder, signature.args[0], arr_v, idx_v)
+        v = builder.load(p, align=8)
+        h = builder.shuffle_vector(v, v, ir.Constant(ir.VectorType(_I32, 4), [3, 3, 3, 3]))
+        s = builder.fmul(_splat(builder, w_v), h)
+        builder.store(_fma(builder, s, _to_vec(builder, f_v), v), p, align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@njit(cache=True)
+def _pair_list(c, cut, dims, periodic, all_images, pi, pj, ps):
+    """Ordered sphere pairs (i, j, image shift s) with |c_j + s - c_i| < cut, both directions
+    (and a sphere with its own images when ``all_images``: a periodic box shorter than 2 cut,
+    where the three nearest images along each periodic axis are tried). Without ``all_images``
+    the nearest image is taken and the spheres are swept in order of x. Returns the number of
+    pairs, or minus the number needed when the output arrays are too short."""
+    n = c.shape[0]
+    cap = pi.size
+    cut2 = cut * cut
+    cnt = 0
+    if all_images:
+        for i in range(n):
+            for j in range(n):
+                b = np.zeros(3)
+                for k in range(3):
+                    if periodic[k] != 0:
+                        b[k] = -float(dims[k]) * math.floor((c[j, k] - c[i, k]) / dims[k] + 0.5)
+                for ix in range(-1, 2):
+                    if ix != 0 and periodic[0] == 0:
+                        continue
+                    for iy in range(-1, 2):
+                        if iy != 0 and periodic[1] == 0:
+                            continue
+                        for iz in range(-1, 2):
+                            if iz != 0 and periodic[2] == 0:
+                                continue
+                            s0 = b[0] + ix * float(dims[0])
+                            s1 = b[1] + iy * float(dims[1])
+                            s2 = b[2] + iz * float(dims[2])
+                            if j == i and s0 == 0.0 and s1 == 0.0 and s2 == 0.0:
+                                continue
+                            d0 = c[j, 0] + s0 - c[i, 0]
+                            d1 = c[j, 1] + s1 - c[i, 1]
+                            d2 = c[j, 2] + s2 - c[i, 2]
+                            if d0 * d0 + d1 * d1 + d2 * d2 < cut2:
+                                if cnt < cap:
+                                    pi[cnt] = i
+                                    pj[cnt] = j
+                                    ps[cnt, 0] = int(s0)
+                                    ps[cnt, 1] = int(s1)
+                                    ps[cnt, 2] = int(s2)
+                                cnt += 1
+        return cnt if cnt <= cap else -cnt
+    L = float(dims[0])
+    xs = np.empty(n)
+    for i in range(n):
+        xs[i] = c[i, 0] - L * math.floor(c[i, 0] / L) if periodic[0] != 0 else c[i, 0]
+    order = np.argsort(xs)
+    for ii in range(n):
+        i = order[ii]
+        for step in range(1, n):
+            jj = ii + step
+            wrapped = False
+            if jj >= n:
+                if periodic[0] == 0:
+                    break
+                jj -= n
+                wrapped = True
+            j = order[jj]
+            dx = xs[j] - xs[i] + (L if wrapped else 0.0)
+            if dx >= cut:
+                break
+            d2 = 0.0
+            s0 = 0
+            s1 = 0
+            s2 = 0
+            for k in range(3):
+                d = c[j, k] - c[i, k]
+                sk = 0
+                if periodic[k] != 0:
+                    sk = -int(dims[k]) * int(math.floor(d / dims[k] + 0.5))
+                d += sk
+                d2 += d * d
+                if k == 0:
+                    s0 = sk
+                elif k == 1:
+                    s1 = sk
+                else:
+                    s2 = sk
+            if d2 < cut2:
+                if cnt + 1 < cap:
+                    pi[cnt] = i
+                    pj[cnt] = j
+                    pi[cnt + 1] = j
+                    pj[cnt + 1] = i
+                    ps[cnt, 0], ps[cnt, 1], ps[cnt, 2] = s0, s1, s2
+                    ps[cnt + 1, 0], ps[cnt + 1, 1], ps[cnt + 1, 2] = -s0, -s1, -s2
+                cnt += 2
+    return cnt if cnt <= cap else -cnt
+
+
+@njit(cache=True)
+def _find(parent, a):
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
+
+
+@njit(cache=True)
+def _clusters(n, npair, pi, pj, ps, c, cut_nb, sph_agg, n_agg, implicit, cl_of, cl_first, cl_sph, nb_first,
+              nb_list, nb_shift):
+    """Clusters of spheres whose stencils may share nodes (pairs of the list) or that belong to
+    one agglomerate (union-find). Returns the number of clusters; ``cl_of`` (n,) cluster of each
+    sphere, ``cl_first``/``cl_sph`` the spheres of each cluster; ``nb_*`` the pairs closer than
+    ``cut_nb`` per sphere (whose markers may reach its inner cells)."""
+    parent = np.arange(n)
+    for q in range(npair):
+        a, b = _find(parent, pi[q]), _find(parent, pj[q])
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    if implicit:
+        first = np.full(n_agg, -1)
+        for i in range(n):
+            a = sph_agg[i]
+            if first[a] < 0:
+                first[a] = i
+            else:
+                r1, r2 = _find(parent, first[a]), _find(parent, i)
+                if r1 != r2:
+                    parent[max(r1, r2)] = min(r1, r2)
+    ncl = 0
+    label = np.full(n, -1)
+    for i in range(n):
+        r = _find(parent, i)
+        if label[r] < 0:
+            label[r] = ncl
+            ncl += 1
+        cl_of[i] = label[r]
+    for k in range(ncl + 1):
+        cl_first[k] = 0
+    for i in range(n):
+        cl_first[cl_of[i] + 1] += 1
+    for k in range(ncl):
+        cl_first[k + 1] += cl_first[k]
+    fill = cl_first[:ncl].copy()
+    for i in range(n):
+        cl_sph[fill[cl_of[i]]] = i
+        fill[cl_of[i]] += 1
+    # neighbours for the cross entries, grouped by target sphere
+    cut2 = cut_nb * cut_nb
+    for i in range(n + 1):
+        nb_first[i] = 0
+    keep = np.zeros(npair, dtype=np.bool_)
+    for q in range(npair):
+        i, j = pi[q], pj[q]
+        d2 = 0.0
+        for k in range(3):
+            d = c[j, k] + ps[q, k] - c[i, k]
+            d2 += d * d
+        if cut_nb > 0.0 and d2 < cut2:
+            keep[q] = True
+            nb_first[i + 1] += 1
+    for i in range(n):
+        nb_first[i + 1] += nb_first[i]
+    fill = nb_first[:n].copy()
+    for q in range(npair):
+        if keep[q]:
+            i = pi[q]
+            nb_list[fill[i]] = pj[q]
+            for k in range(3):
+                nb_shift[fill[i], k] = ps[q, k]
+            fill[i] += 1
+    return ncl
+
+
+@njit(parallel=True, cache=True)
+def _count_cross(c, offs, nb_first, nb_list, nb_shift, hw, R_in, x_first):
+    """Number of markers of the neighbours whose stencil box (half-width hw) reaches the ball of
+    radius R_in around each sphere (the test of :func:`_cross_sphere`): x_first[i + 1]."""
+    nsph = c.shape[0]
+    NL = offs.shape[0]
+    cut2 = R_in * R_in
+    for i in prange(nsph):
+        n = 0
+        for p in range(nb_first[i], nb_first[i + 1]):
+            jn = nb_list[p]
+            for j in range(NL):
+                d2 = 0.0
+                for k in range(3):
+                    d = abs(c[jn, k] + offs[j, k] + nb_shift[p, k] - c[i, k]) - hw
+                    if d > 0.0:
+                        d2 += d * d
+                if d2 < cut2:
+                    n += 1
+        x_first[i + 1] = n
+
+
+@njit(cache=True)
+def _setup_sphere(i, c, offs, o, B, Tbox, xa, xb, G, g, R, inner, kid, box, W, T0, mnorm, rm, gam, beta,
+                  P0, L0, vol):
+    """Sphere i, once per step. Its footprint goes into a thread-private box with, per node,
+    (rho, fluid mask, alpha, 0, alpha (x - c_i)) (alpha: volume fraction of the cell inside the
+    sphere of radius R, level set over the 8 corners; zero without ``inner``). From it: the
+    inner-fluid momentum before forcing ``P0``, ``L0`` (sum alpha (j + g), about the centre) and
+    the inner volume; per marker its stencil (box-local origin ``T0``, 1-D weights ``W`` =
+    (wx, wy, norm * wz), norm = 1 / sum of its weights over fluid nodes), ``mnorm``, the
+    interpolated density ``rm``, the weighted inner fraction of its stencil and its moment
+    ``gam[m] = (sum w alpha, sum w alpha (x - c_i))`` (the inner cells' share of a spread force
+    F_m is gam F_m), and ``beta = 1 - gam`` (the neighbours' cells are subtracted later)."""
+    NL = offs.shape[0]
+    S1 = 3 if kid == 0 else 4
+    wx = np.empty(4)
+    wy = np.empty(4)
+    wz = np.empty(4)
+    cx, cy, cz = c[i, 0], c[i, 1], c[i, 2]
+    ox, oy, oz = o[i, 0], o[i, 1], o[i, 2]
+    # level set at the cell corners (integer positions o + d - 1, d = 0..B), where a cell that
+    # straddles the surface can need it
+    B1 = B + 1
+    phi = box[8 * B * B * B:]
+    Ro = R + HALF_DIAG
+    Ri = R - HALF_DIAG
+    far = (R + 2.0 * HALF_DIAG + 0.01) ** 2
+    if inner:
+        for kz in range(B1):
+            Z = oz + kz - 1 - cz
+            for ky in range(B1):
+                Y = oy + ky - 1 - cy
+                yz = Y * Y + Z * Z
+                if yz >= far:
+                    continue
+                t = (kz * B1 + ky) * B1
+                for kx in range(B1):
+                    X = ox + kx - 1 - cx
+                    phi[t + kx] = math.sqrt(X * X + yz) - R
+    p0 = 0.0
+    p1 = 0.0
+    p2 = 0.0
+    l0 = 0.0
+    l1 = 0.0
+    l2 = 0.0
+    v = 0.0
+    for dz in range(B):
+        Dz = oz + dz - 0.5 - cz
+        for dy in range(B):
+            Dy = oy + dy - 0.5 - cy
+            t = (dz * B + dy) * B
+            for dx in range(xa[i, dz, dy], xb[i, dz, dy] + 1):
+                k = Tbox[i, t + dx]
+                rho = G[k, 3]
+                q = (t + dx) * 8
+                box[q] = rho
+                box[q + 1] = 1.0 if rho != 0.0 else 0.0
+                box[q + 3] = 0.0
+                box[q + 7] = 0.0
+                a = 0.0
+                Dx = ox + dx - 0.5 - cx
+                if inner and rho != 0.0:
+                    d2 = Dx * Dx + Dy * Dy + Dz * Dz
+                    if d2 <= Ri * Ri and Ri > 0.0:
+                        a = 1.0
+                    elif d2 < Ro * Ro:
+                        # volume fraction from the 8 corners (Kempe & Froehlich)
                         neg = 0.0
                         tot = 0.0
-                        for cz in range(2):
-                            zz = dz + cz - 0.5
-                            for cy in range(2):
-                                yy = dy + cy - 0.5
-                                for cx in range(2):
-                                    xx = dx + cx - 0.5
-                                    ph = math.sqrt(xx * xx + yy * yy + zz * zz) - R
+                        for kz in range(2):
+                            for ky in range(2):
+                                tc = ((dz + kz) * B1 + dy + ky) * B1 + dx
+                                for kx in range(2):
+                                    ph = phi[tc + kx]
                                     tot += abs(ph)
                                     if ph < 0.0:
                                         neg -= ph
-                        if neg == 0.0:
-                            continue
-                        alpha = neg / tot
-                    ok = True
-                    for k in range(3):
-                        p = px if k == 0 else (py if k == 1 else pz)
-                        n = dims[k]
-                        if periodic[k] != 0:
-                            p = (p - 1) % n + 1
-                        elif p < 1 or p > n:
-                            ok = False
-                        pp[k] = p
-                    if not ok:
-                        continue
-                    nd = (pp[2] * NY + pp[1]) * NX + pp[0]
-                    if solid[nd]:
-                        continue
-                    kk = slot[nd]
-                    if kk < 0:
-                        kk = count
-                        slot[nd] = kk
-                        nodes[kk] = nd
-                        count += 1
-                    e_loc[ne] = kk
-                    e_sph[ne] = i
-                    e_alpha[ne] = alpha
-                    e_off[ne, 0] = dx
-                    e_off[ne, 1] = dy
-                    e_off[ne, 2] = dz
-                    ne += 1
-    return ne, count
+                        a = neg / tot if neg != 0.0 else 0.0
+                    if a != 0.0:
+                        mx = a * (G[k, 0] + g[0])
+                        my = a * (G[k, 1] + g[1])
+                        mz = a * (G[k, 2] + g[2])
+                        p0 += mx
+                        p1 += my
+                        p2 += mz
+                        l0 += Dy * mz - Dz * my
+                        l1 += Dz * mx - Dx * mz
+                        l2 += Dx * my - Dy * mx
+                        v += a
+                box[q + 2] = a
+                box[q + 4] = a * Dx
+                box[q + 5] = a * Dy
+                box[q + 6] = a * Dz
+    P0[i, 0], P0[i, 1], P0[i, 2] = p0, p1, p2
+    L0[i, 0], L0[i, 1], L0[i, 2] = l0, l1, l2
+    vol[i] = v
+    for j in range(NL):
+        m = i * NL + j
+        z4 = (0.0, 0.0, 0.0, 0.0)
+        s1 = z4
+        s2 = z4
+        if kid == 0:
+            bx, wx0, wx1, wx2 = _w3(cx + offs[j, 0])
+            by, wy0, wy1, wy2 = _w3(cy + offs[j, 1])
+            bz, wz0, wz1, wz2 = _w3(cz + offs[j, 2])
+            wx[0], wx[1], wx[2] = wx0, wx1, wx2
+            wy[0], wy[1], wy[2] = wy0, wy1, wy2
+            wz[0], wz[1], wz[2] = wz0, wz1, wz2
+            t0 = ((bz - oz) * B + by - oy) * B + bx - ox
+            # three accumulators per channel group (one per x-offset), weighted by wx at the end
+            a0 = z4
+            a1 = z4
+            a2 = z4
+            b0 = z4
+            b1 = z4
+            b2 = z4
+            for cc in range(3):
+                wzc = wz0 if cc == 0 else (wz1 if cc == 1 else wz2)
+                for bb in range(3):
+                    wzy = wzc * (wy0 if bb == 0 else (wy1 if bb == 1 else wy2))
+                    q = np.uint64(t0 + (cc * B + bb) * B) * np.uint64(8)
+                    a0 = _vfma(a0, wzy, box, q)
+                    a1 = _vfma(a1, wzy, box, q + np.uint64(8))
+                    a2 = _vfma(a2, wzy, box, q + np.uint64(16))
+                    if inner:
+                        b0 = _vfma(b0, wzy, box, q + np.uint64(4))
+                        b1 = _vfma(b1, wzy, box, q + np.uint64(12))
+                        b2 = _vfma(b2, wzy, box, q + np.uint64(20))
+            s1 = (wx0 * a0[0] + wx1 * a1[0] + wx2 * a2[0], wx0 * a0[1] + wx1 * a1[1] + wx2 * a2[1],
+                  wx0 * a0[2] + wx1 * a1[2] + wx2 * a2[2], 0.0)
+            s2 = (wx0 * b0[0] + wx1 * b1[0] + wx2 * b2[0], wx0 * b0[1] + wx1 * b1[1] + wx2 * b2[1],
+                  wx0 * b0[2] + wx1 * b1[2] + wx2 * b2[2], 0.0)
+        else:
+            bx = _axis_weights(cx + offs[j, 0], kid, wx) - ox
+            by = _axis_weights(cy + offs[j, 1], kid, wy) - oy
+            bz = _axis_weights(cz + offs[j, 2], kid, wz) - oz
+            t0 = (bz * B + by) * B + bx
+            for cc in range(S1):
+                for bb in range(S1):
+                    wzy = wz[cc] * wy[bb]
+                    row = t0 + (cc * B + bb) * B
+                    for a in range(S1):
+                        ww = wzy * wx[a]
+                        q = (row + a) * 8
+                        s1 = _vfma(s1, ww, box, q)
+                        if inner:
+                            s2 = _vfma(s2, ww, box, q + 4)
+        nm = 1.0 / s1[1] if s1[1] > 0.0 else 0.0
+        mnorm[m] = nm
+        rm[m] = nm * s1[0]
+        T0[m] = t0
+        for a in range(S1):
+            W[m, a] = wx[a]
+            W[m, S1 + a] = wy[a]
+            W[m, 2 * S1 + a] = nm * wz[a]
+        gam[m, 0] = nm * s1[2]
+        gam[m, 1] = nm * s2[0]
+        gam[m, 2] = nm * s2[1]
+        gam[m, 3] = nm * s2[2]
+        beta[m] = 1.0 - nm * s1[2]
 
 
 @njit(cache=True)
-def _reset_slots(slot, nodes, count):
-    for k in range(count):
-        slot[nodes[k]] = -1
+def _cross_sphere(i, c, offs, o, B, xa, xb, kid, box, nb_first, nb_list, nb_shift, hw, R_in, x_first, x_m, x_g):
+    """The markers of the neighbours of sphere i whose stencils reach its cells (alpha in the box
+    of :func:`_setup_sphere`): per entry the marker and (sum w alpha, sum w alpha (x - c_i)),
+    not yet normalised (the markers' norms come from their own spheres). A marker is taken when
+    its stencil box (half-width hw) reaches the ball of radius R_in that holds i's cells."""
+    NL = offs.shape[0]
+    S1 = 3 if kid == 0 else 4
+    cut2 = R_in * R_in
+    wx = np.empty(4)
+    wy = np.empty(4)
+    wz = np.empty(4)
+    ox, oy, oz = o[i, 0], o[i, 1], o[i, 2]
+    q = x_first[i]
+    for p in range(nb_first[i], nb_first[i + 1]):
+        jn = nb_list[p]
+        for j in range(NL):
+            d2 = 0.0
+            for k in range(3):
+                d = abs(c[jn, k] + offs[j, k] + nb_shift[p, k] - c[i, k]) - hw
+                if d > 0.0:
+                    d2 += d * d
+            if d2 >= cut2:
+                continue
+            # stencil of marker m of sphere jn in sphere i's frame (integer image shift)
+            bx = _axis_weights(c[jn, 0] + offs[j, 0], kid, wx) + nb_shift[p, 0] - ox
+            by = _axis_weights(c[jn, 1] + offs[j, 1], kid, wy) + nb_shift[p, 1] - oy
+            bz = _axis_weights(c[jn, 2] + offs[j, 2], kid, wz) + nb_shift[p, 2] - oz
+            s = (0.0, 0.0, 0.0, 0.0)
+            s0 = 0.0
+            for cc in range(max(0, -bz), min(S1, B - bz)):
+                z = bz + cc
+                for bb in range(max(0, -by), min(S1, B - by)):
+                    y = by + bb
+                    # the stencil row within the footprint of i (alpha is only there)
+                    lo = max(bx, xa[i, z, y])
+                    hi = min(bx + S1 - 1, xb[i, z, y])
+                    if lo > hi:
+                        continue
+                    wzy = wz[cc] * wy[bb]
+                    t = (z * B + y) * B
+                    for x in range(lo, hi + 1):
+                        ww = wzy * wx[x - bx]
+                        qb = np.uint64(t + x) * np.uint64(8)
+                        s0 += ww * box[qb + np.uint64(2)]
+                        s = _vfma(s, ww, box, qb + np.uint64(4))
+            x_m[q] = jn * NL + j
+            x_g[q, 0] = s0
+            x_g[q, 1] = s[0]
+            x_g[q, 2] = s[1]
+            x_g[q, 3] = s[2]
+            q += 1
+
+
+@njit(cache=True, inline="always")
+def _gather3(Uf, Tb, W, m, t0, B):
+    """Roma kernel: sum over the 27 stencil nodes of w * U (4-tuple). Three accumulators (one
+    per x-offset, weighted by wx at the end) keep the FMA chains short."""
+    z4 = (0.0, 0.0, 0.0, 0.0)
+    a0 = z4
+    a1 = z4
+    a2 = z4
+    u4 = np.uint64(4)
+    for cc in range(3):
+        wz = W[m, 6 + cc]
+        for bb in range(3):
+            wzy = wz * W[m, 3 + bb]
+            r = np.uint64(t0 + (cc * B + bb) * B)
+            a0 = _vfma(a0, wzy, Uf, np.uint64(Tb[r]) * u4)
+            a1 = _vfma(a1, wzy, Uf, np.uint64(Tb[r + np.uint64(1)]) * u4)
+            a2 = _vfma(a2, wzy, Uf, np.uint64(Tb[r + np.uint64(2)]) * u4)
+    wx0, wx1, wx2 = W[m, 0], W[m, 1], W[m, 2]
+    return (wx0 * a0[0] + wx1 * a1[0] + wx2 * a2[0], wx0 * a0[1] + wx1 * a1[1] + wx2 * a2[1],
+            wx0 * a0[2] + wx1 * a1[2] + wx2 * a2[2], 0.0)
+
+
+@njit(cache=True, inline="always")
+def _gather_any(Uf, Tb, W, m, t0, B, S1):
+    acc = (0.0, 0.0, 0.0, 0.0)
+    for cc in range(S1):
+        wz = W[m, 2 * S1 + cc]
+        for bb in range(S1):
+            wzy = wz * W[m, S1 + bb]
+            r = t0 + (cc * B + bb) * B
+            for a in range(S1):
+                acc = _vfma(acc, wzy * W[m, a], Uf, np.int64(Tb[r + a]) * 4)
+    return acc
+
+
+@njit(cache=True, inline="always")
+def _scatter3(Uf, Tb, W, m, t0, B, f4):
+    """Roma kernel: U += w h f at the 27 stencil nodes (h = U[3] = 1 / (2 rho))."""
+    wx0, wx1, wx2 = W[m, 0], W[m, 1], W[m, 2]
+    u4 = np.uint64(4)
+    for cc in range(3):
+        wz = W[m, 6 + cc]
+        for bb in range(3):
+            wzy = wz * W[m, 3 + bb]
+            r = np.uint64(t0 + (cc * B + bb) * B)
+            _vspread(Uf, np.uint64(Tb[r]) * u4, wzy * wx0, f4)
+            _vspread(Uf, np.uint64(Tb[r + np.uint64(1)]) * u4, wzy * wx1, f4)
+            _vspread(Uf, np.uint64(Tb[r + np.uint64(2)]) * u4, wzy * wx2, f4)
+
+
+@njit(cache=True, inline="always")
+def _scatter_any(Uf, Tb, W, m, t0, B, S1, f4):
+    for cc in range(S1):
+        wz = W[m, 2 * S1 + cc]
+        for bb in range(S1):
+            wzy = wz * W[m, S1 + bb]
+            r = t0 + (cc * B + bb) * B
+            for a in range(S1):
+                _vspread(Uf, np.int64(Tb[r + a]) * 4, wzy * W[m, a], f4)
+
+
+@njit(cache=True)
+def _interp_sphere(i, offs, B, Tb, Uf, kid, W, T0, V0, V1, V2, W0, W1, W2, want_slip, e, slip, implicit, rm,
+                   beta, dV, first, esum, csum):
+    """Interpolate the velocity at the markers of sphere i, slip e = U_d - U_m (target
+    V + W x off); for implicit coupling the right-hand side sums of the body solve, esum[i] =
+    (sum c e, sum c off x e) with c = 2 rho_m beta dV, and on the ``first`` pass the matrix
+    sums csum[i] = (sum c, sum c off, sum c off off^T (xx, yy, zz, xy, xz, yz))."""
+    NL = offs.shape[0]
+    S1 = 3 if kid == 0 else 4
+    e0 = 0.0
+    e1 = 0.0
+    e2 = 0.0
+    t0_ = 0.0
+    t1_ = 0.0
+    t2_ = 0.0
+    c0 = 0.0
+    c1 = 0.0
+    c2 = 0.0
+    c3 = 0.0
+    q0 = 0.0
+    q1 = 0.0
+    q2 = 0.0
+    q3 = 0.0
+    q4 = 0.0
+    q5 = 0.0
+    for j in range(NL):
+        m = i * NL + j
+        ox, oy, oz = offs[j, 0], offs[j, 1], offs[j, 2]
+        if kid == 0:
+            acc = _gather3(Uf, Tb, W, m, T0[m], B)
+        else:
+            acc = _gather_any(Uf, Tb, W, m, T0[m], B, S1)
+        ex = V0 + W1 * oz - W2 * oy - acc[0]
+        ey = V1 + W2 * ox - W0 * oz - acc[1]
+        ez = V2 + W0 * oy - W1 * ox - acc[2]
+        e[m, 0] = ex
+        e[m, 1] = ey
+        e[m, 2] = ez
+        if want_slip:
+            slip[m] = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if implicit:
+            cm = 2.0 * rm[m] * beta[m] * dV
+            e0 += cm * ex
+            e1 += cm * ey
+            e2 += cm * ez
+            t0_ += cm * (oy * ez - oz * ey)
+            t1_ += cm * (oz * ex - ox * ez)
+            t2_ += cm * (ox * ey - oy * ex)
+            if first:
+                c0 += cm
+                c1 += cm * ox
+                c2 += cm * oy
+                c3 += cm * oz
+                q0 += cm * ox * ox
+                q1 += cm * oy * oy
+                q2 += cm * oz * oz
+                q3 += cm * ox * oy
+                q4 += cm * ox * oz
+                q5 += cm * oy * oz
+    if implicit:
+        esum[i, 0], esum[i, 1], esum[i, 2] = e0, e1, e2
+        esum[i, 3], esum[i, 4], esum[i, 5] = t0_, t1_, t2_
+        if first:
+            csum[i, 0], csum[i, 1], csum[i, 2], csum[i, 3] = c0, c1, c2, c3
+            csum[i, 4], csum[i, 5], csum[i, 6] = q0, q1, q2
+            csum[i, 7], csum[i, 8], csum[i, 9] = q3, q4, q5
+
+
+@njit(cache=True)
+def _spread_sphere(i, warm, offs, B, Tb, Uf, kid, W, T0, rm, e, X0, X1, X2, X3, X4, X5, ax, ay, az, Fm0, Fm,
+                   dFm, gam, dV, sums):
+    """Add this pass's force increments dF of the markers of sphere i (``warm``: the previous
+    step's marker forces Fm0; else 2 rho_m (e + the body's response X at the marker, arm
+    (ax, ay, az) + offset)) and spread them into the node velocities, U += w dF dV h. sums[i]:
+    (sum dF, sum off x dF, sum gam dF, sum gam_vec x dF) for the load increments."""
+    NL = offs.shape[0]
+    S1 = 3 if kid == 0 else 4
+    sf0 = 0.0
+    sf1 = 0.0
+    sf2 = 0.0
+    st0 = 0.0
+    st1 = 0.0
+    st2 = 0.0
+    gf0 = 0.0
+    gf1 = 0.0
+    gf2 = 0.0
+    gt0 = 0.0
+    gt1 = 0.0
+    gt2 = 0.0
+    for j in range(NL):
+        m = i * NL + j
+        ox, oy, oz = offs[j, 0], offs[j, 1], offs[j, 2]
+        if warm:
+            fx, fy, fz = Fm0[m, 0], Fm0[m, 1], Fm0[m, 2]
+            Fm[m, 0], Fm[m, 1], Fm[m, 2] = fx, fy, fz
+        else:
+            rx = ax + ox
+            ry = ay + oy
+            rz = az + oz
+            r2 = 2.0 * rm[m]
+            fx = r2 * (e[m, 0] + X0 + X4 * rz - X5 * ry)
+            fy = r2 * (e[m, 1] + X1 + X5 * rx - X3 * rz)
+            fz = r2 * (e[m, 2] + X2 + X3 * ry - X4 * rx)
+            Fm[m, 0] += fx
+            Fm[m, 1] += fy
+            Fm[m, 2] += fz
+        dFm[m, 0] = fx
+        dFm[m, 1] = fy
+        dFm[m, 2] = fz
+        sf0 += fx
+        sf1 += fy
+        sf2 += fz
+        st0 += oy * fz - oz * fy
+        st1 += oz * fx - ox * fz
+        st2 += ox * fy - oy * fx
+        g0, g1, g2, g3 = gam[m, 0], gam[m, 1], gam[m, 2], gam[m, 3]
+        gf0 += g0 * fx
+        gf1 += g0 * fy
+        gf2 += g0 * fz
+        gt0 += g2 * fz - g3 * fy
+        gt1 += g3 * fx - g1 * fz
+        gt2 += g1 * fy - g2 * fx
+        f4 = (dV * fx, dV * fy, dV * fz, 0.0)
+        if kid == 0:
+            _scatter3(Uf, Tb, W, m, T0[m], B, f4)
+        else:
+            _scatter_any(Uf, Tb, W, m, T0[m], B, S1, f4)
+    sums[i, 0], sums[i, 1], sums[i, 2] = sf0, sf1, sf2
+    sums[i, 3], sums[i, 4], sums[i, 5] = st0, st1, st2
+    sums[i, 6], sums[i, 7], sums[i, 8] = gf0, gf1, gf2
+    sums[i, 9], sums[i, 10], sums[i, 11] = gt0, gt1, gt2
+
+
+@njit(cache=True)
+def _assemble_body(a, s_first, s_last, arm, mass, Iw, csum, A0):
+    """The 6x6 matrix of agglomerate a (spheres s_first..s_last - 1): its mass and inertia plus
+    the marker 'added mass' sums (see :func:`_interp_sphere`)."""
+    for p in range(6):
+        for q in range(6):
+            A0[a, p, q] = 0.0
+    for p in range(3):
+        A0[a, p, p] = mass[a]
+        for q in range(3):
+            A0[a, 3 + p, 3 + q] = Iw[a, p, q]
+    for i in range(s_first, s_last):
+        ax, ay, az = arm[i, 0], arm[i, 1], arm[i, 2]
+        C0 = csum[i, 0]
+        # s = sum c r and Q = sum c r r^T, r = arm + off
+        sx = C0 * ax + csum[i, 1]
+        sy = C0 * ay + csum[i, 2]
+        sz = C0 * az + csum[i, 3]
+        Qxx = C0 * ax * ax + 2.0 * ax * csum[i, 1] + csum[i, 4]
+        Qyy = C0 * ay * ay + 2.0 * ay * csum[i, 2] + csum[i, 5]
+        Qzz = C0 * az * az + 2.0 * az * csum[i, 3] + csum[i, 6]
+        Qxy = C0 * ax * ay + ax * csum[i, 2] + ay * csum[i, 1] + csum[i, 7]
+        Qxz = C0 * ax * az + ax * csum[i, 3] + az * csum[i, 1] + csum[i, 8]
+        Qyz = C0 * ay * az + ay * csum[i, 3] + az * csum[i, 2] + csum[i, 9]
+        tr = Qxx + Qyy + Qzz
+        for p in range(3):
+            A0[a, p, p] += C0
+        A0[a, 0, 4] += sz
+        A0[a, 0, 5] -= sy
+        A0[a, 1, 3] -= sz
+        A0[a, 1, 5] += sx
+        A0[a, 2, 3] += sy
+        A0[a, 2, 4] -= sx
+        A0[a, 3, 1] -= sz
+        A0[a, 3, 2] += sy
+        A0[a, 4, 0] += sz
+        A0[a, 4, 2] -= sx
+        A0[a, 5, 0] -= sy
+        A0[a, 5, 1] += sx
+        A0[a, 3, 3] += tr - Qxx
+        A0[a, 4, 4] += tr - Qyy
+        A0[a, 5, 5] += tr - Qzz
+        A0[a, 3, 4] -= Qxy
+        A0[a, 4, 3] -= Qxy
+        A0[a, 3, 5] -= Qxz
+        A0[a, 5, 3] -= Qxz
+        A0[a, 4, 5] -= Qyz
+        A0[a, 5, 4] -= Qyz
+
+
+@njit(cache=True)
+def _solve_body(a, s_first, s_last, arm, esum, A0, x):
+    """x[a]: the body's response for this pass's right-hand side -(sum c e, sum c r x e)."""
+    bb = np.zeros(6)
+    for i in range(s_first, s_last):
+        ax, ay, az = arm[i, 0], arm[i, 1], arm[i, 2]
+        E0x, E0y, E0z = esum[i, 0], esum[i, 1], esum[i, 2]
+        bb[0] -= E0x
+        bb[1] -= E0y
+        bb[2] -= E0z
+        bb[3] -= esum[i, 3] + ay * E0z - az * E0y
+        bb[4] -= esum[i, 4] + az * E0x - ax * E0z
+        bb[5] -= esum[i, 5] + ax * E0y - ay * E0x
+    A = A0[a].copy()
+    _solve6(A, bb, x[a])
+
+
+@njit(cache=True)
+def _apply_loads(i, dV, sums, x_first, x_m, x_g, dFm, implicit, sph_agg, arm, mass, Iinv, va, wa,
+                 Fsph, Tsph, Fibm, Tibm, Fin, Tin):
+    """Exact load increments of sphere i for this pass (minus its marker forces, plus the share of
+    the spread force on its inner cells: its own markers' and, through the cross entries, its
+    neighbours'); for implicit coupling move its agglomerate's end-of-step velocities."""
+    gf0 = sums[i, 6]
+    gf1 = sums[i, 7]
+    gf2 = sums[i, 8]
+    gt0 = sums[i, 9]
+    gt1 = sums[i, 10]
+    gt2 = sums[i, 11]
+    for q in range(x_first[i], x_first[i + 1]):
+        m = x_m[q]
+        fx, fy, fz = dFm[m, 0], dFm[m, 1], dFm[m, 2]
+        g0, g1, g2, g3 = x_g[q, 0], x_g[q, 1], x_g[q, 2], x_g[q, 3]
+        gf0 += g0 * fx
+        gf1 += g0 * fy
+        gf2 += g0 * fz
+        gt0 += g2 * fz - g3 * fy
+        gt1 += g3 * fx - g1 * fz
+        gt2 += g1 * fy - g2 * fx
+    dfx = dV * (gf0 - sums[i, 0])
+    dfy = dV * (gf1 - sums[i, 1])
+    dfz = dV * (gf2 - sums[i, 2])
+    dtx = dV * (gt0 - sums[i, 3])
+    dty = dV * (gt1 - sums[i, 4])
+    dtz = dV * (gt2 - sums[i, 5])
+    Fsph[i, 0] += dfx
+    Fsph[i, 1] += dfy
+    Fsph[i, 2] += dfz
+    Tsph[i, 0] += dtx
+    Tsph[i, 1] += dty
+    Tsph[i, 2] += dtz
+    for k in range(3):
+        Fibm[i, k] -= dV * sums[i, k]
+        Tibm[i, k] -= dV * sums[i, 3 + k]
+    Fin[i, 0] += dV * gf0
+    Fin[i, 1] += dV * gf1
+    Fin[i, 2] += dV * gf2
+    Tin[i, 0] += dV * gt0
+    Tin[i, 1] += dV * gt1
+    Tin[i, 2] += dV * gt2
+    if implicit:
+        a = sph_agg[i]
+        tx = dtx + arm[i, 1] * dfz - arm[i, 2] * dfy
+        ty = dty + arm[i, 2] * dfx - arm[i, 0] * dfz
+        tz = dtz + arm[i, 0] * dfy - arm[i, 1] * dfx
+        va[a, 0] += dfx / mass[a]
+        va[a, 1] += dfy / mass[a]
+        va[a, 2] += dfz / mass[a]
+        for k in range(3):
+            wa[a, k] += Iinv[a, k, 0] * tx + Iinv[a, k, 1] * ty + Iinv[a, k, 2] * tz
+
+
+@njit(parallel=True, cache=True)
+def _forcing(bin_first, bin_cl, cl_first, cl_sph, c, offs, o, B, Tbox, xa, xb, G, U, g, R, inner, kid, scratch,
+             nb_first, nb_list, nb_shift, hw, R_in, x_first, x_m, x_g, W, T0, mnorm, rm, gam, beta, P0, L0, vol,
+             Pp, Lp, have_prev, implicit, sph_agg, agg_first, arm, mass, Iw, Iinv, va, wa, vs, ws, warm, Fm0,
+             Fm, dFm, e, slip, final_slip, n_iter, dV, esum, csum, sums, A0, xs, Fsph, Tsph, Fibm, Tibm,
+             Fin, Tin):
+    """The whole multi-direct forcing of one step, cluster by cluster (clusters share no stencil
+    node, so each runs its setup and all its passes alone, on data that stays in cache; the
+    clusters of one bin run on one thread). See :class:`IBM` for the passes."""
+    Uf = U.reshape(-1)
+    for b in prange(bin_first.size - 1):
+        box = scratch[numba.get_thread_id()]
+        for cq in range(bin_first[b], bin_first[b + 1]):
+            cl = bin_cl[cq]
+            s0, s1 = cl_first[cl], cl_first[cl + 1]
+            for p in range(s0, s1):
+                i = cl_sph[p]
+                _setup_sphere(i, c, offs, o, B, Tbox, xa, xb, G, g, R, inner, kid, box, W, T0, mnorm, rm, gam,
+                              beta, P0, L0, vol)
+                if inner:
+                    _cross_sphere(i, c, offs, o, B, xa, xb, kid, box, nb_first, nb_list, nb_shift, hw, R_in,
+                                  x_first, x_m, x_g)
+            for p in range(s0, s1):
+                i = cl_sph[p]
+                for q in range(x_first[i], x_first[i + 1]):
+                    m = x_m[q]
+                    nm = mnorm[m]
+                    for k in range(4):
+                        x_g[q, k] *= nm
+                    beta[m] -= x_g[q, 0]
+            # explicit part of the inner-fluid correction, and its effect on the bodies
+            for p in range(s0, s1):
+                i = cl_sph[p]
+                for k in range(3):
+                    Fsph[i, k] = P0[i, k] - Pp[i, k] if (inner and have_prev) else 0.0
+                    Tsph[i, k] = L0[i, k] - Lp[i, k] if (inner and have_prev) else 0.0
+                    Fibm[i, k] = 0.0
+                    Tibm[i, k] = 0.0
+                    Fin[i, k] = 0.0
+                    Tin[i, k] = 0.0
+                if implicit:
+                    a = sph_agg[i]
+                    Fx, Fy, Fz = Fsph[i, 0], Fsph[i, 1], Fsph[i, 2]
+                    tx = Tsph[i, 0] + arm[i, 1] * Fz - arm[i, 2] * Fy
+                    ty = Tsph[i, 1] + arm[i, 2] * Fx - arm[i, 0] * Fz
+                    tz = Tsph[i, 2] + arm[i, 0] * Fy - arm[i, 1] * Fx
+                    va[a, 0] += Fx / mass[a]
+                    va[a, 1] += Fy / mass[a]
+                    va[a, 2] += Fz / mass[a]
+                    for k in range(3):
+                        wa[a, k] += Iinv[a, k, 0] * tx + Iinv[a, k, 1] * ty + Iinv[a, k, 2] * tz
+            if warm:
+                for p in range(s0, s1):
+                    i = cl_sph[p]
+                    _spread_sphere(i, True, offs, B, Tbox[i], Uf, kid, W, T0, rm, e, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                   0.0, 0.0, 0.0, 0.0, Fm0, Fm, dFm, gam, dV, sums)
+                for p in range(s0, s1):
+                    _apply_loads(cl_sph[p], dV, sums, x_first, x_m, x_g, dFm, implicit, sph_agg, arm, mass, Iinv,
+                                 va, wa, Fsph, Tsph, Fibm, Tibm, Fin, Tin)
+            else:
+                for p in range(s0, s1):
+                    i = cl_sph[p]
+                    for j in range(offs.shape[0]):
+                        m = i * offs.shape[0] + j
+                        Fm[m, 0] = 0.0
+                        Fm[m, 1] = 0.0
+                        Fm[m, 2] = 0.0
+            for it in range(n_iter + 1):
+                want_slip = it == n_iter or (it == n_iter - 1 and not final_slip)
+                for p in range(s0, s1):
+                    i = cl_sph[p]
+                    if implicit:
+                        a = sph_agg[i]
+                        W0, W1, W2 = wa[a, 0], wa[a, 1], wa[a, 2]
+                        V0 = va[a, 0] + W1 * arm[i, 2] - W2 * arm[i, 1]
+                        V1 = va[a, 1] + W2 * arm[i, 0] - W0 * arm[i, 2]
+                        V2 = va[a, 2] + W0 * arm[i, 1] - W1 * arm[i, 0]
+                    else:
+                        W0, W1, W2 = ws[i, 0], ws[i, 1], ws[i, 2]
+                        V0, V1, V2 = vs[i, 0], vs[i, 1], vs[i, 2]
+                    _interp_sphere(i, offs, B, Tbox[i], Uf, kid, W, T0, V0, V1, V2, W0, W1, W2, want_slip, e,
+                                   slip, implicit, rm, beta, dV, it == 0, esum, csum)
+                if it == n_iter:
+                    break
+                if implicit:
+                    for p in range(s0, s1):
+                        i = cl_sph[p]
+                        a = sph_agg[i]
+                        if i == agg_first[a]:
+                            if it == 0:
+                                _assemble_body(a, agg_first[a], agg_first[a + 1], arm, mass, Iw, csum, A0)
+                            _solve_body(a, agg_first[a], agg_first[a + 1], arm, esum, A0, xs)
+                for p in range(s0, s1):
+                    i = cl_sph[p]
+                    if implicit:
+                        a = sph_agg[i]
+                        _spread_sphere(i, False, offs, B, Tbox[i], Uf, kid, W, T0, rm, e, xs[a, 0], xs[a, 1],
+                                       xs[a, 2], xs[a, 3], xs[a, 4], xs[a, 5], arm[i, 0], arm[i, 1], arm[i, 2],
+                                       Fm0, Fm, dFm, gam, dV, sums)
+                    else:
+                        _spread_sphere(i, False, offs, B, Tbox[i], Uf, kid, W, T0, rm, e, 0.0, 0.0, 0.0, 0.0,
+                                       0.0, 0.0, 0.0, 0.0, 0.0, Fm0, Fm, dFm, gam, dV, sums)
+                for p in range(s0, s1):
+                    _apply_loads(cl_sph[p], dV, sums, x_first, x_m, x_g, dFm, implicit, sph_agg, arm, mass, Iinv,
+                                 va, wa, Fsph, Tsph, Fibm, Tibm, Fin, Tin)
+                if it == n_iter - 1 and not final_slip:
+                    break
+
+
+@njit(parallel=True, cache=True)
+def _scatter_runs(run_row, run_x0, run_len, run_base, NX, nx, per_x, N, solid, g, G, U, force):
+    """Node force of the step into the dense (3, N) field on the runs: F = 2 rho (u - u0), the
+    sum of all spread increments (u moved by F / (2 rho)); zero where no marker reached."""
+    hx, hy, hz = 0.5 * g[0], 0.5 * g[1], 0.5 * g[2]
+    for r in prange(run_row.size):
+        row = run_row[r]
+        px = run_x0[r]
+        k = run_base[r]
+        for i in range(run_len[r]):
+            n = row * NX + px
+            if not solid[n]:
+                rho = G[k, 3]
+                inv = 1.0 / rho
+                f2 = 2.0 * rho
+                force[n] = f2 * (U[k, 0] - _velocity(G[k, 0], inv, hx))
+                force[N + n] = f2 * (U[k, 1] - _velocity(G[k, 1], inv, hy))
+                force[2 * N + n] = f2 * (U[k, 2] - _velocity(G[k, 2], inv, hz))
+            k += 1
+            px += 1
+            if per_x and px > nx:
+                px = 1
+
+
+@njit(parallel=True, cache=True)
+def _clear_runs(run_row, run_x0, run_len, NX, nx, per_x, N, force):
+    for r in prange(run_row.size):
+        row = run_row[r]
+        px = run_x0[r]
+        for i in range(run_len[r]):
+            n = row * NX + px
+            force[n] = 0.0
+            force[N + n] = 0.0
+            force[2 * N + n] = 0.0
+            px += 1
+            if per_x and px > nx:
+                px = 1
 
 
 @njit(cache=True)
@@ -427,294 +1598,6 @@ def _solve6(A, b, x):
         x[r] = t / A[r, r]
 
 
-@njit(cache=True)
-def _apply(dFm, loc, w, dV, offs, e_loc, e_sph, e_alpha, e_off, ne, implicit, sph_agg, arm, mass,
-           Iinv, va, wa, Fm, Floc, Fsph, Tsph, u, rho, dF, dFs, dTs):
-    """Add the marker force increments dFm (M, 3): spread them, add the exact load increments
-    per sphere (minus the marker forces, plus the inner cells' share of the spread force), move
-    the agglomerates' end-of-step velocities (implicit coupling) and the node velocities."""
-    M, S = loc.shape
-    K = u.shape[0]
-    NL = offs.shape[0]
-    nsph = Fsph.shape[0]
-    for m in range(M):
-        for c in range(3):
-            Fm[m, c] += dFm[m, c]
-    for m in range(M):  # serial scatter (a parallel one would race)
-        for s in range(S):
-            k = loc[m, s]
-            if k >= 0:
-                ww = w[m, s] * dV
-                dF[k, 0] += ww * dFm[m, 0]
-                dF[k, 1] += ww * dFm[m, 1]
-                dF[k, 2] += ww * dFm[m, 2]
-    for i in range(nsph):
-        for c in range(3):
-            dFs[i, c] = 0.0
-            dTs[i, c] = 0.0
-    for m in range(M):
-        i = m // NL
-        j = m - i * NL
-        ox = offs[j, 0]
-        oy = offs[j, 1]
-        oz = offs[j, 2]
-        gx = dFm[m, 0] * dV
-        gy = dFm[m, 1] * dV
-        gz = dFm[m, 2] * dV
-        dFs[i, 0] -= gx
-        dFs[i, 1] -= gy
-        dFs[i, 2] -= gz
-        dTs[i, 0] -= oy * gz - oz * gy
-        dTs[i, 1] -= oz * gx - ox * gz
-        dTs[i, 2] -= ox * gy - oy * gx
-    for q in range(ne):
-        k = e_loc[q]
-        i = e_sph[q]
-        al = e_alpha[q]
-        gx = al * dF[k, 0]
-        gy = al * dF[k, 1]
-        gz = al * dF[k, 2]
-        ox = e_off[q, 0]
-        oy = e_off[q, 1]
-        oz = e_off[q, 2]
-        dFs[i, 0] += gx
-        dFs[i, 1] += gy
-        dFs[i, 2] += gz
-        dTs[i, 0] += oy * gz - oz * gy
-        dTs[i, 1] += oz * gx - ox * gz
-        dTs[i, 2] += ox * gy - oy * gx
-    for i in range(nsph):
-        for c in range(3):
-            Fsph[i, c] += dFs[i, c]
-            Tsph[i, c] += dTs[i, c]
-    if implicit:
-        for i in range(nsph):
-            a = sph_agg[i]
-            fx = dFs[i, 0]
-            fy = dFs[i, 1]
-            fz = dFs[i, 2]
-            tx = dTs[i, 0] + arm[i, 1] * fz - arm[i, 2] * fy
-            ty = dTs[i, 1] + arm[i, 2] * fx - arm[i, 0] * fz
-            tz = dTs[i, 2] + arm[i, 0] * fy - arm[i, 1] * fx
-            va[a, 0] += fx / mass[a]
-            va[a, 1] += fy / mass[a]
-            va[a, 2] += fz / mass[a]
-            for c in range(3):
-                wa[a, c] += Iinv[a, c, 0] * tx + Iinv[a, c, 1] * ty + Iinv[a, c, 2] * tz
-    for k in range(K):
-        h = 0.5 / rho[k]
-        for c in range(3):
-            u[k, c] += dF[k, c] * h
-            Floc[k, c] += dF[k, c]
-            dF[k, c] = 0.0
-
-
-@njit(parallel=True, cache=True)
-def _multi_direct(loc, w, u, rho, n_iter, dV, offs, alpha_node, e_loc, e_sph, e_alpha, e_off, ne,
-                  implicit, sph_agg, arm, mass, Iw, Iinv, va, wa, vs, ws, Fm0, warm, final_slip,
-                  Fm, Floc, Fsph, Tsph, slip):
-    """Multi-direct forcing on the local node arrays u (K, 3), rho (K,).
-
-    Accumulates the marker forces Fm (M, 3), the node forces Floc (K, 3) and the exact
-    hydrodynamic loads per sphere Fsph, Tsph (nsph, 3; they arrive holding the explicit inner
-    part). ``warm``: start from the marker forces ``Fm0`` of the previous step. Prescribed motion
-    (``implicit`` False): targets from the sphere velocities vs, ws. Implicit coupling: the
-    targets are the end-of-step velocities of the agglomerates va, wa (N, 3), which arrive as the
-    prediction without this step's IBM loads and follow every exact load increment; each force
-    increment comes from a 6x6 solve per agglomerate that includes the body's own response
-    (marker 'added mass' 2 rho beta dV, beta the part of the spread force that lands outside the
-    spheres). Writes the marker slip |U_d - U_m|: after the last pass when ``final_slip`` (one
-    more interpolation), else as the last pass found it before correcting (an upper bound).
-    """
-    M, S = loc.shape
-    K = u.shape[0]
-    NL = offs.shape[0]
-    nsph = Fsph.shape[0]
-    NA = mass.shape[0]
-    e = np.empty((M, 3))
-    rm = np.empty(M)
-    beta = np.empty(M)
-    dFm = np.empty((M, 3))
-    dF = np.zeros((K, 3))
-    V = np.empty((nsph, 3))
-    W = np.empty((nsph, 3))
-    dFs = np.empty((nsph, 3))
-    dTs = np.empty((nsph, 3))
-    A = np.empty((NA, 6, 6))
-    bb = np.empty((NA, 6))
-    x = np.zeros((NA, 6))
-    last = False
-    for m in prange(M):
-        b = 1.0
-        if implicit:
-            for s in range(S):
-                k = loc[m, s]
-                if k >= 0:
-                    b -= w[m, s] * alpha_node[k]
-        beta[m] = b
-    if warm:
-        _apply(Fm0, loc, w, dV, offs, e_loc, e_sph, e_alpha, e_off, ne, implicit, sph_agg, arm, mass,
-               Iinv, va, wa, Fm, Floc, Fsph, Tsph, u, rho, dF, dFs, dTs)
-    for it in range(n_iter + 1):
-        for i in range(nsph):
-            if implicit:
-                a = sph_agg[i]
-                W[i, 0] = wa[a, 0]
-                W[i, 1] = wa[a, 1]
-                W[i, 2] = wa[a, 2]
-                V[i, 0] = va[a, 0] + wa[a, 1] * arm[i, 2] - wa[a, 2] * arm[i, 1]
-                V[i, 1] = va[a, 1] + wa[a, 2] * arm[i, 0] - wa[a, 0] * arm[i, 2]
-                V[i, 2] = va[a, 2] + wa[a, 0] * arm[i, 1] - wa[a, 1] * arm[i, 0]
-            else:
-                for c in range(3):
-                    V[i, c] = vs[i, c]
-                    W[i, c] = ws[i, c]
-        for m in prange(M):
-            i = m // NL
-            j = m - i * NL
-            ux = 0.0
-            uy = 0.0
-            uz = 0.0
-            r = 0.0
-            for s in range(S):
-                k = loc[m, s]
-                if k >= 0:
-                    ww = w[m, s]
-                    ux += ww * u[k, 0]
-                    uy += ww * u[k, 1]
-                    uz += ww * u[k, 2]
-                    r += ww * rho[k]
-            ox = offs[j, 0]
-            oy = offs[j, 1]
-            oz = offs[j, 2]
-            e[m, 0] = V[i, 0] + W[i, 1] * oz - W[i, 2] * oy - ux
-            e[m, 1] = V[i, 1] + W[i, 2] * ox - W[i, 0] * oz - uy
-            e[m, 2] = V[i, 2] + W[i, 0] * oy - W[i, 1] * ox - uz
-            rm[m] = r
-            if it == n_iter or (it == n_iter - 1 and not final_slip):
-                slip[m] = math.sqrt(e[m, 0] ** 2 + e[m, 1] ** 2 + e[m, 2] ** 2)
-        if it == n_iter - 1 and not final_slip:
-            last = True
-        if it == n_iter:
-            break
-        if implicit:
-            # A = [[m + C, -S], [S, I + sum c (|r|^2 1 - r r^T)]], S = sum c [r]x, C = sum c;
-            # A x = -(sum c e, sum c r x e)
-            for a in range(NA):
-                for p in range(6):
-                    bb[a, p] = 0.0
-                    for q in range(6):
-                        A[a, p, q] = 0.0
-                for p in range(3):
-                    A[a, p, p] = mass[a]
-                    for q in range(3):
-                        A[a, 3 + p, 3 + q] = Iw[a, p, q]
-            for m in range(M):
-                i = m // NL
-                j = m - i * NL
-                a = sph_agg[i]
-                rx = arm[i, 0] + offs[j, 0]
-                ry = arm[i, 1] + offs[j, 1]
-                rz = arm[i, 2] + offs[j, 2]
-                c = 2.0 * rm[m] * beta[m] * dV
-                ex = e[m, 0]
-                ey = e[m, 1]
-                ez = e[m, 2]
-                for p in range(3):
-                    A[a, p, p] += c
-                A[a, 0, 4] += c * rz
-                A[a, 0, 5] -= c * ry
-                A[a, 1, 3] -= c * rz
-                A[a, 1, 5] += c * rx
-                A[a, 2, 3] += c * ry
-                A[a, 2, 4] -= c * rx
-                A[a, 3, 1] -= c * rz
-                A[a, 3, 2] += c * ry
-                A[a, 4, 0] += c * rz
-                A[a, 4, 2] -= c * rx
-                A[a, 5, 0] -= c * ry
-                A[a, 5, 1] += c * rx
-                r2 = rx * rx + ry * ry + rz * rz
-                A[a, 3, 3] += c * (r2 - rx * rx)
-                A[a, 4, 4] += c * (r2 - ry * ry)
-                A[a, 5, 5] += c * (r2 - rz * rz)
-                A[a, 3, 4] -= c * rx * ry
-                A[a, 4, 3] -= c * rx * ry
-                A[a, 3, 5] -= c * rx * rz
-                A[a, 5, 3] -= c * rx * rz
-                A[a, 4, 5] -= c * ry * rz
-                A[a, 5, 4] -= c * ry * rz
-                bb[a, 0] -= c * ex
-                bb[a, 1] -= c * ey
-                bb[a, 2] -= c * ez
-                bb[a, 3] -= c * (ry * ez - rz * ey)
-                bb[a, 4] -= c * (rz * ex - rx * ez)
-                bb[a, 5] -= c * (rx * ey - ry * ex)
-            for a in range(NA):
-                _solve6(A[a], bb[a], x[a])
-        for m in prange(M):
-            i = m // NL
-            j = m - i * NL
-            fx = e[m, 0]
-            fy = e[m, 1]
-            fz = e[m, 2]
-            if implicit:
-                a = sph_agg[i]
-                rx = arm[i, 0] + offs[j, 0]
-                ry = arm[i, 1] + offs[j, 1]
-                rz = arm[i, 2] + offs[j, 2]
-                fx += x[a, 0] + x[a, 4] * rz - x[a, 5] * ry
-                fy += x[a, 1] + x[a, 5] * rx - x[a, 3] * rz
-                fz += x[a, 2] + x[a, 3] * ry - x[a, 4] * rx
-            dFm[m, 0] = 2.0 * rm[m] * fx
-            dFm[m, 1] = 2.0 * rm[m] * fy
-            dFm[m, 2] = 2.0 * rm[m] * fz
-        _apply(dFm, loc, w, dV, offs, e_loc, e_sph, e_alpha, e_off, ne, implicit, sph_agg, arm, mass,
-               Iinv, va, wa, Fm, Floc, Fsph, Tsph, u, rho, dF, dFs, dTs)
-        if last:
-            break
-
-
-@njit(cache=True)
-def _inner_momentum(e_loc, e_sph, e_alpha, e_off, ne, mom, P, Lm):
-    """P_i = sum alpha m, L_i = sum alpha off x m over the inner cells of sphere i (m: node
-    momentum (K, 3))."""
-    for i in range(P.shape[0]):
-        for c in range(3):
-            P[i, c] = 0.0
-            Lm[i, c] = 0.0
-    for e in range(ne):
-        k = e_loc[e]
-        i = e_sph[e]
-        a = e_alpha[e]
-        mx = a * mom[k, 0]
-        my = a * mom[k, 1]
-        mz = a * mom[k, 2]
-        ox, oy, oz = e_off[e, 0], e_off[e, 1], e_off[e, 2]
-        P[i, 0] += mx
-        P[i, 1] += my
-        P[i, 2] += mz
-        Lm[i, 0] += oy * mz - oz * my
-        Lm[i, 1] += oz * mx - ox * mz
-        Lm[i, 2] += ox * my - oy * mx
-
-
-@njit(cache=True)
-def _scatter_force(force, N, nodes, Floc, K):
-    for k in range(K):
-        n = nodes[k]
-        for c in range(3):
-            force[c * N + n] = Floc[k, c]
-
-
-@njit(cache=True)
-def _clear_force(force, N, nodes):
-    for k in range(nodes.size):
-        n = nodes[k]
-        for c in range(3):
-            force[c * N + n] = 0.0
-
-
 # ---------------------------------------------------------------------------------------------
 # orchestration
 # ---------------------------------------------------------------------------------------------
@@ -743,6 +1626,10 @@ class IBM:
     :meth:`forces_for`, the end-of-step velocities the markers were driven to, ``v_end`` and
     ``omega_end`` (N, 3), and the angular momentum ``L_end`` (N, 3) that goes with them
     (``omega_end`` uses this step's orientation; advancing gives ``L_end`` exactly).
+    ``Fm`` and ``slip`` are work buffers: valid until the call after next. ``n_clusters``: the
+    number of independent clusters of spheres of the last call. ``timing``: set to a dict to
+    collect the wall time of each stage of the step (seconds, accumulated under its name; for
+    benchmarks).
     """
 
     def __init__(self, fluid, a_input, n_iter=N_ITER_DEFAULT, kernel=KERNEL_DEFAULT,
@@ -775,11 +1662,31 @@ class IBM:
         self._dims = np.array([geo.nx, geo.ny, geo.nz], dtype=np.int64)
         self._per = np.array([1 if p else 0 for p in geo.periodic], dtype=np.int64)
         self._solid = np.ascontiguousarray(geo.solid.ravel())
-        self._slot = None  # (N,) int64 node -> local slot, -1 when untouched (allocated on use)
+        # footprint of a sphere: stencil nodes of its markers (within hw of the shell along every
+        # axis) and its inner cells (within R + half a cell diagonal of the centre)
+        self._hw = 0.5 * self.S1
+        self._R_in = self.a_input + HALF_DIAG if inner == "lattice" else 0.0
+        self._ext = max(self.r_marker + self._hw, self._R_in) + 1e-6
+        self._B = int(math.floor(2.0 * self._ext)) + 2
+        # reach of a marker's stencil into another sphere's inner cells
+        self._cut_m = self._R_in + self._hw * math.sqrt(3.0) + 1e-6
+        self._cut_nb = self.r_marker + self._cut_m
+        # spheres closer than this may share stencil nodes (or reach each other's inner cells)
+        self._cut_cl = max(2.0 * (self.r_marker + self._hw * math.sqrt(3.0)), self._cut_nb) + 1e-6
+        self._all_images = any(p and n < 2.0 * self._cut_cl + 1.0
+                               for p, n in zip(geo.periodic, (geo.nx, geo.ny, geo.nz)))
+        # thread-private boxes of the per-sphere setup
+        nthr = numba.config.NUMBA_NUM_THREADS
+        B3 = self._B ** 3
+        self._scratch8 = np.zeros((nthr, 8 * B3 + (self._B + 1) ** 3))
         self._field = None  # dense (3, N) force field (allocated on use)
-        self._touched = np.zeros(0, dtype=np.int64)
+        self._fm_flip = False  # which of the two marker-force buffers the next step writes
+        self.n_clusters = 0
+        self._runs = None  # x-runs of the nodes forced in the last call (row, x0, len)
+        self._centres = np.zeros((0, 3))
         self.P_inner = self.L_inner = None
         self.v_end = self.omega_end = None
+        self.timing = None
 
     @property
     def settings(self):
@@ -790,7 +1697,12 @@ class IBM:
     @property
     def force(self):
         """The (3, N) force field of the current step for ``Fluid.step``, or None if empty."""
-        return self._field if self._touched.size else None
+        return self._field if self._runs is not None else None
+
+    @property
+    def X(self):
+        """Marker positions (M, 3) of the last call."""
+        return self.markers(self._centres)
 
     def reset(self):
         """Forget the last step (inner-fluid momenta, warm-start marker forces): for a restart or a
@@ -809,12 +1721,14 @@ class IBM:
         self.P_inner = cp(state.get("P_inner"))
         self.L_inner = cp(state.get("L_inner"))
 
-    def _buffer(self, name, shape, dtype=np.float64):
-        """A work array kept between steps (contents undefined)."""
+    def _work(self, name, n, tail=(), dtype=np.float64):
+        """A work array of n rows kept between steps (a view of a buffer that only grows;
+        contents undefined)."""
         b = self._buf.get(name)
-        if b is None or b.shape != shape or b.dtype != dtype:
-            b = self._buf[name] = np.empty(shape, dtype=dtype)
-        return b
+        if b is None or b.shape[0] < n or b.shape[1:] != tuple(tail) or b.dtype != dtype:
+            cap = max(n, int(1.25 * b.shape[0]) if b is not None and b.shape[1:] == tuple(tail) else n)
+            b = self._buf[name] = np.empty((cap,) + tuple(tail), dtype=dtype)
+        return b[:n]
 
     def markers(self, centres):
         """Marker positions (nsph * N_L, 3) of spheres at ``centres`` (unwrapped)."""
@@ -863,119 +1777,211 @@ class IBM:
             Lp += np.asarray(T_other, dtype=np.float64).reshape(N, 3)
         wa = np.ascontiguousarray(np.einsum("aij,aj->ai", Iinv, Lp))
         rig = (np.ascontiguousarray(agg.agg, dtype=np.int64), np.ascontiguousarray(agg.arm), mass,
-               Iw, Iinv, np.ascontiguousarray(va), wa)
+               Iw, Iinv, np.ascontiguousarray(va), wa, np.ascontiguousarray(agg.first, dtype=np.int64))
         c = np.ascontiguousarray(agg.r, dtype=np.float64)
-        return self._compute(c, np.zeros_like(c), np.zeros_like(c), rig)
+        return self._compute(c, _E2, _E2, rig)
 
     # -- the work ---------------------------------------------------------------------------------
+    def _tick(self, name, t0):
+        t = time.perf_counter()
+        if self.timing is not None:
+            self.timing[name] = self.timing.get(name, 0.0) + t - t0
+        return t
+
+    #: below this many markers a step runs on one thread (the parallel regions would cost more
+    #: than they save)
+    SERIAL_MARKERS = 4096
+
     def _compute(self, c, v, w, rig):
+        nthr = numba.get_num_threads()
+        if nthr > 1 and c.shape[0] * self.n_markers < self.SERIAL_MARKERS:
+            numba.set_num_threads(1)
+            try:
+                return self._compute_on(c, v, w, rig)
+            finally:
+                numba.set_num_threads(nthr)
+        return self._compute_on(c, v, w, rig)
+
+    def _compute_on(self, c, v, w, rig):
         fl = self.fluid
-        if self._touched.size:
+        if self._runs is not None:
             self.clear()
         nsph = c.shape[0]
-        F = np.zeros((nsph, 3))
-        T = np.zeros((nsph, 3))
-        self.F_ibm, self.T_ibm, self.F_inner, self.T_inner = F.copy(), T.copy(), F.copy(), T.copy()
+        self._centres = c
         if nsph == 0:
-            self.X = np.zeros((0, 3))
+            z = np.zeros((0, 3))
+            self.F_ibm, self.T_ibm, self.F_inner, self.T_inner = z, z.copy(), z.copy(), z.copy()
             self.Fm = np.zeros((0, 3))
             self.slip = np.zeros(0)
             self.P_inner = self.L_inner = None
             self._Fm_prev = None
             if rig is not None:
                 self.v_end, self.omega_end = rig[5], rig[6]
-            return F, T
+            return z.copy(), z.copy()
+        t0 = time.perf_counter()
         fl.prepare()
         N = fl.N
         NZ, NY, NX = fl.shape
-        if self._slot is None:
-            self._slot = np.full(N, -1, dtype=np.int64)
+        geo = fl.geometry
+        nx = geo.nx
+        per_x = bool(geo.periodic[0])
+        if self._field is None:
             self._field = np.zeros((3, N), dtype=fl.dtype)
-        X = self.markers(c)
-        M = X.shape[0]
-        S = self.S1 ** 3
-        idx = self._buffer("idx", (M, S), np.int64)
-        wts = self._buffer("w", (M, S))
-        _stencils(X, self.kid, self.S1, self._dims, self._per, self._solid, NY, NX, idx, wts)
-        # local node numbering: stencil nodes first, then the inner cells
-        lattice_inner = self.inner == "lattice"
-        cap_e = nsph * (int(math.floor(2.0 * self.a_input)) + 3) ** 3 if lattice_inner else 0
-        nodes = self._buffer("nodes", (M * S + cap_e,), np.int64)
-        loc = self._buffer("loc", (M, S), np.int32)
-        K = _register(idx, self._slot, nodes, 0, loc)
-        Kf = K  # the nodes that carry force
-        ce = max(cap_e, 1)
-        e_loc = self._buffer("e_loc", (ce,), np.int64)
-        e_sph = self._buffer("e_sph", (ce,), np.int64)
-        e_alpha = self._buffer("e_alpha", (ce,))
-        e_off = self._buffer("e_off", (ce, 3))
-        ne = 0
-        if lattice_inner:
-            ne, K = _inner_cells(c, self.a_input, self._dims, self._per, self._solid, NY, NX,
-                                 self._slot, nodes, K, e_loc, e_sph, e_alpha, e_off)
-        _reset_slots(self._slot, nodes, K)
-        nodes = nodes[:K]
-        rho, j = fl.moments_at(nodes)
-        g = fl.body_force
-        u = np.ascontiguousarray(((j + 0.5 * g[:, None]) / rho).T)  # (K, 3)
-        alpha_node = np.bincount(e_loc[:ne], weights=e_alpha[:ne], minlength=K) if ne else np.zeros(K)
-        # explicit part of the inner-fluid correction: momentum before this step's IBM force
-        if lattice_inner:
-            mom0 = np.ascontiguousarray((j + g[:, None]).T)
-            P0 = np.empty((nsph, 3))
-            L0 = np.empty((nsph, 3))
-            _inner_momentum(e_loc, e_sph, e_alpha, e_off, ne, mom0, P0, L0)
-            if self.P_inner is None or self.P_inner.shape != P0.shape:
-                Pp, Lp = P0, L0
-            else:
-                Pp, Lp = self.P_inner, self.L_inner
-            F += P0 - Pp
-            T += L0 - Lp
-        implicit = rig is not None
-        if implicit:
-            sph_agg, arm, mass, Iw, Iinv, va, wa = rig
-            Fa = np.zeros((mass.size, 3))
-            Ta = np.zeros((mass.size, 3))
-            np.add.at(Fa, sph_agg, F)
-            np.add.at(Ta, sph_agg, T + np.cross(arm, F))
-            va += Fa / mass[:, None]
-            wa += np.einsum("aij,aj->ai", Iinv, Ta)
-        else:
-            sph_agg, arm, mass, Iw, Iinv, va, wa = _EI, _E2, _E1, _E3, _E3, _E2, _E2
-        Fm = np.zeros((M, 3))
-        Floc = np.zeros((K, 3))
-        slip = np.empty(M)
-        warm = self.warm_start and self._Fm_prev is not None and self._Fm_prev.shape == Fm.shape
-        Fm0 = self._Fm_prev if warm else Fm
-        _multi_direct(loc, wts, u, rho, self.n_iter, self.dV, self.offsets, alpha_node,
-                      e_loc, e_sph, e_alpha, e_off, ne, implicit, sph_agg, arm, mass, Iw, Iinv,
-                      va, wa, v, w, Fm0, warm, self.measure_slip, Fm, Floc, F, T, slip)
-        if self.warm_start:
-            self._Fm_prev = Fm.copy()
-        self._touched = nodes[:Kf].copy()
-        _scatter_force(self._field.reshape(-1), N, self._touched, Floc, Kf)
-        # diagnostics and the inner momenta after forcing (for the next step)
+        B = self._B
         NL = self.n_markers
-        Fm3 = Fm.reshape(nsph, NL, 3)
-        self.F_ibm = -self.dV * Fm3.sum(axis=1)
-        self.T_ibm = -self.dV * np.cross(self.offsets[None], Fm3).sum(axis=1)
-        self.F_inner = F - self.F_ibm
-        self.T_inner = T - self.T_ibm
+        M = nsph * NL
+        kid = self.kid
+        lattice_inner = self.inner == "lattice"
+        implicit = rig is not None
+        g = np.ascontiguousarray(fl.body_force, dtype=np.float64)
+        if implicit:
+            sph_agg, arm, mass, Iw, Iinv, va, wa, agg_first = rig
+        else:
+            sph_agg, arm, mass, Iw, Iinv, va, wa, agg_first = _EI, _E2, _E1, _E3, _E3, _E2, _E2, _EI
+        # 1. clusters of spheres that share no stencil node with the others
+        while True:
+            cap = self._buf["pi"].shape[0] if "pi" in self._buf else 64 * nsph
+            pi = self._work("pi", cap, (), np.int64)
+            pj = self._work("pj", cap, (), np.int64)
+            ps = self._work("ps", cap, (3,), np.int64)
+            npair = _pair_list(c, self._cut_cl, self._dims, self._per, self._all_images, pi, pj, ps)
+            if npair >= 0:
+                break
+            self._work("pi", 2 * (-npair), (), np.int64)
+        cl_of = self._work("cl_of", nsph, (), np.int64)
+        cl_first = self._work("cl_first", nsph + 1, (), np.int64)
+        cl_sph = self._work("cl_sph", nsph, (), np.int64)
+        nb_first = self._work("nb_first", nsph + 1, (), np.int64)
+        nb_list = self._work("nb_list", max(npair, 1), (), np.int64)
+        nb_shift = self._work("nb_shift", max(npair, 1), (3,), np.int64)
+        ncl = _clusters(nsph, npair, pi, pj, ps, c, self._cut_nb if lattice_inner else -1.0, sph_agg, mass.size,
+                        implicit, cl_of, cl_first, cl_sph, nb_first, nb_list, nb_shift)
+        bin_first, bin_cl = self._bins(cl_first[:ncl + 1])
+        t0 = self._tick("clusters", t0)
+        # 2. footprints, x-runs (slots numbered cluster by cluster), box -> slot maps
+        o = self._work("o", nsph, (3,), np.int64)
+        row_id = self._work("row_id", nsph, (B, B), np.int64)
+        xa = self._work("xa", nsph, (B, B), np.int64)
+        xb = self._work("xb", nsph, (B, B), np.int64)
+        _footprints(c, self._ext, self.r_marker, self._hw, self._R_in, B, self._dims, self._per, NY,
+                    o, row_id, xa, xb)
+        nrows = NZ * NY
+        cap = nsph * B * B
+        cnt = self._work("cnt", nrows + 1, (), np.int64)
+        ent_s = self._work("ent_s", cap, (), np.int64)
+        ent_l = self._work("ent_l", cap, (), np.int64)
+        ent_c = self._work("ent_c", cap, (), np.int64)
+        run_row = self._work("run_row", cap, (), np.int64)
+        run_x0 = self._work("run_x0", cap, (), np.int64)
+        run_len = self._work("run_len", cap, (), np.int64)
+        run_base = self._work("run_base", cap, (), np.int64)
+        run_cl = self._work("run_cl", cap, (), np.int64)
+        row_first = self._work("row_first", nrows + 1, (), np.int64)
+        nr, K = _merge_runs(row_id, xa, xb, o, nx, per_x, nrows, cl_of, ncl, cnt, ent_s, ent_l, ent_c,
+                            run_row, run_x0, run_len, run_base, run_cl, row_first)
+        runs = (run_row[:nr], run_x0[:nr], run_len[:nr], run_base[:nr])
+        Tbox = self._work("Tbox", nsph, (B * B * B,), np.int32)
+        _fill_boxes(row_id, xa, xb, o, nx, per_x, runs[1], runs[2], runs[3], row_first, K, Tbox)
+        t0 = self._tick("runs", t0)
+        # 3. moments on the runs, node velocities
+        G = self._work("G", K + 1, (4,))
+        U = self._work("U", K + 1, (4,))
+        fl.moments_on_runs(runs[0], runs[1], runs[2], runs[3], G)
+        _node_state(*runs, NX, nx, per_x, self._solid, g, K, G, U)
+        t0 = self._tick("moments", t0)
+        # 4. the forcing, cluster by cluster
+        S1 = self.S1
+        W = self._work("W", M, (3 * S1,))
+        T0 = self._work("T0", M, (), np.int64)
+        mnorm = self._work("mnorm", M)
+        rm = self._work("rm", M)
+        gam = self._work("gam", M, (4,))
+        beta = self._work("beta", M)
+        e = self._work("e", M, (3,))
+        dFm = self._work("dFm", M, (3,))
+        self._fm_flip = not self._fm_flip  # two buffers: this step's and the last
+        Fm = self._work("Fm_a" if self._fm_flip else "Fm_b", M, (3,))
+        slip = self._work("slip_a" if self._fm_flip else "slip_b", M)
+        P0 = np.zeros((nsph, 3))
+        L0 = np.zeros((nsph, 3))
+        vol = np.zeros(nsph)
+        x_first = np.zeros(nsph + 1, dtype=np.int64)
         if lattice_inner:
-            mom1 = np.ascontiguousarray((j + g[:, None]).T + Floc)
-            P1 = np.empty((nsph, 3))
-            L1 = np.empty((nsph, 3))
-            _inner_momentum(e_loc, e_sph, e_alpha, e_off, ne, mom1, P1, L1)
-            self.P_inner, self.L_inner = P1, L1
-            self.inner_volume = np.bincount(e_sph[:ne], weights=e_alpha[:ne], minlength=nsph)
-        self.X, self.Fm, self.slip = X, Fm, slip
+            _count_cross(c, self.offsets, nb_first, nb_list, nb_shift, self._hw, self._R_in + 1e-6, x_first)
+            np.cumsum(x_first, out=x_first)
+        nx_ = int(x_first[-1])
+        x_m = self._work("x_m", max(nx_, 1), (), np.int64)
+        x_g = self._work("x_g", max(nx_, 1), (4,))
+        have_prev = lattice_inner and self.P_inner is not None and self.P_inner.shape == (nsph, 3)
+        Pp = self.P_inner if have_prev else P0
+        Lp = self.L_inner if have_prev else L0
+        warm = self.warm_start and self._Fm_prev is not None and self._Fm_prev.shape == (M, 3)
+        NA = mass.size
+        F = np.zeros((nsph, 3))
+        T = np.zeros((nsph, 3))
+        Fibm = np.zeros((nsph, 3))
+        Tibm = np.zeros((nsph, 3))
+        Fin = np.zeros((nsph, 3))
+        Tin = np.zeros((nsph, 3))
+        esum = np.zeros((nsph, 6))
+        csum = np.zeros((nsph, 10))
+        sums = np.zeros((nsph, 12))
+        A0 = np.zeros((NA, 6, 6))
+        xs = np.zeros((NA, 6))
+        t0 = self._tick("setup", t0)
+        _forcing(bin_first, bin_cl, cl_first, cl_sph, c, self.offsets, o, B, Tbox, xa, xb, G, U, g, self.a_input,
+                 lattice_inner, kid, self._scratch8, nb_first, nb_list, nb_shift, self._hw, self._R_in + 1e-6, x_first,
+                 x_m, x_g,
+                 W, T0, mnorm, rm, gam, beta, P0, L0, vol, Pp, Lp, have_prev, implicit, sph_agg, agg_first, arm,
+                 mass, Iw, Iinv, va, wa, v, w, warm, self._Fm_prev if warm else Fm, Fm, dFm, e, slip,
+                 self.measure_slip, self.n_iter, self.dV, esum, csum, sums, A0, xs, F, T, Fibm, Tibm, Fin, Tin)
+        t0 = self._tick("forcing", t0)
+        # 5. the node force, loads and inner momenta after forcing (for the next step)
+        _scatter_runs(*runs, NX, nx, per_x, N, self._solid, g, G, U, self._field.reshape(-1))
+        self._runs = runs
+        self._Fm_prev = Fm if self.warm_start else None
+        self.F_ibm, self.T_ibm = Fibm, Tibm
+        self.F_inner = F - Fibm
+        self.T_inner = T - Tibm
+        if lattice_inner:
+            self.P_inner, self.L_inner = P0 + Fin, L0 + Tin
+            self.inner_volume = vol
+        self.Fm, self.slip = Fm, slip
         if implicit:
             self.v_end, self.omega_end = va, wa
             self.L_end = np.einsum("aij,aj->ai", Iw, wa)
+        self.n_clusters = ncl
+        self._tick("finish", t0)
         return F, T
+
+    def _bins(self, cl_first):
+        """The clusters split into one list per thread, greedily by size (largest first)."""
+        nthr = max(1, numba.get_num_threads())
+        size = np.diff(cl_first)
+        order = np.argsort(-size, kind="stable")
+        load = np.zeros(nthr)
+        owner = np.empty(size.size, dtype=np.int64)
+        for k in order:
+            t = int(np.argmin(load))
+            owner[k] = t
+            load[t] += size[k]
+        bin_cl = np.ascontiguousarray(np.argsort(owner, kind="stable"), dtype=np.int64)
+        bin_first = np.zeros(nthr + 1, dtype=np.int64)
+        np.cumsum(np.bincount(owner, minlength=nthr), out=bin_first[1:])
+        return bin_first, bin_cl
 
     def clear(self):
         """Zero the force field at the nodes forced in the last call (call after the step)."""
-        if self._touched.size:
-            _clear_force(self._field.reshape(-1), self.fluid.N, self._touched)
-            self._touched = np.zeros(0, dtype=np.int64)
+        if self._runs is not None:
+            geo = self.fluid.geometry
+            nthr = numba.get_num_threads()
+            serial = nthr > 1 and self._centres.shape[0] * self.n_markers < self.SERIAL_MARKERS
+            if serial:
+                numba.set_num_threads(1)
+            try:
+                _clear_runs(*self._runs[:3], self.fluid.shape[2], geo.nx, bool(geo.periodic[0]), self.fluid.N,
+                            self._field.reshape(-1))
+            finally:
+                if serial:
+                    numba.set_num_threads(nthr)
+            self._runs = None

@@ -367,10 +367,19 @@ def moments_runs(f, src_off, NX, wrap, nx_periodic, run_row, run_x0, run_len, ru
     for b in prange(nblk):
         buf = np.empty(NQ * CHM, dtype=f.dtype)
         acc = np.empty((4, CHM))
-        for r in range((b * nrun) // nblk, ((b + 1) * nrun) // nblk):
+        r_end = ((b + 1) * nrun) // nblk
+        for r in range((b * nrun) // nblk, r_end):
             row = run_row[r]
             x0 = run_x0[r]
             ln = run_len[r]
+            # prefetch the rows of the run after next (the reads are scattered over 19 rows)
+            if r + 2 < r_end:
+                p0 = run_row[r + 2] * NQ * NX + run_x0[r + 2]
+                pl = min(run_len[r + 2], CHM)
+                for q in range(NQ):
+                    prefetch(f, np.uint64(src_off[q] + p0))
+                    if pl > 8:
+                        prefetch(f, np.uint64(src_off[q] + p0 + pl - 1))
             done = 0
             while done < ln:
                 xs = x0 + done

@@ -413,3 +413,136 @@ def test_density_ratio_1p5_settling_a6():
     assert np.all(np.isfinite(v))
     assert np.max(np.abs(np.diff(v[300:]))) < 1e-3
     assert rel[-1] == pytest.approx(1.0, abs=0.01)
+
+
+# ---------------------------------------------------------------------------------------------
+# the x-run implementation against the reference (the implementation before the rewrite)
+# ---------------------------------------------------------------------------------------------
+def _scene_fluids(periodic, ridge, n=2, nx=26):
+    geo = geometry.Geometry(nx, 15, 16, periodic=periodic, ridge=ridge)
+    out = []
+    for _ in range(n):
+        fl = fluid.Fluid(geo, collision.rates(0.4), body_force=(1e-5, 2e-6, -1e-6))
+        nodes = fl.fluid_nodes
+        u = 0.01 * np.random.default_rng(5).normal(size=(3, nodes.size))
+        fl.initialise(1.0 + 0.01 * np.random.default_rng(6).normal(size=nodes.size), u)
+        out.append(fl)
+    return out
+
+
+def _scene_bodies(a, stretch=1.0):
+    """Touching spheres (a quadruplet, a triplet), a doublet across x = 0, a sphere close to the
+    quadruplet, spheres near the walls: stencils wrap, hit walls and reach other spheres' cells.
+    ``stretch`` spreads them along x (a longer box)."""
+    kinds = ["quadruplet", "doublet", "sphere", "triplet"]
+    x = np.array([[8.0, 7.3, 6.1], [0.7, 7.6, 10.9], [14.6, 8.1, 8.2], [20.0, 9.0, 9.0]])
+    x[:, 0] *= stretch
+    q = rigid.random_orientation(np.random.default_rng(3), 4)
+    rng = np.random.default_rng(4)
+    return rigid.Agglomerates.create(kinds, x, q, a, 1.5, Lx=26 * stretch, v=rng.normal(size=(4, 3)) * 1e-3,
+                                     omega=rng.normal(size=(4, 3)) * 1e-4)
+
+
+@pytest.mark.parametrize("kw", [
+    dict(),
+    dict(kernel="peskin4"),
+    dict(inner="none", implicit=False),
+    dict(implicit=False),
+    dict(periodic=(True, True, True), warm_start=False, n_iter=2),
+    dict(ridge=geometry.Ridge(3, 5, 12), measure_slip=True),
+    dict(periodic=(False, False, False), a=3.3),
+])
+def test_matches_the_reference_implementation(kw):
+    """Forces, loads, inner momenta, slips, end-of-step velocities and the fluid agree with the
+    reference implementation (tests/reference_ibm.py, solver/ibm.py as of commit 16d084d) to
+    round-off, over a few coupled steps."""
+    reference_ibm = pytest.importorskip("reference_ibm")
+
+    kw = dict(kw)
+    periodic = kw.pop("periodic", (True, False, False))
+    ridge = kw.pop("ridge", None)
+    implicit = kw.pop("implicit", True)
+    a = kw.pop("a", 2.5)
+    f_new, f_ref = _scene_fluids(periodic, ridge)
+    b_new, b_ref = _scene_bodies(a), _scene_bodies(a)
+    i_new, i_ref = IBM(f_new, a, **kw), reference_ibm.IBM(f_ref, a, **kw)
+    F_o = np.full((4, 3), 1e-4)
+    for _ in range(3):
+        got = []
+        for fl, ib, agg in ((f_new, i_new, b_new), (f_ref, i_ref, b_ref)):
+            fl.prepare()
+            if implicit:
+                F, T = ib.forces_for(agg, F_o, None)
+            else:
+                F, T = ib.forces(agg.r, agg.vs, agg.omega[agg.agg])
+            got.append([F, T, ib.force.copy(), ib.Fm.copy(), ib.slip.copy(), ib.F_ibm, ib.T_ibm,
+                        ib.P_inner if ib.inner == "lattice" else np.zeros(1),
+                        ib.v_end if implicit else np.zeros(1), ib.omega_end if implicit else np.zeros(1)])
+            if implicit:
+                F, T = agg.loads(F, T)
+                agg.advance(F + F_o, T, 1.0)
+            fl.step(ib.force)
+            ib.clear()
+        for x, y in zip(*got):
+            assert_allclose(x, y, rtol=0, atol=1e-10 * (np.abs(y).max() + 1e-30))
+    assert_allclose(f_new.f, f_ref.f, rtol=0, atol=1e-13)
+
+
+def test_result_does_not_depend_on_the_thread_count():
+    """Clusters of spheres are computed the same way whichever thread takes them: bitwise."""
+    import numba
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one thread only")
+    res = []
+    for nthr in (1, 2):
+        old = numba.get_num_threads()
+        numba.set_num_threads(nthr)
+        try:
+            (fl,) = _scene_fluids((True, False, False), None, n=1, nx=78)
+            agg = _scene_bodies(2.5, stretch=3.0)
+            ib = IBM(fl, 2.5)
+            ib.SERIAL_MARKERS = 0  # run the parallel path even on this small case
+            out = []
+            for _ in range(2):
+                fl.prepare()
+                F, T = ib.forces_for(agg)
+                out.append((F, T, ib.force.copy()))
+                agg.advance(*agg.loads(F, T), 1.0)
+                fl.step(ib.force)
+                ib.clear()
+            res.append(out)
+        finally:
+            numba.set_num_threads(old)
+    assert ib.n_clusters >= 2
+    for (F1, T1, f1), (F2, T2, f2) in zip(*res):
+        assert np.array_equal(F1, F2) and np.array_equal(T1, T2) and np.array_equal(f1, f2)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("periodic", [(True, False, False), (False, True, True)])
+def test_moments_on_runs_match_moments_at(dtype, periodic):
+    """Fluid.moments_on_runs (x-runs, also across the periodic x boundary) = Fluid.moments_at."""
+    geo = geometry.Geometry(20, 9, 7, periodic=periodic)
+    fl = fluid.Fluid(geo, collision.rates(0.3), body_force=(1e-5, 0, 0), dtype=dtype)
+    rng = np.random.default_rng(0)
+    fl.f[:] = 0.01 * rng.normal(size=fl.f.size)
+    _, NY, NX = fl.shape
+    for parity in (0, 1):
+        fl.parity, fl._prepared = parity, False
+        rows, x0, ln, nodes = [], [], [], []
+        for z in range(1, 8):
+            for y in range(1, 10):
+                s = int(rng.integers(1, 21))
+                L = int(rng.integers(1, 21 if periodic[0] else 22 - s))
+                rows.append(z * NY + y)
+                x0.append(s)
+                ln.append(L)
+                nodes += [z * NY * NX + y * NX + (s + i - 1) % 20 + 1 for i in range(L)]
+        rows, x0, ln = (np.array(v, dtype=np.int64) for v in (rows, x0, ln))
+        base = np.concatenate([[0], np.cumsum(ln)[:-1]]).astype(np.int64)
+        out = np.zeros((ln.sum(), 4))
+        fl.moments_on_runs(rows, x0, ln, base, out)
+        rho, j = fl.moments_at(np.array(nodes, dtype=np.int64))
+        assert_allclose(out[:, 3], rho, rtol=0, atol=1e-13)
+        assert_allclose(out[:, :3], j.T, rtol=0, atol=1e-13)
