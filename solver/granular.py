@@ -76,6 +76,36 @@ def random_velocities(n, u_rms, rng):
     return v
 
 
+def kinetic_theory_fraction_below(iparams, u_rms, threshold_over_a=0.01):
+    """Predicted fraction of sphere-sphere and sphere-wall collisions whose largest overlap stays
+    below ``threshold_over_a`` * a in a Maxwellian gas of single spheres with r.m.s. speed
+    ``u_rms`` (component variance sigma^2 = u_rms^2/3), for the linear spring of eq. A4.
+
+    A head-on approach at normal speed v compresses the spring by v sqrt(m_red/k) past the
+    switch-on distance delta0, so the overlap stays below the threshold t when
+    v < v_c = (delta0 + t) / sqrt(m_red / k) (m_red = m0/2 for a pair, m0 against a wall). The
+    collision-weighted normal speed is Rayleigh distributed, P(v > v_c) = exp(-v_c^2 / (2 s^2)),
+    with s^2 = 2 sigma^2 for a pair and sigma^2 against a wall. Returns (ss, sw)."""
+    t = threshold_over_a * iparams.a
+    k, m0 = iparams.k, iparams.m0
+    sig2 = u_rms ** 2 / 3.0
+    vc_ss2 = (iparams.delta0_ss + t) ** 2 * k / (0.5 * m0)
+    vc_sw2 = (iparams.delta0_sw + t) ** 2 * k / m0
+    return 1.0 - math.exp(-vc_ss2 / (4.0 * sig2)), 1.0 - math.exp(-vc_sw2 / (2.0 * sig2))
+
+
+def stiffness_factor_for(iparams, u_rms, fraction=0.99, threshold_over_a=0.01):
+    """The ``stiffness_factor`` (0.75 in the seed) for which a Maxwellian gas at r.m.s. speed
+    ``u_rms`` keeps ``fraction`` of both sphere-sphere and sphere-wall overlaps below
+    ``threshold_over_a`` * a (inverse of ``kinetic_theory_fraction_below``)."""
+    t = threshold_over_a * iparams.a
+    sig2 = u_rms ** 2 / 3.0
+    ln = -math.log(1.0 - fraction)
+    k_ss = 4.0 * sig2 * ln * 0.5 * iparams.m0 / (iparams.delta0_ss + t) ** 2
+    k_sw = 2.0 * sig2 * ln * iparams.m0 / (iparams.delta0_sw + t) ** 2
+    return max(k_ss, k_sw) * iparams.delta0_ss ** 2 / (iparams.u_tau ** 2 * iparams.m0)
+
+
 class ContactEvents:
     """Collision events: a contact starts when a spring engages (s < delta0) and lasts while it stays
     engaged; each event keeps its kind (sphere-sphere or sphere-wall), start time and its largest

@@ -4,7 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from solver.granular import GranularBox, overlap_statistics, run_granular_box
+from solver.granular import (GranularBox, kinetic_theory_fraction_below, overlap_statistics, run_granular_box,
+                             stiffness_factor_for)
+from solver.interactions import InteractionParams
 
 A = 6.0
 UTAU = 0.034965
@@ -46,12 +48,7 @@ def test_overlap_at_rms_utau_follows_kinetic_theory(gas):
     speed above v_c is exp(-v_c^2/(2 sigma_rel^2)), sigma_rel^2 = u_tau^2/3 (wall) or 2 u_tau^2/3
     (pair), and an overlap of 0.01 a needs v_c = (delta0 + 0.01 a)/sqrt(m_red/k)."""
     st = overlap_statistics(gas)
-    m0, k = gas.attrs["m0"], gas.attrs["k"]
-    sig2 = UTAU ** 2 / 3
-    vc_sw = (gas.attrs["delta0_sw"] + 0.01 * A) / math.sqrt(m0 / k)
-    vc_ss = (gas.attrs["delta0_ss"] + 0.01 * A) / math.sqrt(0.5 * m0 / k)
-    pred_sw = 1 - math.exp(-vc_sw ** 2 / (2 * sig2))
-    pred_ss = 1 - math.exp(-vc_ss ** 2 / (4 * sig2))
+    pred_ss, pred_sw = kinetic_theory_fraction_below(InteractionParams(a=A, mu=1.61377, u_tau=UTAU, rho_s=2.5), UTAU)
     print(f"\n[granular gas, u_rms = u_tau] overlap < 0.01a: ss {st['ss']['fraction_below']:.3f} "
           f"(kinetic theory {pred_ss:.3f}), sw {st['sw']['fraction_below']:.3f} (kinetic theory {pred_sw:.3f}); "
           f"largest overlap ss {st['ss']['max_overlap_over_a']:.4f}a, sw {st['sw']['max_overlap_over_a']:.4f}a")
@@ -69,6 +66,29 @@ def test_overlap_below_001a_in_99_percent_of_contacts(slow_gas):
     assert st["ss"]["fraction_below"] >= 0.99
     assert st["sw"]["fraction_below"] >= 0.99
     total = slow_gas["kinetic_energy_solids"].values + slow_gas["elastic_energy_solids"].values
+    assert np.max(np.abs(total / total[0] - 1)) < 0.01
+
+
+def test_stiffer_spring_from_kinetic_theory_meets_99_percent_at_rms_utau():
+    """The seed's k is set for spheres moving at u_tau (head-on at u_tau the overlap stays below
+    0.01 a, see the two-sphere tests), not for a Maxwellian gas at r.m.s. u_tau, whose fast tail
+    overlaps more (test above). The stiffness for which kinetic theory predicts 99% below 0.01 a
+    gives it in the gas."""
+    base = InteractionParams(a=A, mu=1.61377, u_tau=UTAU, rho_s=2.5, lubrication=False)
+    factor = stiffness_factor_for(base, UTAU, fraction=0.99)
+    assert factor == pytest.approx(2.256, rel=1e-3)  # k = 3.0 x the seed's (sphere-wall binds)
+    ip = InteractionParams(a=A, mu=1.61377, u_tau=UTAU, rho_s=2.5, lubrication=False,
+                           lubrication_wall=False, stiffness_factor=1.2 * factor)
+    ds = run_granular_box({"n_spheres": 40, "u_rms_over_utau": 1.0, "seed": 1}, n_steps=20000,
+                          sample_every=20, iparams=ip)
+    st = overlap_statistics(ds)
+    pred_ss, pred_sw = kinetic_theory_fraction_below(ip, UTAU)
+    print(f"\n[granular gas, u_rms = u_tau, stiffness_factor {ip.stiffness_factor:.3f}] {st['ss']['n_events']} ss and "
+          f"{st['sw']['n_events']} sw events; below 0.01a: ss {st['ss']['fraction_below']:.4f} (theory {pred_ss:.4f}), "
+          f"sw {st['sw']['fraction_below']:.4f} (theory {pred_sw:.4f}); largest {st['all']['max_overlap_over_a']:.4f}a")
+    assert st["ss"]["n_events"] > 200 and st["sw"]["n_events"] > 200
+    assert st["ss"]["fraction_below"] >= 0.99 and st["sw"]["fraction_below"] >= 0.99
+    total = ds["kinetic_energy_solids"].values + ds["elastic_energy_solids"].values
     assert np.max(np.abs(total / total[0] - 1)) < 0.01
 
 

@@ -1,7 +1,8 @@
 """Two resolved spheres pushed together by constant forces in a periodic box, with the radial
 lubrication correction (eq. A3): the approach stays finite and monotone down to the saturation
 gap, and the closing rate is reported against the leading-order law (A2) and the exact two-sphere
-resistance (physics sheet section 4d). Slow (several minutes)."""
+resistance (physics sheet section 4d); ``none`` is the resolved interaction alone (no correction).
+Findings in docs/validation.md. Slow (several minutes)."""
 import numpy as np
 import pytest
 
@@ -11,7 +12,7 @@ LAMBDA_EXACT = {0.1: 7.4133, 0.05: 12.711, 0.01: 53.422}  # two equal spheres, F
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("prefactor", ["classical", "seed"])
+@pytest.mark.parametrize("prefactor", ["none", "classical", "seed"])
 def test_two_spheres_approach_under_constant_force(prefactor):
     a = 4.0
     nu = calibration.nu_production(a)
@@ -22,7 +23,8 @@ def test_two_spheres_approach_under_constant_force(prefactor):
     c = (Ly / 2 + 0.13, Ly / 2 + 0.27)
     X = np.array([[Lx / 2 - a - gap0 / 2, *c], [Lx / 2 + a + gap0 / 2, *c]])
     b = rigid.Agglomerates.create("sphere", X, [1.0, 0, 0, 0], a, 2.5, Lx=float(Lx))
-    ip = interactions.InteractionParams(a=a, mu=nu, u_tau=0.035, rho_s=2.5, prefactor=prefactor,
+    ip = interactions.InteractionParams(a=a, mu=nu, u_tau=0.035, rho_s=2.5, lubrication=prefactor != "none",
+                                        prefactor="classical" if prefactor == "none" else prefactor,
                                         soft_sphere=False, soft_sphere_wall=False)
     inter = interactions.Interactions(ip, interactions.ContactGeometry(float(Lx), float(Ly), float(Ly), (True,) * 3))
     sp = suspension.Suspension(fl, b, ibm.IBM(fl, calibration.input_radius(a, nu)), inter)

@@ -277,7 +277,10 @@ properties:
         maximum: 0.5
         default: 0.0075
       stiffness_factor:
-        description: spring work from s = delta0 to 0 over the kinetic energy m0 u_tau^2 / 2
+        description: >
+          spring work from s = delta0 to 0 over the kinetic energy m0 u_tau^2 / 2; the seed's 0.75
+          keeps a head-on contact at u_tau below 0.01 a overlap, solver.granular.stiffness_factor_for
+          gives the value that does so for a chosen share of a Maxwellian gas's contacts
         type: number
         exclusiveMinimum: 0
         maximum: 1000
