@@ -10,10 +10,13 @@ the warm start of the forcing), then, in each repeat, times
 (c) ``rest``: the rest of ``Suspension.step`` (rigid-body update, interactions, checks), of which
     ``interactions``: everything that runs in ``solver/interactions.py`` (neighbour lists,
     lubrication, soft-sphere forces, wall gaps),
-(d) ``coupled``: the whole ``Suspension.step``, of which ``fluid_forced``: ``fluid.step(force)``
-    (the fluid step with the IBM force field, ``prepare`` included),
+(d) ``coupled``: the whole ``Suspension.step``, of which ``fluid_forced``:
+    ``fluid.step(force, runs)`` (the fluid step with the IBM force field read on the IBM's forced
+    x-runs, or at every node with ``--dense-force``; ``prepare`` included),
 and, apart, the particle update of a step with a contact within reach (the sub-stepped path,
-``Suspension._substep``, timed with the state restored),
+``Suspension._substep``, timed with the state restored), and with ``--ab N`` the forced fluid step
+with the force read on the forced runs and at every node against the fluid-only step, in N
+interleaved rounds,
 
 per step, and prints the median over all timed steps and the median of the per-repeat medians,
 with the ratios to the fluid-only step. The parts are timed by wrapping the methods of the
@@ -73,16 +76,6 @@ def build(args):
     out = os.path.join(tempfile.mkdtemp(prefix="bench_coupling_"), "bench.nc")
     cr = run_mod.CaseRun(case, out)
     cr.initialise()
-    if getattr(args, "reference", False):
-        sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
-        try:
-            import reference_ibm
-        except ImportError:
-            raise SystemExit("--reference needs tests/reference_ibm.py (solver/ibm.py as of commit 16d084d)")
-
-        ib = cr.susp.ibm
-        cr.susp.ibm = reference_ibm.IBM(cr.fluid, ib.a_input, n_iter=ib.n_iter, kernel=ib.kernel,
-                                        retraction=ib.retraction, inner=ib.inner, warm_start=ib.warm_start)
     return cr
 
 
@@ -98,8 +91,10 @@ def main(argv=None):
     ap.add_argument("--precision", default="float32", choices=["float32", "float64"])
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--n-iter", type=int, default=None, help="multi-direct forcing passes (case default: 3)")
-    ap.add_argument("--reference", action="store_true",
-                    help="time the reference IBM (tests/reference_ibm.py, the implementation before the rewrite)")
+    ap.add_argument("--dense-force", action="store_true",
+                    help="forced fluid step reads the whole (3, N) force field, not just the IBM's forced x-runs")
+    ap.add_argument("--ab", type=int, default=0, metavar="N",
+                    help="also time N interleaved rounds of fluid-only / forced (runs) / forced (dense) steps")
     ap.add_argument("--json", default=None, help="write the results to this file")
     args = ap.parse_args(argv)
 
@@ -115,8 +110,11 @@ def main(argv=None):
     geo = cr.geometry
     print(f"channel {geo.nx}x{geo.ny}x{geo.nz} {args.precision}, {b.n} {args.kind}s = {b.r.shape[0]} spheres, "
           f"{ib.n_markers} markers each, n_iter {ib.n_iter}, {args.threads} threads, "
-          f"{'reference' if args.reference else 'current'} IBM (built in {t_build:.1f} s)")
+          f"force read {'at every node' if args.dense_force else 'on the forced runs'} (built in {t_build:.1f} s)")
 
+    if args.dense_force:  # the fluid step reads the force field at every node (as before the runs)
+        step = fl.step
+        fl.step = lambda force=None, runs=None: step(force)
     clock = Clock()
     clock.wrap(fl, "prepare", "fluid_forced")
     clock.wrap(fl, "step", "fluid_forced")
@@ -184,6 +182,29 @@ def main(argv=None):
             b.update_spheres()
             sp.f_soft[:], sp.f_lub[:] = f_soft, f_lub
         clock.take()
+    # the forced fluid step alone, force read on the IBM's forced runs or at every node, against
+    # the fluid-only step, interleaved step by step (less exposed to the machine's drift than the
+    # timings above); the force and runs are those of one more IBM call
+    ab = {}
+    if args.ab:
+        fl.prepare()
+        if sp.fixed:
+            ib.forces(b.r, np.zeros_like(b.r), np.zeros_like(b.r))
+        else:
+            ib.forces_for(b)
+        F, runs = ib.force.copy(), tuple(np.array(a) for a in ib.forced_runs)
+        ib.clear()
+        step = type(fl).step  # not the wrapped or replaced instance attribute
+        variants = {"fluid": (None,), "forced_runs": (F, runs), "forced_dense": (F,)}
+        ts = {k: [] for k in variants}
+        for _ in range(args.ab):
+            for k, a in variants.items():
+                for _ in range(2):  # both parities
+                    t = time.perf_counter()
+                    step(fl, *a)
+                    ts[k].append(time.perf_counter() - t)
+        clock.take()
+        ab = {k: statistics.median(v) / statistics.median(ts["fluid"]) for k, v in ts.items()}
     med = {k: statistics.median(all_steps[k]) for k in keys}
     med_rep = {k: statistics.median(per_rep[k]) for k in keys}
     f = med["fluid"]
@@ -196,19 +217,22 @@ def main(argv=None):
     if sub:
         print(f"  particle update with a contact in reach ({sp.n_sub_contact} sub-steps): {sub_ms:.2f} ms"
               f" = {sub_ms / (1e3 * f):.3f} of the fluid step")
+    if ab:
+        print(f"  interleaved ({args.ab} x 2 steps each): forced step / fluid-only step = "
+              f"{ab['forced_runs']:.3f} (force read on the forced runs), {ab['forced_dense']:.3f} (at every node)")
     stages = {}
     if has_stages and ib.timing:
         stages = {k: 1e3 * v / coupled_steps for k, v in ib.timing.items()}
         print("  IBM stages (mean ms per step): " + "  ".join(f"{k} {v:.2f}" for k, v in stages.items()))
     res = dict(
-        implementation="reference" if args.reference else "current", args=vars(args), machine=dict(node=platform.node(), processor=platform.processor(), cpus=os.cpu_count(),
+        args=vars(args), machine=dict(node=platform.node(), processor=platform.processor(), cpus=os.cpu_count(),
                                       python=platform.python_version(), numba=numba.__version__),
         grid=[geo.nx, geo.ny, geo.nz], n_agglomerates=int(b.n), n_spheres=int(b.r.shape[0]),
         markers_per_sphere=int(ib.n_markers), n_iter=int(ib.n_iter), fluid_mlups=mlups,
         median_ms={k: 1e3 * v for k, v in med.items()}, median_of_repeats_ms={k: 1e3 * v for k, v in med_rep.items()},
         per_repeat_ms={k: [1e3 * v for v in per_rep[k]] for k in keys},
         ratio_to_fluid={k: med[k] / f for k in keys}, ibm_stages_mean_ms=stages,
-        substep_ms=sub_ms, n_sub_contact=int(getattr(sp, "n_sub_contact", 0)))
+        forced_step_interleaved_ratio=ab, substep_ms=sub_ms, n_sub_contact=int(getattr(sp, "n_sub_contact", 0)))
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(res, fh, indent=2)

@@ -24,7 +24,7 @@ NU = 1.614
 F0 = 4.08e-5
 
 
-def lbmpy_kernel(grid, precision, threads):
+def lbmpy_kernel(grid, precision, threads, nontemporal=False):
     """Compile lbmpy's TRT + Guo kernel for ``grid`` (interior) and return a callable step(A, B)
     together with two population arrays (x fastest, one ghost layer)."""
     import pystencils as ps
@@ -44,6 +44,7 @@ def lbmpy_kernel(grid, precision, threads):
     kc.cpu.openmp.num_threads = threads
     kc.cpu.vectorize.enable = True
     kc.cpu.vectorize.assume_inner_stride_one = True
+    kc.cpu.vectorize.use_nontemporal_stores = nontemporal
     kernel = ps.create_kernel(rule, config=kc).compile()
     w = np.array([1 / 3] + [1 / 18] * 6 + [1 / 36] * 12, dtype=precision)
 
@@ -76,18 +77,19 @@ def main(argv=None):
     p.add_argument("--precision", choices=["float32", "float64"], default="float64")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--rounds", type=int, default=5)
+    p.add_argument("--nontemporal", action="store_true", help="lbmpy with streaming (non-temporal) stores")
     p.add_argument("--json")
     args = p.parse_args(argv)
     import numba
     numba.set_num_threads(args.threads)
     grid = bench.parse_grid(args.grid)
-    step, A, B = lbmpy_kernel(grid, args.precision, args.threads)
+    step, A, B = lbmpy_kernel(grid, args.precision, args.threads, args.nontemporal)
     records = []
     for r in range(args.rounds):
         bw = bench.triad_bandwidth()
         ours = float(np.median(bench.fluid_mlups(grid, args.precision, args.threads)))
         theirs = lbmpy_mlups(step, A, B, grid)
-        rec = {"round": r, "grid": args.grid, "precision": args.precision, "threads": args.threads,
+        rec = {"round": r, "lbmpy_nontemporal": args.nontemporal, "grid": args.grid, "precision": args.precision, "threads": args.threads,
                "triad_GBps": bw / 1e9, "mlups": ours, "lbmpy_kernel_mlups": theirs, "ratio": ours / theirs}
         records.append(rec)
         print(f"round {r}: triad {bw / 1e9:5.1f} GB/s  aggloforce whole step {ours:6.1f} MLUPS  "

@@ -52,6 +52,9 @@ class Fluid:
         self._prepared = False
         self.prm = kernels.params(rates.s_plus, rates.s_minus, self.body_force, self.dtype)
         self._no_force = np.zeros(3, dtype=self.dtype)
+        _e = np.zeros(0, dtype=np.int64)
+        self._no_runs = (np.zeros(NZ * NY + 1, dtype=np.int64), _e, _e)  # no forced node
+        self._rows_all = None
         seg = geometry.segments
         self.segs = np.ascontiguousarray(
             np.stack([seg[:, 0] * NY + seg[:, 1], seg[:, 2], seg[:, 3]], axis=1), dtype=np.int64)
@@ -114,19 +117,36 @@ class Fluid:
         kernels.fill_links(self.f, self.shape[2], *self.runs, lattice.opposite, self.parity == 0)
         self._prepared = True
 
-    def step(self, force=None):
+    def _all_rows(self):
+        """Forced x-runs covering every node (one run of nx nodes per row): a dense force field."""
+        if self._rows_all is None:
+            NZ, NY, NX = self.shape
+            nrows = NZ * NY
+            self._rows_all = (np.arange(nrows + 1, dtype=np.int64), np.ones(nrows, dtype=np.int64),
+                              np.full(nrows, NX - 2, dtype=np.int64))
+        return self._rows_all
+
+    def step(self, force=None, runs=None):
         """Advance one time step. ``force``: optional (3, N) field (flat or shaped) added to the
-        uniform body force, in the population dtype."""
+        uniform body force, in the population dtype. ``runs``: optional ``(row_first, x0, length)``,
+        the x-runs where ``force`` may be non-zero (as ``IBM.forced_runs`` gives them): the runs
+        of padded row r = z * NY + y are ``row_first[r]..row_first[r + 1] - 1``, run t covers
+        ``length[t]`` nodes from padded x index ``x0[t]`` (1..nx) on, past x = nx on at x = 1 when
+        x is periodic. ``force`` must be zero off the runs: per chunk of a row only the span from
+        its first to its last forced node is read, and rows without runs not at all, which saves
+        reading the whole field; without ``runs`` the field is read at every node."""
         self.prepare()
         nblk = max(1, numba.get_num_threads() * _BLOCKS_PER_THREAD)
         p = self.parity
         wrap = self.wrap if p == 1 else 0  # only the odd step reaches across the boundary
         if force is None:
-            kernels.stream_collide(self.f, self._no_force, False, self.segs, self.shape[2], self.src_off[p],
-                                   self.dst_off[p], self.cx, wrap, self.prm, nblk, 64 // self.dtype.itemsize)
+            force, runs = self._no_force, self._no_runs
         else:
-            kernels.stream_collide(self.f, force.reshape(-1), True, self.segs, self.shape[2], self.src_off[p],
-                                   self.dst_off[p], self.cx, wrap, self.prm, nblk, 64 // self.dtype.itemsize)
+            force = force.reshape(-1)
+            if runs is None:
+                runs = self._all_rows()
+        kernels.stream_collide(self.f, force, *runs, self.wrap, self.segs, self.shape[2], self.src_off[p],
+                               self.dst_off[p], self.cx, wrap, self.prm, nblk, 64 // self.dtype.itemsize)
         if p == 1:
             for args in self._planes[1]:
                 kernels.copy_rows(self.f, self.shape[2], *args)

@@ -50,13 +50,13 @@ shell, and a free sphere sees a drag a few percent different from a held one.
 
 The node force goes into a dense (3, N) field in the fluid dtype that the caller passes to
 ``Fluid.step``; only the nodes of the spheres' footprints are written (as x-runs), so ``clear``
-resets just those.
+resets just those, and ``Fluid.step(force, ibm.forced_runs)`` reads just those.
 
 How a step is computed (docs/performance-coupling.md has the measurements)
 ---------------------------------------------------------------------------
-The arithmetic is that of the description above (tests/test_ibm.py checks it against the
-implementation it replaced, tests/reference_ibm.py, to round-off); the work is laid out for the
-cache:
+The arithmetic is that of the description above (tests/test_ibm.py checks it to round-off
+against golden outputs of the implementation it replaced, solver/ibm.py of commit 16d084d, in
+tests/data/ibm_golden.npz); the work is laid out for the cache:
 
 * Footprints and x-runs. Every sphere owns a box of B^3 padded nodes holding its footprint: the
   stencil nodes of its markers and its inner cells, per (z, y) row an x-interval. The intervals
@@ -139,7 +139,7 @@ Use, per time step::
     Fh, Th = ibm.forces_for(agg, F_o, T_o)                  # (nsph, 3) each
     F, T = agg.loads(Fh, Th)
     agg.advance(F + F_o, T + T_o, 1.0)
-    fl.step(ibm.force)
+    fl.step(ibm.force, ibm.forced_runs)                     # force read on the forced runs only
     ibm.clear()
 """
 import math
@@ -1683,6 +1683,7 @@ class IBM:
         self._fm_flip = False  # which of the two marker-force buffers the next step writes
         self.n_clusters = 0
         self._runs = None  # x-runs of the nodes forced in the last call (row, x0, len)
+        self._row_first = None  # the runs of each row (row_first[r]..row_first[r + 1] - 1)
         self._centres = np.zeros((0, 3))
         self.P_inner = self.L_inner = None
         self.v_end = self.omega_end = None
@@ -1698,6 +1699,14 @@ class IBM:
     def force(self):
         """The (3, N) force field of the current step for ``Fluid.step``, or None if empty."""
         return self._field if self._runs is not None else None
+
+    @property
+    def forced_runs(self):
+        """The x-runs of the nodes where ``force`` may be non-zero, per row, for
+        ``Fluid.step(force, runs)``: ``(row_first, x0, length)`` (see there), or None if empty."""
+        if self._runs is None:
+            return None
+        return self._row_first, self._runs[1], self._runs[2]
 
     @property
     def X(self):
@@ -1939,6 +1948,7 @@ class IBM:
         # 5. the node force, loads and inner momenta after forcing (for the next step)
         _scatter_runs(*runs, NX, nx, per_x, N, self._solid, g, G, U, self._field.reshape(-1))
         self._runs = runs
+        self._row_first = row_first
         self._Fm_prev = Fm if self.warm_start else None
         self.F_ibm, self.T_ibm = Fibm, Tibm
         self.F_inner = F - Fibm

@@ -7,8 +7,9 @@ an odd step pulls from and pushes to the neighbours. Both are the same fused ker
 ``stream_collide`` with per-direction read and write offsets; ``fluid.py`` picks them.
 
 The kernel works along x-runs of fluid nodes in chunks of ``CH`` nodes: it copies the 19 source
-rows (and the 3 rows of the force field) into a small buffer whose layout is known at compile time,
-collides there, and copies the rows out. Those copy and collision loops are what LLVM vectorises.
+rows (and the 3 rows of the force field, on the forced x-runs only) into a small buffer whose
+layout is known at compile time, collides there, and copies the rows out. Those copy and collision
+loops are what LLVM vectorises.
 Indices are unsigned so that numba emits no negative-index wraparound in the inner loops. Every
 constant reaches the kernel in the array dtype (``prm``), so float32 arithmetic stays float32.
 
@@ -67,12 +68,66 @@ def prefetch(typingctx, arr, idx):
     return sig, codegen
 
 
+#: what ``_force_rows`` does on the forced span of a chunk
+LOAD, CLEAR, PREFETCH = 0, 1, 2
+
+
+@njit(cache=True, inline="always")
+def _force_span(xs, m, first, last, run_x0, run_len, nx_per):
+    """[lo, hi): the smallest x-interval of the chunk [xs, xs + m) of one row that holds all its
+    nodes on the forced x-runs ``first..last - 1`` of the row (lo >= hi: none). A run is
+    ``run_len`` nodes from padded x ``run_x0`` on; with ``nx_per`` = nx > 0 it may pass x = nx
+    and go on at x = 1 (periodic x)."""
+    xe = xs + m
+    lo, hi = xe, xs
+    for t in range(first, last):
+        a = run_x0[t]
+        e = a + run_len[t]
+        if a < xe and e > xs:
+            lo = min(lo, max(a, xs))
+            hi = max(hi, min(e, xe))
+        if nx_per > 0 and e > nx_per + 1 and xs < e - nx_per:  # the part past x = nx, from x = 1
+            lo = xs
+            hi = max(hi, min(e - nx_per, xe))
+    return lo, hi
+
+
+@njit(cache=True, inline="always")
+def _force_rows(buf, force, N, fnode, xs, lo, hi, line, mode):
+    """On the nodes [lo, hi) of the chunk that starts at x = xs (field index ``fnode``): copy the
+    three force components into the force rows of the chunk buffer (``mode`` LOAD), zero them
+    there (CLEAR), or prefetch them (PREFETCH; ``line``: entries per cache line)."""
+    i0 = np.uint64(lo - xs)
+    n = np.uint64(hi - lo)
+    for k in range(3):
+        so = np.uint64(k * N + fnode) + i0
+        qo = np.uint64((NQ + k) * CH) + i0
+        if mode == LOAD:
+            for i in range(n):
+                buf[qo + i] = force[so + i]
+        elif mode == CLEAR:
+            for i in range(n):
+                buf[qo + i] = 0.0
+        else:
+            for i in range(0, hi - lo, line):
+                prefetch(force, so + np.uint64(i))
+            prefetch(force, so + n - np.uint64(1))
+
+
 @njit(parallel=True, cache=True, fastmath={"contract"})
-def stream_collide(f, force, use_force, segs, NX, src_off, dst_off, cx, wrap, prm, nblk, line):
+def stream_collide(f, force, frow_first, frun_x0, frun_len, nx_per, segs, NX, src_off, dst_off, cx, wrap, prm,
+                   nblk, line):
     """One fused stream + TRT collision + Guo forcing step over all fluid x-runs ``segs``.
 
-    f: flat populations (deviations), force: flat (3, N) force field or a dummy, use_force: read
-    it; segs (nseg, 3): row r = z*NY + y, x_start, x_stop (padded indices); NX: padded row length;
+    f: flat populations (deviations); force: flat (3, N) node force field (added to the uniform
+    body force), zero off the forced x-runs: those of row r (= z*NY + y) are
+    ``frow_first[r]..frow_first[r + 1] - 1``, run t covering ``frun_len[t]`` nodes from padded x
+    ``frun_x0[t]`` on (past x = nx on at x = 1 when ``nx_per`` = nx > 0). Per chunk only the
+    span from the first to the last forced node is read, prefetched while the chunk before
+    collides (without the prefetch, each forced row costs three cache misses: that, not the
+    bytes, is what a force read costs); rows without runs are not read (no runs: no force;
+    ``force`` may then be a dummy of 3 entries).
+    segs (nseg, 3): row r = z*NY + y, x_start, x_stop (padded indices); NX: padded row length;
     src_off / dst_off (19,): offset
     of the slot that direction q is read from / written to, relative to the node's flat index;
     cx (19,): x-components of the velocities; wrap: nx for a periodic x axis (the first and last
@@ -105,24 +160,25 @@ def stream_collide(f, force, use_force, segs, NX, src_off, dst_off, cx, wrap, pr
                             buf[qo] = f[so + np.uint64(wrap)]
                         if xs + m == wrap + 1 and cx[q] == -1:
                             buf[qo + n - np.uint64(1)] = f[so + n - np.uint64(1 + wrap)]
-                if use_force:
-                    for k in range(3):
-                        so = np.uint64(k * N + fnode)
-                        qo = np.uint64((NQ + k) * CH)
-                        for i in range(n):
-                            buf[qo + i] = force[so + i]
-                # prefetch the next chunk's rows while this one collides
+                flo, fhi = _force_span(xs, m, frow_first[row], frow_first[row + 1], frun_x0, frun_len, nx_per)
+                if fhi > flo:
+                    _force_rows(buf, force, N, fnode, xs, flo, fhi, line, LOAD)
+                # prefetch the next chunk's rows (and its forced pieces) while this one collides
+                nrow = -1
                 if xs + CH < x_stop:
-                    nxt = node + CH
+                    nrow, nxs = row, xs + CH
                 elif s + 1 < s_end:
-                    nxt = segs[s + 1, 0] * NQ * NX + segs[s + 1, 1]
-                else:
-                    nxt = -1
-                if nxt >= 0:
+                    nrow, nxs = segs[s + 1, 0], segs[s + 1, 1]
+                if nrow >= 0:
+                    nxt = nrow * NQ * NX + nxs
                     for q in range(NQ):
                         p0 = src_off[q] + nxt
                         for k in range(0, CH + line, line):
                             prefetch(f, np.uint64(p0 + k))
+                    plo, phi = _force_span(nxs, CH, frow_first[nrow], frow_first[nrow + 1], frun_x0, frun_len,
+                                           nx_per)
+                    if phi > plo:
+                        _force_rows(buf, force, N, nrow * NX + nxs, nxs, plo, phi, line, PREFETCH)
                 for i in range(CHU):
                     g0 = buf[i + O0]
                     g1 = buf[i + O1]
@@ -223,11 +279,8 @@ def stream_collide(f, force, use_force, segs, NX, src_off, dst_off, cx, wrap, pr
                             f[do + np.uint64(wrap)] = buf[qo]
                         if xs + m == wrap + 1 and cx[q] == 1:
                             f[do + n - np.uint64(1 + wrap)] = buf[qo + n - np.uint64(1)]
-                if use_force:
-                    for k in range(3):
-                        qo = np.uint64((NQ + k) * CH)
-                        for i in range(n):
-                            buf[qo + i] = 0.0
+                if fhi > flo:
+                    _force_rows(buf, force, N, fnode, xs, flo, fhi, line, CLEAR)
 
 
 @njit(parallel=True, cache=True)

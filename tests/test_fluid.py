@@ -60,6 +60,49 @@ def test_kernel_matches_reference(periodic, ridge):
         np.testing.assert_allclose(got, ref[:, ~solid], rtol=0, atol=1e-13)
 
 
+def _random_runs(fl, rng, nruns):
+    """Random forced x-runs (some passing x = nx when x is periodic) as ``Fluid.step`` takes them,
+    and the mask of the nodes they cover (flat padded indices)."""
+    NZ, NY, NX = fl.shape
+    geo = fl.geometry
+    nx = geo.nx
+    per = geo.periodic[0]
+    rows = np.sort(rng.choice((np.arange(1, NZ - 1)[:, None] * NY + np.arange(1, NY - 1)[None, :]).ravel(), nruns))
+    x0 = rng.integers(1, nx + 1, nruns)
+    ln = rng.integers(1, nx + 1, nruns) if per else np.array([rng.integers(1, nx + 2 - s) for s in x0])
+    row_first = np.searchsorted(rows, np.arange(NZ * NY + 1)).astype(np.int64)
+    mask = np.zeros(fl.N, dtype=bool)
+    for r, s, n in zip(rows, x0, ln):
+        mask[r * NX + (s - 1 + np.arange(n)) % nx + 1] = True
+    return (row_first, x0.astype(np.int64), ln.astype(np.int64)), mask
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("periodic,ridge", [((True, False, False), geometry.Ridge(3, 4, 8)),
+                                            ((False, True, True), None)])
+def test_force_read_on_runs_only_matches_dense_field(dtype, periodic, ridge):
+    """``Fluid.step(force, runs)`` (force read around the forced x-runs only, as the IBM passes
+    it) gives exactly the step with the dense field that is zero off the runs, at both parities,
+    rows split by the ridge and runs across the periodic x boundary included."""
+    rng = np.random.default_rng(7)
+    fl = [make(13, 7, 9, nu=0.7, periodic=periodic, ridge=ridge, dtype=dtype) for _ in range(2)]
+    nodes = fl[0].fluid_nodes
+    f0 = lattice.w[:, None] * (1 + 0.05 * rng.standard_normal((19, nodes.size)))
+    for x in fl:
+        x.set_populations(nodes, f0)
+    for n in range(4):
+        runs, mask = _random_runs(fl[0], rng, 20)
+        F = np.zeros((3, fl[0].N), dtype=dtype)
+        F[:, mask] = 1e-4 * rng.standard_normal((3, int(mask.sum())))
+        noise = F.copy()
+        NZ, NY, NX = fl[0].shape
+        no_runs = np.repeat(np.diff(runs[0]) == 0, NX)
+        noise[:, no_runs] = 1.0  # rows without runs are not read
+        fl[0].step(F)
+        fl[1].step(noise, runs)
+        assert np.array_equal(fl[0].f, fl[1].f)
+
+
 def test_threads_give_identical_results():
     out = []
     for n in (1, 2):

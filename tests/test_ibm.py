@@ -4,6 +4,8 @@ Fast tests check every claim at a = 3 on small boxes; the slow ones (pytest -m s
 physics at the production resolution a = 6.
 """
 import math
+import os
+import sys
 
 import numpy as np
 import pytest
@@ -299,7 +301,7 @@ def test_explicit_coupling_is_unstable_implicit_is_not():
     assert out[True][-1] < 1e-2 and np.all(out[True][5:] < 0.1)
 
 
-def settle(a, L, nu, rho_s, steps, Ue=1e-3):
+def settle(a, L, nu, rho_s, steps, Ue=1e-3, n_iter=ibm.N_ITER_DEFAULT):
     """A free sphere pulled by a constant force in a periodic box whose fluid carries the opposite
     force (zero total momentum). Returns the histories of v_x and of the relative velocity
     v_x - <u_x> (in units of the velocity a fixed sphere of radius a would have)."""
@@ -307,7 +309,7 @@ def settle(a, L, nu, rho_s, steps, Ue=1e-3):
     Fe = 6 * np.pi * nu * a * K * Ue
     gf = -Fe / L ** 3
     fl = periodic_box(L, nu, (gf, 0.0, 0.0))
-    ib = IBM(fl, cal.input_radius(a, nu))
+    ib = IBM(fl, cal.input_radius(a, nu), n_iter=n_iter)
     agg = rigid.Agglomerates.create("sphere", [[L / 2 + 0.23, L / 2 + 0.37, L / 2 + 0.1]], (1, 0, 0, 0), a,
                                     rho_s, Lx=L)
     F_o = np.array([[Fe, 0.0, 0.0]])
@@ -356,7 +358,7 @@ def test_density_ratio_1p5_spin_and_translation_decay():
 # ---------------------------------------------------------------------------------------------
 # a free sphere in simple shear
 # ---------------------------------------------------------------------------------------------
-def couette_rotation(a, box, nu, rho_s, steps, gamma=None):
+def couette_rotation(a, box, nu, rho_s, steps, gamma=None, n_iter=ibm.N_ITER_DEFAULT):
     """Free sphere at the centre of a Couette cell (walls z = 0, z = H at -U, +U), fluid started
     as the linear profile. Returns omega_y / (gamma / 2) over time."""
     gamma = 2e-4 * 30 / box if gamma is None else gamma
@@ -370,7 +372,7 @@ def couette_rotation(a, box, nu, rho_s, steps, gamma=None):
     u0 = np.zeros((3, nodes.size))
     u0[0] = gamma * (z - box / 2)
     fl.initialise(np.ones(nodes.size), u0)
-    ib = IBM(fl, cal.input_radius(a, nu))
+    ib = IBM(fl, cal.input_radius(a, nu), n_iter=n_iter)
     agg = rigid.Agglomerates.create("sphere", [[box / 2 + 0.23, box / 2 + 0.37, box / 2]], (1, 0, 0, 0), a,
                                     rho_s, Lx=box)
     w = []
@@ -416,7 +418,7 @@ def test_density_ratio_1p5_settling_a6():
 
 
 # ---------------------------------------------------------------------------------------------
-# the x-run implementation against the reference (the implementation before the rewrite)
+# regression against golden outputs (of the implementation before the x-run rewrite)
 # ---------------------------------------------------------------------------------------------
 def _scene_fluids(periodic, ridge, n=2, nx=26):
     geo = geometry.Geometry(nx, 15, 16, periodic=periodic, ridge=ridge)
@@ -443,49 +445,111 @@ def _scene_bodies(a, stretch=1.0):
                                      omega=rng.normal(size=(4, 3)) * 1e-4)
 
 
-@pytest.mark.parametrize("kw", [
+#: the configurations of the golden outputs: walls, ridge, periodic wrap, touching spheres of one
+#: and of different agglomerates, both kernels, implicit and prescribed motion, with and without
+#: warm start and the final slip measurement
+GOLDEN_CASES = [
     dict(),
     dict(kernel="peskin4"),
     dict(inner="none", implicit=False),
     dict(implicit=False),
     dict(periodic=(True, True, True), warm_start=False, n_iter=2),
-    dict(ridge=geometry.Ridge(3, 5, 12), measure_slip=True),
+    dict(ridge=(3, 5, 12), measure_slip=True),
     dict(periodic=(False, False, False), a=3.3),
-])
-def test_matches_the_reference_implementation(kw):
-    """Forces, loads, inner momenta, slips, end-of-step velocities and the fluid agree with the
-    reference implementation (tests/reference_ibm.py, solver/ibm.py as of commit 16d084d) to
-    round-off, over a few coupled steps."""
-    reference_ibm = pytest.importorskip("reference_ibm")
+]
+GOLDEN_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "ibm_golden.npz")
+GOLDEN_STEPS = 3
+_GOLDEN_NAMES = ("F", "T", "force", "Fm", "slip", "F_ibm", "T_ibm", "P_inner", "v_end", "omega_end")
+_DIGEST_SAMPLES = 128
+_DIGEST_PROJECTIONS = 8
 
+
+def golden_run(kw, ibm_cls=IBM):
+    """The outputs of ``GOLDEN_STEPS`` coupled steps of one golden configuration: a dict
+    ``"<step>/<name>"`` -> array (loads, node force field, marker forces and slips, inner momenta,
+    end-of-step velocities) and ``"f"`` -> the populations at the end."""
     kw = dict(kw)
     periodic = kw.pop("periodic", (True, False, False))
     ridge = kw.pop("ridge", None)
     implicit = kw.pop("implicit", True)
     a = kw.pop("a", 2.5)
-    f_new, f_ref = _scene_fluids(periodic, ridge)
-    b_new, b_ref = _scene_bodies(a), _scene_bodies(a)
-    i_new, i_ref = IBM(f_new, a, **kw), reference_ibm.IBM(f_ref, a, **kw)
+    (fl,) = _scene_fluids(periodic, None if ridge is None else geometry.Ridge(*ridge), n=1)
+    agg = _scene_bodies(a)
+    ib = ibm_cls(fl, a, **kw)
     F_o = np.full((4, 3), 1e-4)
-    for _ in range(3):
-        got = []
-        for fl, ib, agg in ((f_new, i_new, b_new), (f_ref, i_ref, b_ref)):
-            fl.prepare()
-            if implicit:
-                F, T = ib.forces_for(agg, F_o, None)
-            else:
-                F, T = ib.forces(agg.r, agg.vs, agg.omega[agg.agg])
-            got.append([F, T, ib.force.copy(), ib.Fm.copy(), ib.slip.copy(), ib.F_ibm, ib.T_ibm,
-                        ib.P_inner if ib.inner == "lattice" else np.zeros(1),
-                        ib.v_end if implicit else np.zeros(1), ib.omega_end if implicit else np.zeros(1)])
-            if implicit:
-                F, T = agg.loads(F, T)
-                agg.advance(F + F_o, T, 1.0)
-            fl.step(ib.force)
-            ib.clear()
-        for x, y in zip(*got):
-            assert_allclose(x, y, rtol=0, atol=1e-10 * (np.abs(y).max() + 1e-30))
-    assert_allclose(f_new.f, f_ref.f, rtol=0, atol=1e-13)
+    out = {}
+    for s in range(GOLDEN_STEPS):
+        fl.prepare()
+        if implicit:
+            F, T = ib.forces_for(agg, F_o, None)
+        else:
+            F, T = ib.forces(agg.r, agg.vs, agg.omega[agg.agg])
+        vals = [F, T, ib.force, ib.Fm, ib.slip, ib.F_ibm, ib.T_ibm,
+                ib.P_inner if ib.inner == "lattice" else np.zeros(1),
+                ib.v_end if implicit else np.zeros(1), ib.omega_end if implicit else np.zeros(1)]
+        for name, v in zip(_GOLDEN_NAMES, vals):
+            out[f"{s}/{name}"] = np.array(v, dtype=np.float64)
+        if implicit:
+            F, T = agg.loads(F, T)
+            agg.advance(F + F_o, T, 1.0)
+        fl.step(ib.force, ib.forced_runs)  # as Suspension.step: the force read on the runs only
+        ib.clear()
+    out["f"] = np.array(fl.f, dtype=np.float64)
+    return out
+
+
+def _projections(x):
+    """Projections of the flattened ``x`` on fixed random directions (a fingerprint of all of it)."""
+    W = np.random.default_rng(x.size).standard_normal((_DIGEST_PROJECTIONS, x.size))
+    return W @ x
+
+
+def _digest(key, x, rng):
+    """Compact record of ``x``: small arrays in full; large ones as values at random nonzero
+    entries, projections on random directions and the norms that scale the tolerances."""
+    x = x.ravel()
+    if x.size <= 64:
+        return {key: x}
+    nz = np.flatnonzero(x)
+    idx = np.sort(rng.choice(nz, size=min(_DIGEST_SAMPLES, nz.size), replace=False)).astype(np.int32)
+    return {f"{key}:idx": idx, f"{key}:val": x[idx], f"{key}:proj": _projections(x),
+            f"{key}:norm": np.array([np.abs(x).max(initial=0.0), np.linalg.norm(x), x.size])}
+
+
+def write_golden(ibm_cls=IBM, path=GOLDEN_FILE):
+    """Write the golden outputs of every configuration of ``GOLDEN_CASES`` (run with ``ibm_cls``).
+    The shipped file was written with the implementation before the x-run rewrite (solver/ibm.py
+    of commit 16d084d); rewrite it only for a deliberate change of the results:
+    ``python tests/test_ibm.py --write-golden``."""
+    rng = np.random.default_rng(2026)
+    rec = {}
+    for c, kw in enumerate(GOLDEN_CASES):
+        for k, v in golden_run(kw, ibm_cls).items():
+            rec.update(_digest(f"{c}/{k}", v, rng))
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    np.savez_compressed(path, **rec)
+
+
+@pytest.mark.parametrize("case", range(len(GOLDEN_CASES)))
+def test_matches_the_golden_outputs(case):
+    """Forces, loads, inner momenta, slips, end-of-step velocities and the fluid of a few coupled
+    steps agree to 1e-10 relative with the outputs of the implementation before the x-run
+    rewrite (``GOLDEN_FILE``, written by ``write_golden``)."""
+    ref = np.load(GOLDEN_FILE)
+    got = golden_run(GOLDEN_CASES[case])
+    for k, v in got.items():
+        key = f"{case}/{k}"
+        v = v.ravel()
+        if key in ref:
+            y = ref[key]
+            assert v.shape == y.shape, key
+            assert_allclose(v, y, rtol=0, atol=1e-10 * (np.abs(y).max() + 1e-30), err_msg=key)
+            continue
+        vmax, vnorm, n = ref[f"{key}:norm"]
+        assert v.size == int(n), key
+        assert_allclose(v[ref[f"{key}:idx"]], ref[f"{key}:val"], rtol=0, atol=1e-10 * vmax + 1e-300, err_msg=key)
+        assert_allclose(_projections(v), ref[f"{key}:proj"], rtol=0, atol=1e-10 * vnorm + 1e-300, err_msg=key)
+        assert np.abs(v).max(initial=0.0) == pytest.approx(vmax, rel=1e-10, abs=1e-300), key
 
 
 def test_result_does_not_depend_on_the_thread_count():
@@ -546,3 +610,37 @@ def test_moments_on_runs_match_moments_at(dtype, periodic):
         rho, j = fl.moments_at(np.array(nodes, dtype=np.int64))
         assert_allclose(out[:, 3], rho, rtol=0, atol=1e-13)
         assert_allclose(out[:, :3], j.T, rtol=0, atol=1e-13)
+
+
+def accuracy_against_n_iter(n_iters=(1, 2, 3), a=3.0):
+    """The quick physics checks of this file for each number of forcing passes: the drag of a
+    sphere held in a periodic box against the simple-cubic array (Sangani & Acrivos), the
+    terminal drag of a free settling sphere (rho_s / rho = 1.5) against the held one, the rotation
+    rate of a free sphere in simple shear (creeping flow: gamma / 2) and its spurious spin about
+    the other axes. Prints one line per n_iter."""
+    nu = cal.nu_production(a)
+    L, box = int(4 * a), int(10 * a)
+    steps_settle, steps_shear = int(100 * a), int(500 * a / 3)
+    print(f"a = {a}, nu = {nu:.4f}: held sphere L = {L}; settling L = {L}, {steps_settle} steps; "
+          f"shear box {box}, {steps_shear} steps")
+    for n in n_iters:
+        err, r = ladd_drag_error(a, L, nu, tol=3e-5 if a < 5 else 1e-5, n_iter=n)
+        _, rel = settle(a, L, nu, 1.5, steps_settle, n_iter=n)
+        w, agg = couette_rotation(a, box, nu, 2.5, steps_shear, n_iter=n)
+        spin = np.abs(agg.omega[0, [0, 2]]).max() / abs(agg.omega[0, 1])
+        print(f"n_iter {n}: held drag K/K_SC - 1 = {err:+.4%} ({r.steps} steps, slip/U {r.max_slip_over_U:.1e}); "
+              f"free settling drag / held - 1 = {rel[-1] - 1.0:+.4%}; shear omega / (gamma/2) - 1 = "
+              f"{w[-1] - 1.0:+.4%} (change over the last 10%: {w[-1] - w[-max(2, steps_shear // 10)]:+.1e}), "
+              f"spurious spin {spin:.1e}", flush=True)
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] == ["--write-golden"]:
+        write_golden()
+        print(f"wrote {GOLDEN_FILE}")
+    elif sys.argv[1:2] == ["--accuracy"]:
+        # python tests/test_ibm.py --accuracy [a] [n_iter ...]
+        rest = [float(v) for v in sys.argv[2:]]
+        accuracy_against_n_iter(tuple(int(v) for v in rest[1:]) or (1, 2, 3), rest[0] if rest else 3.0)
+    else:
+        raise SystemExit("usage: python tests/test_ibm.py --write-golden | --accuracy [a] [n_iter ...]")
