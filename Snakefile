@@ -14,5 +14,5 @@ include: "workflow/rules/analyse.smk"
 
 rule all:
     input:
-        "results/summary_single_phase.csv",
+        SUMMARIES,
     default_target: True
