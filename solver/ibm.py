@@ -74,7 +74,9 @@ tests/data/ibm_golden.npz); the work is laid out for the cache:
   multi-direct passes of a cluster only read and write its own nodes, so each cluster runs its
   whole step (per-sphere setup, warm start, all passes, the per-agglomerate 6x6 solves) alone,
   on one thread, on data that stays in cache; the slots are numbered cluster by cluster. Threads
-  take lists of clusters balanced by size. Results do not depend on the thread count (tested).
+  take the clusters, largest first, from a shared work queue (an atomic counter), each as soon as
+  it is free. Results do not depend on the thread count or on which thread takes which cluster
+  (tested).
   Spreading needs no atomics: no two threads touch the same node (but the dummy slot of the
   nodes outside the fluid, which only ever receives zeros).
 * Inner cells: per sphere the volume fractions (level set over the cell corners, evaluated on
@@ -396,6 +398,20 @@ def _vfma(typingctx, acc, w, arr, idx):
         acc_v, w_v, arr_v, idx_v = args
         v = builder.load(_vptr(context, builder, signature.args[2], arr_v, idx_v), align=8)
         return _to_tuple(context, builder, _fma(builder, _splat(builder, w_v), v, _to_vec(builder, acc_v)))
+
+    return sig, codegen
+
+
+@intrinsic
+def _take_next(typingctx, counter):
+    """Atomically counter[0] += 1 (int64 array); returns the value before (a work queue)."""
+    sig = types.int64(counter)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, signature.args[0], ary, [context.get_constant(types.intp, 0)],
+                                       wraparound=False)
+        return builder.atomic_rmw("add", ptr, ir.Constant(ir.IntType(64), 1), "seq_cst")
 
     return sig, codegen
 
@@ -869,14 +885,17 @@ def _clusters(n, npair, pi, pj, ps, c, cut_nb, sph_agg, n_agg, implicit, cl_of, 
 
 
 @njit(parallel=True, cache=True)
-def _count_cross(c, offs, nb_first, nb_list, nb_shift, hw, R_in, x_first):
-    """Number of markers of the neighbours whose stencil box (half-width hw) reaches the ball of
-    radius R_in around each sphere (the test of :func:`_cross_sphere`): x_first[i + 1]."""
+def _count_cross(c, offs, nb_first, nb_list, nb_shift, hw, R_in, x_first, cand):
+    """The markers of the neighbours whose stencil box (half-width hw) reaches the ball of radius
+    R_in around each sphere, whose stencils may reach its cells: their number x_first[i + 1],
+    and themselves, as p NL + j (marker j of neighbour p of the list), from cand[nb_first[i] NL]
+    on (for :func:`_cross_sphere`)."""
     nsph = c.shape[0]
     NL = offs.shape[0]
     cut2 = R_in * R_in
     for i in prange(nsph):
         n = 0
+        base = nb_first[i] * NL
         for p in range(nb_first[i], nb_first[i + 1]):
             jn = nb_list[p]
             for j in range(NL):
@@ -886,16 +905,20 @@ def _count_cross(c, offs, nb_first, nb_list, nb_shift, hw, R_in, x_first):
                     if d > 0.0:
                         d2 += d * d
                 if d2 < cut2:
+                    cand[base + n] = p * NL + j
                     n += 1
         x_first[i + 1] = n
 
 
 @njit(cache=True)
-def _setup_sphere(i, c, offs, o, B, Tbox, xa, xb, G, g, R, inner, kid, box, W, T0, mnorm, rm, gam, beta,
+def _setup_sphere(i, c, offs, o, B, Tbox, xa, xb, G, g, R, inner, kid, box, arow, W, T0, mnorm, rm, gam, beta,
                   P0, L0, vol):
     """Sphere i, once per step. Its footprint goes into a thread-private box with, per node,
-    (rho, fluid mask, alpha, 0, alpha (x - c_i)) (alpha: volume fraction of the cell inside the
-    sphere of radius R, level set over the 8 corners; zero without ``inner``). From it: the
+    (rho, fluid mask, alpha, -, alpha (x - c_i), -) (lanes 3 and 7 are never written: they stay
+    zero from the allocation, and no sum uses them) (alpha: volume fraction of the cell inside the
+    sphere of radius R, level set over the 8 corners; zero without ``inner``), and per box row
+    (dz, dy) the x-range of its nodes with alpha != 0 (``arow[2 (dz B + dy)]``, ``+ 1``; empty:
+    B, -1), where the cross entries have to look. From it: the
     inner-fluid momentum before forcing ``P0``, ``L0`` (sum alpha (j + g), about the centre) and
     the inner volume; per marker its stencil (box-local origin ``T0``, 1-D weights ``W`` =
     (wx, wy, norm * wz), norm = 1 / sum of its weights over fluid nodes), ``mnorm``, the
@@ -940,14 +963,14 @@ def _setup_sphere(i, c, offs, o, B, Tbox, xa, xb, G, g, R, inner, kid, box, W, T
         for dy in range(B):
             Dy = oy + dy - 0.5 - cy
             t = (dz * B + dy) * B
+            alo = B
+            ahi = -1
             for dx in range(xa[i, dz, dy], xb[i, dz, dy] + 1):
                 k = Tbox[i, t + dx]
                 rho = G[k, 3]
                 q = (t + dx) * 8
                 box[q] = rho
                 box[q + 1] = 1.0 if rho != 0.0 else 0.0
-                box[q + 3] = 0.0
-                box[q + 7] = 0.0
                 a = 0.0
                 Dx = ox + dx - 0.5 - cx
                 if inner and rho != 0.0:
@@ -968,6 +991,8 @@ def _setup_sphere(i, c, offs, o, B, Tbox, xa, xb, G, g, R, inner, kid, box, W, T
                                         neg -= ph
                         a = neg / tot if neg != 0.0 else 0.0
                     if a != 0.0:
+                        alo = min(alo, dx)
+                        ahi = dx
                         mx = a * (G[k, 0] + g[0])
                         my = a * (G[k, 1] + g[1])
                         mz = a * (G[k, 2] + g[2])
@@ -982,6 +1007,8 @@ def _setup_sphere(i, c, offs, o, B, Tbox, xa, xb, G, g, R, inner, kid, box, W, T
                 box[q + 4] = a * Dx
                 box[q + 5] = a * Dy
                 box[q + 6] = a * Dz
+            arow[2 * (dz * B + dy)] = alo
+            arow[2 * (dz * B + dy) + 1] = ahi
     P0[i, 0], P0[i, 1], P0[i, 2] = p0, p1, p2
     L0[i, 0], L0[i, 1], L0[i, 2] = l0, l1, l2
     vol[i] = v
@@ -1052,57 +1079,50 @@ def _setup_sphere(i, c, offs, o, B, Tbox, xa, xb, G, g, R, inner, kid, box, W, T
 
 
 @njit(cache=True)
-def _cross_sphere(i, c, offs, o, B, xa, xb, kid, box, nb_first, nb_list, nb_shift, hw, R_in, x_first, x_m, x_g):
+def _cross_sphere(i, c, offs, o, B, arow, kid, box, nb_first, nb_list, nb_shift, cand, x_first, x_m, x_g):
     """The markers of the neighbours of sphere i whose stencils reach its cells (alpha in the box
-    of :func:`_setup_sphere`): per entry the marker and (sum w alpha, sum w alpha (x - c_i)),
-    not yet normalised (the markers' norms come from their own spheres). A marker is taken when
-    its stencil box (half-width hw) reaches the ball of radius R_in that holds i's cells."""
+    of :func:`_setup_sphere`, looked at only where it is non-zero, ``arow``): per entry the
+    marker and (sum w alpha, sum w alpha (x - c_i)), not yet normalised (the markers' norms come
+    from their own spheres). The markers are those that :func:`_count_cross` listed in ``cand``."""
     NL = offs.shape[0]
     S1 = 3 if kid == 0 else 4
-    cut2 = R_in * R_in
     wx = np.empty(4)
     wy = np.empty(4)
     wz = np.empty(4)
     ox, oy, oz = o[i, 0], o[i, 1], o[i, 2]
-    q = x_first[i]
-    for p in range(nb_first[i], nb_first[i + 1]):
+    base = nb_first[i] * NL
+    for q in range(x_first[i], x_first[i + 1]):
+        code = cand[base + q - x_first[i]]
+        p = code // NL
+        j = code - p * NL
         jn = nb_list[p]
-        for j in range(NL):
-            d2 = 0.0
-            for k in range(3):
-                d = abs(c[jn, k] + offs[j, k] + nb_shift[p, k] - c[i, k]) - hw
-                if d > 0.0:
-                    d2 += d * d
-            if d2 >= cut2:
-                continue
-            # stencil of marker m of sphere jn in sphere i's frame (integer image shift)
-            bx = _axis_weights(c[jn, 0] + offs[j, 0], kid, wx) + nb_shift[p, 0] - ox
-            by = _axis_weights(c[jn, 1] + offs[j, 1], kid, wy) + nb_shift[p, 1] - oy
-            bz = _axis_weights(c[jn, 2] + offs[j, 2], kid, wz) + nb_shift[p, 2] - oz
-            s = (0.0, 0.0, 0.0, 0.0)
-            s0 = 0.0
-            for cc in range(max(0, -bz), min(S1, B - bz)):
-                z = bz + cc
-                for bb in range(max(0, -by), min(S1, B - by)):
-                    y = by + bb
-                    # the stencil row within the footprint of i (alpha is only there)
-                    lo = max(bx, xa[i, z, y])
-                    hi = min(bx + S1 - 1, xb[i, z, y])
-                    if lo > hi:
-                        continue
-                    wzy = wz[cc] * wy[bb]
-                    t = (z * B + y) * B
-                    for x in range(lo, hi + 1):
-                        ww = wzy * wx[x - bx]
-                        qb = np.uint64(t + x) * np.uint64(8)
-                        s0 += ww * box[qb + np.uint64(2)]
-                        s = _vfma(s, ww, box, qb + np.uint64(4))
-            x_m[q] = jn * NL + j
-            x_g[q, 0] = s0
-            x_g[q, 1] = s[0]
-            x_g[q, 2] = s[1]
-            x_g[q, 3] = s[2]
-            q += 1
+        # stencil of marker m of sphere jn in sphere i's frame (integer image shift)
+        bx = _axis_weights(c[jn, 0] + offs[j, 0], kid, wx) + nb_shift[p, 0] - ox
+        by = _axis_weights(c[jn, 1] + offs[j, 1], kid, wy) + nb_shift[p, 1] - oy
+        bz = _axis_weights(c[jn, 2] + offs[j, 2], kid, wz) + nb_shift[p, 2] - oz
+        s = (0.0, 0.0, 0.0, 0.0)
+        s0 = 0.0
+        for cc in range(max(0, -bz), min(S1, B - bz)):
+            z = bz + cc
+            for bb in range(max(0, -by), min(S1, B - by)):
+                y = by + bb
+                # the stencil row where i's alpha is non-zero (the rest adds exact zeros)
+                lo = max(bx, arow[2 * (z * B + y)])
+                hi = min(bx + S1 - 1, arow[2 * (z * B + y) + 1])
+                if lo > hi:
+                    continue
+                wzy = wz[cc] * wy[bb]
+                t = (z * B + y) * B
+                for x in range(lo, hi + 1):
+                    ww = wzy * wx[x - bx]
+                    qb = np.uint64(t + x) * np.uint64(8)
+                    s0 += ww * box[qb + np.uint64(2)]
+                    s = _vfma(s, ww, box, qb + np.uint64(4))
+        x_m[q] = jn * NL + j
+        x_g[q, 0] = s0
+        x_g[q, 1] = s[0]
+        x_g[q, 2] = s[1]
+        x_g[q, 3] = s[2]
 
 
 @njit(cache=True, inline="always")
@@ -1422,26 +1442,32 @@ def _apply_loads(i, dV, sums, x_first, x_m, x_g, dFm, implicit, sph_agg, arm, ma
 
 
 @njit(parallel=True, cache=True)
-def _forcing(bin_first, bin_cl, cl_first, cl_sph, c, offs, o, B, Tbox, xa, xb, G, U, g, R, inner, kid, scratch,
-             nb_first, nb_list, nb_shift, hw, R_in, x_first, x_m, x_g, W, T0, mnorm, rm, gam, beta, P0, L0, vol,
-             Pp, Lp, have_prev, implicit, sph_agg, agg_first, arm, mass, Iw, Iinv, va, wa, vs, ws, warm, Fm0,
-             Fm, dFm, e, slip, final_slip, n_iter, dV, esum, csum, sums, A0, xs, Fsph, Tsph, Fibm, Tibm,
-             Fin, Tin):
+def _forcing(nwork, cl_order, next_cl, cl_first, cl_sph, c, offs, o, B, Tbox, xa, xb, G, U, g, R, inner, kid,
+             scratch, scratch_rows, nb_first, nb_list, nb_shift, cand, x_first, x_m, x_g, W, T0, mnorm, rm,
+             gam, beta, P0, L0, vol, Pp, Lp, have_prev, implicit, sph_agg, agg_first, arm, mass, Iw, Iinv, va, wa,
+             vs, ws, warm, Fm0, Fm, dFm, e, slip, final_slip, n_iter, dV, esum, csum, sums, A0, xs, Fsph, Tsph,
+             Fibm, Tibm, Fin, Tin):
     """The whole multi-direct forcing of one step, cluster by cluster (clusters share no stencil
-    node, so each runs its setup and all its passes alone, on data that stays in cache; the
-    clusters of one bin run on one thread). See :class:`IBM` for the passes."""
+    node, so each runs its setup and all its passes alone, on one thread, on data that stays in
+    cache). ``nwork`` workers take the clusters in the order ``cl_order`` (largest first) from a
+    shared queue (``next_cl[0]``, zero on entry), each as soon as it is free. See :class:`IBM`
+    for the passes."""
     Uf = U.reshape(-1)
-    for b in prange(bin_first.size - 1):
+    for b in prange(nwork):
         box = scratch[numba.get_thread_id()]
-        for cq in range(bin_first[b], bin_first[b + 1]):
-            cl = bin_cl[cq]
+        arow = scratch_rows[numba.get_thread_id()]
+        for _ in range(cl_order.size):
+            cq = _take_next(next_cl)
+            if cq >= cl_order.size:
+                break
+            cl = cl_order[cq]
             s0, s1 = cl_first[cl], cl_first[cl + 1]
             for p in range(s0, s1):
                 i = cl_sph[p]
-                _setup_sphere(i, c, offs, o, B, Tbox, xa, xb, G, g, R, inner, kid, box, W, T0, mnorm, rm, gam,
+                _setup_sphere(i, c, offs, o, B, Tbox, xa, xb, G, g, R, inner, kid, box, arow, W, T0, mnorm, rm, gam,
                               beta, P0, L0, vol)
                 if inner:
-                    _cross_sphere(i, c, offs, o, B, xa, xb, kid, box, nb_first, nb_list, nb_shift, hw, R_in,
+                    _cross_sphere(i, c, offs, o, B, arow, kid, box, nb_first, nb_list, nb_shift, cand,
                                   x_first, x_m, x_g)
             for p in range(s0, s1):
                 i = cl_sph[p]
@@ -1679,6 +1705,7 @@ class IBM:
         nthr = numba.config.NUMBA_NUM_THREADS
         B3 = self._B ** 3
         self._scratch8 = np.zeros((nthr, 8 * B3 + (self._B + 1) ** 3))
+        self._scratch_rows = np.zeros((nthr, 2 * self._B ** 2), dtype=np.int64)
         self._field = None  # dense (3, N) force field (allocated on use)
         self._fm_flip = False  # which of the two marker-force buffers the next step writes
         self.n_clusters = 0
@@ -1865,7 +1892,8 @@ class IBM:
         nb_shift = self._work("nb_shift", max(npair, 1), (3,), np.int64)
         ncl = _clusters(nsph, npair, pi, pj, ps, c, self._cut_nb if lattice_inner else -1.0, sph_agg, mass.size,
                         implicit, cl_of, cl_first, cl_sph, nb_first, nb_list, nb_shift)
-        bin_first, bin_cl = self._bins(cl_first[:ncl + 1])
+        # the clusters, largest first, for the work queue of the forcing
+        cl_order = np.argsort(-np.diff(cl_first[:ncl + 1]), kind="stable")
         t0 = self._tick("clusters", t0)
         # 2. footprints, x-runs (slots numbered cluster by cluster), box -> slot maps
         o = self._work("o", nsph, (3,), np.int64)
@@ -1915,8 +1943,9 @@ class IBM:
         L0 = np.zeros((nsph, 3))
         vol = np.zeros(nsph)
         x_first = np.zeros(nsph + 1, dtype=np.int64)
+        cand = self._work("cand", max(int(nb_first[nsph]) * NL, 1) if lattice_inner else 1, (), np.int64)
         if lattice_inner:
-            _count_cross(c, self.offsets, nb_first, nb_list, nb_shift, self._hw, self._R_in + 1e-6, x_first)
+            _count_cross(c, self.offsets, nb_first, nb_list, nb_shift, self._hw, self._R_in + 1e-6, x_first, cand)
             np.cumsum(x_first, out=x_first)
         nx_ = int(x_first[-1])
         x_m = self._work("x_m", max(nx_, 1), (), np.int64)
@@ -1938,9 +1967,10 @@ class IBM:
         A0 = np.zeros((NA, 6, 6))
         xs = np.zeros((NA, 6))
         t0 = self._tick("setup", t0)
-        _forcing(bin_first, bin_cl, cl_first, cl_sph, c, self.offsets, o, B, Tbox, xa, xb, G, U, g, self.a_input,
-                 lattice_inner, kid, self._scratch8, nb_first, nb_list, nb_shift, self._hw, self._R_in + 1e-6, x_first,
-                 x_m, x_g,
+        _forcing(max(1, numba.get_num_threads()), cl_order, np.zeros(1, dtype=np.int64), cl_first, cl_sph, c,
+                 self.offsets, o, B, Tbox, xa, xb, G, U, g, self.a_input, lattice_inner, kid, self._scratch8,
+                 self._scratch_rows,
+                 nb_first, nb_list, nb_shift, cand, x_first, x_m, x_g,
                  W, T0, mnorm, rm, gam, beta, P0, L0, vol, Pp, Lp, have_prev, implicit, sph_agg, agg_first, arm,
                  mass, Iw, Iinv, va, wa, v, w, warm, self._Fm_prev if warm else Fm, Fm, dFm, e, slip,
                  self.measure_slip, self.n_iter, self.dV, esum, csum, sums, A0, xs, F, T, Fibm, Tibm, Fin, Tin)
@@ -1963,22 +1993,6 @@ class IBM:
         self.n_clusters = ncl
         self._tick("finish", t0)
         return F, T
-
-    def _bins(self, cl_first):
-        """The clusters split into one list per thread, greedily by size (largest first)."""
-        nthr = max(1, numba.get_num_threads())
-        size = np.diff(cl_first)
-        order = np.argsort(-size, kind="stable")
-        load = np.zeros(nthr)
-        owner = np.empty(size.size, dtype=np.int64)
-        for k in order:
-            t = int(np.argmin(load))
-            owner[k] = t
-            load[t] += size[k]
-        bin_cl = np.ascontiguousarray(np.argsort(owner, kind="stable"), dtype=np.int64)
-        bin_first = np.zeros(nthr + 1, dtype=np.int64)
-        np.cumsum(np.bincount(owner, minlength=nthr), out=bin_first[1:])
-        return bin_first, bin_cl
 
     def clear(self):
         """Zero the force field at the nodes forced in the last call (call after the step)."""
