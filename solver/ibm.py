@@ -445,6 +445,15 @@ def _w3(x):
     return int(p), 0.5 * (1.0 - w1 + r1), w1, 0.5 * (1.0 - w1 - r1)
 
 
+@njit(cache=True, inline="always")
+def _padded_index(p, n, periodic):
+    """Padded index p (1..n inside) of one axis wrapped when the axis is periodic, and whether it
+    lies in the interior."""
+    if periodic != 0:
+        return (p - 1) % n + 1, True
+    return p, 1 <= p <= n
+
+
 @njit(parallel=True, cache=True)
 def _footprints(c, ext, r_m, hw, R_in, B, dims, periodic, NY, o, row_id, xa, xb):
     """Box origin ``o`` (nsph, 3) of every sphere and, per box row (dz, dy), the physical row
@@ -459,21 +468,12 @@ def _footprints(c, ext, r_m, hw, R_in, B, dims, periodic, NY, o, row_id, xa, xb)
         for k in range(3):
             o[i, k] = int(math.ceil(c[i, k] + 0.5 - ext))
         for dz in range(B):
-            pz = o[i, 2] + dz
-            Dz = pz - 0.5 - c[i, 2]
-            okz = True
-            if periodic[2] != 0:
-                pz = (pz - 1) % dims[2] + 1
-            elif pz < 1 or pz > dims[2]:
-                okz = False
+            Dz = o[i, 2] + dz - 0.5 - c[i, 2]
+            pz, okz = _padded_index(o[i, 2] + dz, dims[2], periodic[2])
             for dy in range(B):
-                py = o[i, 1] + dy
-                Dy = py - 0.5 - c[i, 1]
-                ok = okz
-                if periodic[1] != 0:
-                    py = (py - 1) % dims[1] + 1
-                elif py < 1 or py > dims[1]:
-                    ok = False
+                Dy = o[i, 1] + dy - 0.5 - c[i, 1]
+                py, oky = _padded_index(o[i, 1] + dy, dims[1], periodic[1])
+                ok = okz and oky
                 half = -1.0
                 ey = max(abs(Dy) - hw, 0.0)
                 ez = max(abs(Dz) - hw, 0.0)
