@@ -66,7 +66,8 @@ class Clock:
 
 
 def build(args):
-    from solver import case as case_mod, run as run_mod
+    from solver import case as case_mod
+    from solver import run as run_mod
 
     raw = {"scene": "channel", "agglomerate": args.kind, "phi": args.phi, "resolution": {"a": args.a},
            "precision": args.precision, "initial_flow": "developed", "seed": args.seed}

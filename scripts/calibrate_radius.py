@@ -16,7 +16,8 @@ import sys
 import time
 from pathlib import Path
 
-from solver import calibration, ibm
+from solver.ibm import calibration
+from solver.ibm import ibm
 
 
 def main(argv=None):

@@ -15,7 +15,9 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from . import collision, fluid, geometry
+from .lbm import collision
+from .lbm import fluid
+from .lbm import geometry
 
 BYTES_PER_UPDATE = {"float32": 152, "float64": 304}
 

@@ -23,7 +23,8 @@ def _set_threads(n):
 
 
 def cmd_run(args):
-    from . import case as case_mod, run as run_mod
+    from . import case as case_mod
+    from . import run as run_mod
 
     try:
         case = case_mod.load(args.case)

@@ -15,8 +15,16 @@ import time
 
 import numpy as np
 
-from . import __version__, collision, diagnostics, fluid as fluid_mod, ibm, interactions, output, rigid
-from . import scenes, suspension
+from . import __version__
+from .lbm import collision
+from .lbm import diagnostics
+from .lbm import fluid as fluid_mod
+from .ibm import ibm
+from .particles import interactions
+from .io import netcdf as output
+from .particles import rigid
+from .scenes import flow as scenes
+from . import suspension
 
 log = logging.getLogger("solver")
 
@@ -326,7 +334,7 @@ class CaseRun:
 def run_case(case, out, resume=False):
     """Run a validated case and write ``out`` (netCDF)."""
     if case["scene"] == "granular_box":
-        from . import granular
+        from .scenes import granular
 
         return granular.run_case(case, out)
     return CaseRun(case, out).run(resume=resume)

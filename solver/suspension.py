@@ -22,7 +22,9 @@ import math
 
 import numpy as np
 
-from . import contacts, interactions, rigid
+from .particles import contacts
+from .particles import interactions
+from .particles import rigid
 
 
 class LostParticle(RuntimeError):

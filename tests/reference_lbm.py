@@ -2,7 +2,7 @@
 half-way bounce-back on a mask), written for clarity, to check the fused in-place kernel."""
 import numpy as np
 
-from solver import lattice
+from solver.lbm import lattice
 
 
 def collide(f, force, s_plus, s_minus):

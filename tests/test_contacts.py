@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from solver.contacts import (
+from solver.particles.contacts import (
     ContactSplitter, agglomerate_contacts, sphere_contact_loads, split_contacts, splitter,
 )
-from solver.rigid import Agglomerates, quat_to_matrix, random_orientation, shape
+from solver.particles.rigid import Agglomerates, quat_to_matrix, random_orientation, shape
 
 A = 6.0
 RHO = 1.1

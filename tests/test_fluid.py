@@ -4,7 +4,12 @@ import numba
 import numpy as np
 import pytest
 
-from solver import collision, diagnostics, fluid, geometry, lattice, units
+from solver.lbm import collision
+from solver.lbm import diagnostics
+from solver.lbm import fluid
+from solver.lbm import geometry
+from solver.lbm import lattice
+from solver import units
 from solver.analytic import duct_profile
 
 import reference_lbm

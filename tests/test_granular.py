@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from solver.granular import (GranularBox, kinetic_theory_fraction_below, overlap_statistics, run_granular_box,
+from solver.scenes.granular import (GranularBox, kinetic_theory_fraction_below, overlap_statistics, run_granular_box,
                              stiffness_factor_for)
-from solver.interactions import InteractionParams
+from solver.particles.interactions import InteractionParams
 
 A = 6.0
 UTAU = 0.034965

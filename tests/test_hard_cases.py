@@ -4,7 +4,8 @@ the corner between the ridge and the wall, a contact across the periodic boundar
 import numpy as np
 import pytest
 
-from solver import case as case_mod, run as run_mod
+from solver import case as case_mod
+from solver import run as run_mod
 
 BASE = {"resolution": {"a": 3, "steps_per_shear_time": 650}, "precision": "float32",
         "time": {"spinup": 0.0, "stats": 0.15}, "sampling": {"every": 0.05}, "initial_flow": "developed"}

@@ -11,9 +11,13 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from solver import calibration as cal
-from solver import collision, fluid, geometry, ibm, rigid
-from solver.ibm import IBM
+from solver.ibm import calibration as cal
+from solver.lbm import collision
+from solver.lbm import fluid
+from solver.lbm import geometry
+from solver.ibm import ibm
+from solver.particles import rigid
+from solver.ibm.ibm import IBM
 
 NU3 = cal.nu_production(3.0)  # 0.807: production viscosity at a = 3
 NU6 = cal.nu_production(6.0)  # 1.614: the seed's

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from solver import interactions as it
-from solver.interactions import ContactGeometry, InteractionParams, Interactions
+from solver.particles import interactions as it
+from solver.particles.interactions import ContactGeometry, InteractionParams, Interactions
 
 A = 6.0
 NU = 1.61377

@@ -6,7 +6,14 @@ Findings in docs/validation.md. Slow (several minutes)."""
 import numpy as np
 import pytest
 
-from solver import calibration, collision, fluid, geometry, ibm, interactions, rigid, suspension
+from solver.ibm import calibration
+from solver.lbm import collision
+from solver.lbm import fluid
+from solver.lbm import geometry
+from solver.ibm import ibm
+from solver.particles import interactions
+from solver.particles import rigid
+from solver import suspension
 
 LAMBDA_EXACT = {0.1: 7.4133, 0.05: 12.711, 0.01: 53.422}  # two equal spheres, F = 6 pi mu a U lambda
 

@@ -4,7 +4,11 @@ import time
 import numpy as np
 import pytest
 
-from solver import geometry, interactions, packing, rigid, units
+from solver.lbm import geometry
+from solver.particles import interactions
+from solver.particles import packing
+from solver.particles import rigid
+from solver import units
 
 
 def _spheres(kind, X, Q, a):

@@ -11,7 +11,8 @@ import pytest
 import xarray as xr
 import yaml
 
-from solver import case as case_mod, run as run_mod
+from solver import case as case_mod
+from solver import run as run_mod
 
 TINY = {"agglomerate": "doublet", "phi": 0.04, "resolution": {"a": 2, "steps_per_shear_time": 300},
         "ibm": {"calibrated": False}, "time": {"spinup": 0.2, "stats": 0.3},

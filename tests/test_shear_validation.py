@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from solver import case as case_mod, rigid, run as run_mod
+from solver import case as case_mod
+from solver.particles import rigid
+from solver import run as run_mod
 
 B_REF, FN_REF, HALF_PERIOD = 0.592, 19.2, 7.80
 

@@ -8,7 +8,8 @@ import pytest
 import xarray as xr
 import yaml
 
-from solver import case, units
+from solver import case
+from solver import units
 from solver.units import UnitsError
 
 

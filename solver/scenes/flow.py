@@ -16,8 +16,16 @@ import math
 
 import numpy as np
 
-from . import calibration, case as case_mod, collision, geometry, ibm, interactions, lattice, packing, rigid
-from .analytic import duct_profile
+from ..ibm import calibration
+from .. import case as case_mod
+from ..lbm import collision
+from ..lbm import geometry
+from ..ibm import ibm
+from ..particles import interactions
+from ..lbm import lattice
+from ..particles import packing
+from ..particles import rigid
+from ..analytic import duct_profile
 
 SCENE_BOX_DEFAULTS = {"couette": [12.0, 12.0, 12.0], "periodic_box": 16.0 / 3.0}
 

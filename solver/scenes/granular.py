@@ -20,8 +20,9 @@ import os
 import numpy as np
 import xarray as xr
 
-from . import output, packing
-from .interactions import ContactGeometry, InteractionParams, Interactions, SURFACE_NAMES
+from ..io import netcdf as output
+from ..particles import packing
+from ..particles.interactions import ContactGeometry, InteractionParams, Interactions, SURFACE_NAMES
 
 DEFAULTS = {
     "n_spheres": 40,
@@ -304,7 +305,8 @@ def run_case(case, out):
     ``sampling.every``. Writes ``out`` (netCDF) and returns the status."""
     import dataclasses
 
-    from . import case as case_mod, scenes
+    from .. import case as case_mod
+    from . import flow as scenes
 
     u = case_mod.derive_units(case)
     params = dict(n_spheres=case["n_agglomerates"], box_over_a=case.get("box_over_a", DEFAULTS["box_over_a"]),

@@ -10,7 +10,8 @@ walls and periodic images. Between ``prepare`` and ``step`` the pre-collision mo
 import numpy as np
 import numba
 
-from . import kernels, lattice
+from . import kernels
+from . import lattice
 from .collision import Rates
 
 _BLOCKS_PER_THREAD = 16

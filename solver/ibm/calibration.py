@@ -52,7 +52,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import collision, fluid, geometry, ibm
+from ..lbm import collision
+from ..lbm import fluid
+from ..lbm import geometry
+from . import ibm
 
 TABLE_PATH = Path(__file__).with_name("data") / "hydrodynamic_radius.json"
 SA_COEFFS = (1.7601, 1.0, 1.5593, 3.9799, 3.0734)

@@ -11,7 +11,8 @@ import math
 
 import numpy as np
 
-from . import kernels, lattice
+from . import kernels
+from . import lattice
 
 
 @dataclass(frozen=True)

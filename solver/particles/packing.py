@@ -9,7 +9,8 @@ import math
 
 import numpy as np
 
-from . import interactions, rigid
+from . import interactions
+from . import rigid
 
 
 class PackingError(ValueError):
