@@ -13,16 +13,17 @@ import time
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import prange
 
 from .lbm import collision
 from .lbm import fluid
 from .lbm import geometry
+from . import jit
 
 BYTES_PER_UPDATE = {"float32": 152, "float64": 304}
 
 
-@njit(parallel=True, cache=True)
+@jit.parallel
 def _triad(a, b, c, s):
     for i in prange(a.size):
         a[i] = b[i] + s * c[i]

@@ -23,7 +23,6 @@ import math
 import numpy as np
 
 from .particles import contacts
-from .particles import interactions
 from .particles import rigid
 
 

@@ -150,9 +150,10 @@ import time
 import numba
 import numpy as np
 from llvmlite import ir
-from numba import njit, prange, types
+from numba import prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
+from .. import jit
 
 KERNELS = ("roma3", "peskin4")
 KERNEL_WIDTH = {"roma3": 3, "peskin4": 4}
@@ -194,7 +195,7 @@ def marker_volume(r, n):
 # ---------------------------------------------------------------------------------------------
 # delta kernels
 # ---------------------------------------------------------------------------------------------
-@njit(cache=True)
+@jit.kernel
 def _phi(r, kid):
     """1-D kernel weight at distance ``r``: kid 0 = Roma 3-point, 1 = Peskin 4-point."""
     a = abs(r)
@@ -225,7 +226,7 @@ def _kernel_id(kernel):
     return KERNELS.index(kernel)
 
 
-@njit(parallel=True, cache=True)
+@jit.parallel
 def _stencils(X, kid, S1, dims, periodic, solid, NY, NX, idx, w):
     """Stencil nodes (flat padded, -1 for none) and renormalised weights of markers ``X`` (M, 3).
 
@@ -299,7 +300,7 @@ def stencils(X, geometry, kernel=KERNEL_DEFAULT):
     return idx, w
 
 
-@njit(cache=True)
+@jit.kernel
 def _interp_field(idx, w, field, out):
     """out (M, C) = sum_s w field[:, idx] for a flat field (C, N)."""
     for m in range(idx.shape[0]):
@@ -312,7 +313,7 @@ def _interp_field(idx, w, field, out):
                     out[m, c] += w[m, s] * field[c, n]
 
 
-@njit(cache=True)
+@jit.kernel
 def _spread_field(idx, w, Fm, dV, field):
     """field (C, N) += sum_m w Fm dV (serial scatter)."""
     for m in range(idx.shape[0]):
@@ -416,7 +417,7 @@ def _take_next(typingctx, counter):
     return sig, codegen
 
 
-@njit(cache=True, inline="always")
+@jit.inline
 def _axis_weights(x, kid, w):
     """1-D weights of the stencil of a point at ``x`` along one axis into ``w`` (3 or 4);
     returns the padded index of the first stencil node. Roma 3-point from its moment
@@ -435,7 +436,7 @@ def _axis_weights(x, kid, w):
     return base
 
 
-@njit(cache=True, inline="always")
+@jit.inline
 def _w3(x):
     """Roma 3-point weights along one axis as scalars: (first node, w0, w1, w2) (as
     :func:`_axis_weights`)."""
@@ -445,7 +446,7 @@ def _w3(x):
     return int(p), 0.5 * (1.0 - w1 + r1), w1, 0.5 * (1.0 - w1 - r1)
 
 
-@njit(cache=True, inline="always")
+@jit.inline
 def _padded_index(p, n, periodic):
     """Padded index p (1..n inside) of one axis wrapped when the axis is periodic, and whether it
     lies in the interior."""
@@ -454,7 +455,7 @@ def _padded_index(p, n, periodic):
     return p, 1 <= p <= n
 
 
-@njit(parallel=True, cache=True)
+@jit.parallel
 def _footprints(c, ext, r_m, hw, R_in, B, dims, periodic, NY, o, row_id, xa, xb):
     """Box origin ``o`` (nsph, 3) of every sphere and, per box row (dz, dy), the physical row
     (z * NY + y, -1 outside the interior) and the box-local x-interval [xa, xb] (empty when
@@ -493,7 +494,7 @@ def _footprints(c, ext, r_m, hw, R_in, B, dims, periodic, NY, o, row_id, xa, xb)
                 xb[i, dz, dy] = b
 
 
-@njit(cache=True)
+@jit.kernel
 def _merge_runs(row_id, xa, xb, o, nx, per_x, nrows, sph_cl, ncl, cnt, ent_s, ent_l, ent_c,
                 run_row, run_x0, run_len, run_base, run_cl, row_first):
     """Merge the footprint intervals of all spheres into x-runs of distinct nodes, row by row
@@ -619,7 +620,7 @@ def _merge_runs(row_id, xa, xb, o, nx, per_x, nrows, sph_cl, ncl, cnt, ent_s, en
     return nr, K
 
 
-@njit(parallel=True, cache=True)
+@jit.parallel
 def _fill_boxes(row_id, xa, xb, o, nx, per_x, run_x0, run_len, run_base, row_first, dummy, Tbox):
     """Slot of every node of the footprint of every sphere's box (``dummy`` for the nodes
     outside the fluid interior; the rest of the box is not used)."""
@@ -666,12 +667,12 @@ def _fill_boxes(row_id, xa, xb, o, nx, per_x, run_x0, run_len, run_base, row_fir
                         d = 0
 
 
-@njit(cache=True, inline="always")
+@jit.inline
 def _velocity(j, inv_rho, hg):
     return (j + hg) * inv_rho
 
 
-@njit(parallel=True, cache=True)
+@jit.parallel
 def _node_state(run_row, run_x0, run_len, run_base, NX, nx, per_x, solid, g, K, G, U):
     """Per slot: zero the solid nodes' moments; U = ((j + g/2) / rho, 1 / (2 rho)) (zeros at
     solid nodes and at the dummy slot K)."""
@@ -717,7 +718,7 @@ def _vspread(typingctx, arr, idx, w, f):
     return sig, codegen
 
 
-@njit(cache=True)
+@jit.kernel
 def _pair_list(c, cut, dims, periodic, all_images, pi, pj, ps):
     """Ordered sphere pairs (i, j, image shift s) with |c_j + s - c_i| < cut, both directions
     (and a sphere with its own images when ``all_images``: a periodic box shorter than 2 cut,
@@ -809,7 +810,7 @@ def _pair_list(c, cut, dims, periodic, all_images, pi, pj, ps):
     return cnt if cnt <= cap else -cnt
 
 
-@njit(cache=True)
+@jit.kernel
 def _find(parent, a):
     while parent[a] != a:
         parent[a] = parent[parent[a]]
@@ -817,7 +818,7 @@ def _find(parent, a):
     return a
 
 
-@njit(cache=True)
+@jit.kernel
 def _clusters(n, npair, pi, pj, ps, c, cut_nb, sph_agg, n_agg, implicit, cl_of, cl_first, cl_sph, nb_first,
               nb_list, nb_shift):
     """Clusters of spheres whose stencils may share nodes (pairs of the list) or that belong to
@@ -884,7 +885,7 @@ def _clusters(n, npair, pi, pj, ps, c, cut_nb, sph_agg, n_agg, implicit, cl_of, 
     return ncl
 
 
-@njit(parallel=True, cache=True)
+@jit.parallel
 def _count_cross(c, offs, nb_first, nb_list, nb_shift, hw, R_in, x_first, cand):
     """The markers of the neighbours whose stencil box (half-width hw) reaches the ball of radius
     R_in around each sphere, whose stencils may reach its cells: their number x_first[i + 1],
@@ -910,7 +911,7 @@ def _count_cross(c, offs, nb_first, nb_list, nb_shift, hw, R_in, x_first, cand):
         x_first[i + 1] = n
 
 
-@njit(cache=True)
+@jit.kernel
 def _setup_sphere(i, c, offs, o, B, Tbox, xa, xb, G, g, R, inner, kid, box, arow, W, T0, mnorm, rm, gam, beta,
                   P0, L0, vol):
     """Sphere i, once per step. Its footprint goes into a thread-private box with, per node,
@@ -1078,7 +1079,7 @@ def _setup_sphere(i, c, offs, o, B, Tbox, xa, xb, G, g, R, inner, kid, box, arow
         beta[m] = 1.0 - nm * s1[2]
 
 
-@njit(cache=True)
+@jit.kernel
 def _cross_sphere(i, c, offs, o, B, arow, kid, box, nb_first, nb_list, nb_shift, cand, x_first, x_m, x_g):
     """The markers of the neighbours of sphere i whose stencils reach its cells (alpha in the box
     of :func:`_setup_sphere`, looked at only where it is non-zero, ``arow``): per entry the
@@ -1125,7 +1126,7 @@ def _cross_sphere(i, c, offs, o, B, arow, kid, box, nb_first, nb_list, nb_shift,
         x_g[q, 3] = s[2]
 
 
-@njit(cache=True, inline="always")
+@jit.inline
 def _gather3(Uf, Tb, W, m, t0, B):
     """Roma kernel: sum over the 27 stencil nodes of w * U (4-tuple). Three accumulators (one
     per x-offset, weighted by wx at the end) keep the FMA chains short."""
@@ -1147,7 +1148,7 @@ def _gather3(Uf, Tb, W, m, t0, B):
             wx0 * a0[2] + wx1 * a1[2] + wx2 * a2[2], 0.0)
 
 
-@njit(cache=True, inline="always")
+@jit.inline
 def _gather_any(Uf, Tb, W, m, t0, B, S1):
     acc = (0.0, 0.0, 0.0, 0.0)
     for cc in range(S1):
@@ -1160,7 +1161,7 @@ def _gather_any(Uf, Tb, W, m, t0, B, S1):
     return acc
 
 
-@njit(cache=True, inline="always")
+@jit.inline
 def _scatter3(Uf, Tb, W, m, t0, B, f4):
     """Roma kernel: U += w h f at the 27 stencil nodes (h = U[3] = 1 / (2 rho))."""
     wx0, wx1, wx2 = W[m, 0], W[m, 1], W[m, 2]
@@ -1175,7 +1176,7 @@ def _scatter3(Uf, Tb, W, m, t0, B, f4):
             _vspread(Uf, np.uint64(Tb[r + np.uint64(2)]) * u4, wzy * wx2, f4)
 
 
-@njit(cache=True, inline="always")
+@jit.inline
 def _scatter_any(Uf, Tb, W, m, t0, B, S1, f4):
     for cc in range(S1):
         wz = W[m, 2 * S1 + cc]
@@ -1186,7 +1187,7 @@ def _scatter_any(Uf, Tb, W, m, t0, B, S1, f4):
                 _vspread(Uf, np.int64(Tb[r + a]) * 4, wzy * W[m, a], f4)
 
 
-@njit(cache=True)
+@jit.kernel
 def _interp_sphere(i, offs, B, Tb, Uf, kid, W, T0, V0, V1, V2, W0, W1, W2, want_slip, e, slip, implicit, rm,
                    beta, dV, first, esum, csum):
     """Interpolate the velocity at the markers of sphere i, slip e = U_d - U_m (target
@@ -1254,7 +1255,7 @@ def _interp_sphere(i, offs, B, Tb, Uf, kid, W, T0, V0, V1, V2, W0, W1, W2, want_
             csum[i, 7], csum[i, 8], csum[i, 9] = q3, q4, q5
 
 
-@njit(cache=True)
+@jit.kernel
 def _spread_sphere(i, warm, offs, B, Tb, Uf, kid, W, T0, rm, e, X0, X1, X2, X3, X4, X5, ax, ay, az, Fm0, Fm,
                    dFm, gam, dV, sums):
     """Add this pass's force increments dF of the markers of sphere i (``warm``: the previous
@@ -1319,7 +1320,7 @@ def _spread_sphere(i, warm, offs, B, Tb, Uf, kid, W, T0, rm, e, X0, X1, X2, X3, 
     sums[i, 9], sums[i, 10], sums[i, 11] = gt0, gt1, gt2
 
 
-@njit(cache=True)
+@jit.kernel
 def _assemble_body(a, s_first, s_last, arm, mass, Iw, csum, A0):
     """The 6x6 matrix of agglomerate a (spheres s_first..s_last - 1): its mass and inertia plus
     the marker 'added mass' sums (see :func:`_interp_sphere`)."""
@@ -1369,7 +1370,7 @@ def _assemble_body(a, s_first, s_last, arm, mass, Iw, csum, A0):
         A0[a, 5, 4] -= Qyz
 
 
-@njit(cache=True)
+@jit.kernel
 def _solve_body(a, s_first, s_last, arm, esum, A0, x):
     """x[a]: the body's response for this pass's right-hand side -(sum c e, sum c r x e)."""
     bb = np.zeros(6)
@@ -1386,7 +1387,7 @@ def _solve_body(a, s_first, s_last, arm, esum, A0, x):
     _solve6(A, bb, x[a])
 
 
-@njit(cache=True)
+@jit.kernel
 def _apply_loads(i, dV, sums, x_first, x_m, x_g, dFm, implicit, sph_agg, arm, mass, Iinv, va, wa,
                  Fsph, Tsph, Fibm, Tibm, Fin, Tin):
     """Exact load increments of sphere i for this pass (minus its marker forces, plus the share of
@@ -1441,7 +1442,7 @@ def _apply_loads(i, dV, sums, x_first, x_m, x_g, dFm, implicit, sph_agg, arm, ma
             wa[a, k] += Iinv[a, k, 0] * tx + Iinv[a, k, 1] * ty + Iinv[a, k, 2] * tz
 
 
-@njit(parallel=True, cache=True)
+@jit.parallel
 def _forcing(nwork, cl_order, next_cl, cl_first, cl_sph, c, offs, o, B, Tbox, xa, xb, G, U, g, R, inner, kid,
              scratch, scratch_rows, nb_first, nb_list, nb_shift, cand, x_first, x_m, x_g, W, T0, mnorm, rm,
              gam, beta, P0, L0, vol, Pp, Lp, have_prev, implicit, sph_agg, agg_first, arm, mass, Iw, Iinv, va, wa,
@@ -1556,7 +1557,7 @@ def _forcing(nwork, cl_order, next_cl, cl_first, cl_sph, c, offs, o, B, Tbox, xa
                     break
 
 
-@njit(parallel=True, cache=True)
+@jit.parallel
 def _scatter_runs(run_row, run_x0, run_len, run_base, NX, nx, per_x, N, solid, g, G, U, force):
     """Node force of the step into the dense (3, N) field on the runs: F = 2 rho (u - u0), the
     sum of all spread increments (u moved by F / (2 rho)); zero where no marker reached."""
@@ -1580,7 +1581,7 @@ def _scatter_runs(run_row, run_x0, run_len, run_base, NX, nx, per_x, N, solid, g
                 px = 1
 
 
-@njit(parallel=True, cache=True)
+@jit.parallel
 def _clear_runs(run_row, run_x0, run_len, NX, nx, per_x, N, force):
     for r in prange(run_row.size):
         row = run_row[r]
@@ -1595,7 +1596,7 @@ def _clear_runs(run_row, run_x0, run_len, NX, nx, per_x, N, force):
                 px = 1
 
 
-@njit(cache=True)
+@jit.kernel
 def _solve6(A, b, x):
     """x = A^-1 b for one 6x6 system (Gaussian elimination, partial pivoting; A, b overwritten)."""
     n = 6

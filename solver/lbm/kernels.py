@@ -18,11 +18,12 @@ u = (j + F/2)/rho from the pre-collision populations (see ``solver/collision.py`
 """
 import numpy as np
 from llvmlite import ir
-from numba import njit, prange, types
+from numba import prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
 from . import lattice
+from .. import jit
 
 #: chunk length along x (compile-time constant: buffer offsets and the collision loop's trip
 #: count are constants, which is what lets LLVM vectorise). 120 splits the paper's rows of 240
@@ -72,7 +73,7 @@ def prefetch(typingctx, arr, idx):
 LOAD, CLEAR, PREFETCH = 0, 1, 2
 
 
-@njit(cache=True, inline="always")
+@jit.inline
 def _force_span(xs, m, first, last, run_x0, run_len, nx_per):
     """[lo, hi): the smallest x-interval of the chunk [xs, xs + m) of one row that holds all its
     nodes on the forced x-runs ``first..last - 1`` of the row (lo >= hi: none). A run is
@@ -92,7 +93,7 @@ def _force_span(xs, m, first, last, run_x0, run_len, nx_per):
     return lo, hi
 
 
-@njit(cache=True, inline="always")
+@jit.inline
 def _force_rows(buf, force, N, fnode, xs, lo, hi, line, mode):
     """On the nodes [lo, hi) of the chunk that starts at x = xs (field index ``fnode``): copy the
     three force components into the force rows of the chunk buffer (``mode`` LOAD), zero them
@@ -114,7 +115,7 @@ def _force_rows(buf, force, N, fnode, xs, lo, hi, line, mode):
             prefetch(force, so + n - np.uint64(1))
 
 
-@njit(parallel=True, cache=True, fastmath={"contract"})
+@jit.parallel_fma
 def stream_collide(f, force, frow_first, frun_x0, frun_len, nx_per, segs, NX, src_off, dst_off, cx, wrap, prm,
                    nblk, line):
     """One fused stream + TRT collision + Guo forcing step over all fluid x-runs ``segs``.
@@ -283,7 +284,7 @@ def stream_collide(f, force, frow_first, frun_x0, frun_len, nx_per, segs, NX, sr
                     _force_rows(buf, force, N, fnode, xs, flo, fhi, line, CLEAR)
 
 
-@njit(parallel=True, cache=True)
+@jit.parallel
 def fill_links(f, NX, run_q, run_dst, run_src, run_len, run_corr, opp, inward):
     """Half-way bounce-back (with Ladd's moving-wall term) on runs of boundary links.
 
@@ -307,7 +308,7 @@ def fill_links(f, NX, run_q, run_dst, run_src, run_len, run_corr, opp, inward):
                 f[s0 + i] = f[d0 + i] + corr
 
 
-@njit(cache=True)
+@jit.kernel
 def link_momentum(f, NX, run_q, run_dst, run_src, run_len, run_corr, opp, inward, c, w):
     """Momentum that the fluid gives to the solid in one step (momentum exchange,
     sum over links of c_out (2 f*_out + corr)), read before ``fill_links``."""
@@ -324,7 +325,7 @@ def link_momentum(f, NX, run_q, run_dst, run_src, run_len, run_corr, opp, inward
     return out
 
 
-@njit(parallel=True, cache=True)
+@jit.parallel
 def copy_rows(f, NX, slots, src_rows, dst_rows):
     """Periodic images along y or z: copy slot ``slots[k]`` of row ``src_rows[k]`` (all NX nodes)
     to the same slot of row ``dst_rows[k]``."""
@@ -335,7 +336,7 @@ def copy_rows(f, NX, slots, src_rows, dst_rows):
             f[d0 + i] = f[s0 + i]
 
 
-@njit(cache=True, inline="always")
+@jit.inline
 def _read_index(src_off, q, n, cx, NX, wrap):
     """Where the pre-collision population q of field node n sits (periodic x folded in)."""
     px = n % NX
@@ -348,7 +349,7 @@ def _read_index(src_off, q, n, cx, NX, wrap):
     return idx
 
 
-@njit(parallel=True, cache=True)
+@jit.parallel
 def moments(f, src_off, NX, wrap, nodes, c, rho, j):
     """Density and momentum sum_q c_q f_q of the pre-collision populations at flat ``nodes``
     (no force shift)."""
@@ -370,7 +371,7 @@ def moments(f, src_off, NX, wrap, nodes, c, rho, j):
         j[2, k] = jz
 
 
-@njit(parallel=True, cache=True)
+@jit.parallel
 def second_moments(f, src_off, NX, wrap, nodes, c, out):
     """Pre-collision second moments sum_q c_qa c_qb f_q (xx, yy, zz, xy, xz, yz) at ``nodes``,
     of the deviations (the rest part cs^2 delta_ab is not included)."""
@@ -389,7 +390,7 @@ def second_moments(f, src_off, NX, wrap, nodes, c, out):
             out[5, k] += cy * cz * g
 
 
-@njit(parallel=True, cache=True)
+@jit.parallel
 def gather_populations(f, src_off, NX, wrap, nodes, out):
     """Pre-collision populations (deviations) of every direction at flat ``nodes``: out (19, n)."""
     for k in prange(nodes.size):
@@ -404,7 +405,7 @@ for _k in range(1, NQ):
     globals()[f"O{_k}C"] = np.uint64(_k * CHM)
 
 
-@njit(parallel=True, cache=True)
+@jit.parallel
 def moments_runs(f, src_off, NX, wrap, nx_periodic, run_row, run_x0, run_len, run_base, nblk, out):
     """Density and momentum of the pre-collision populations on x-runs of nodes (no force shift).
 

@@ -101,7 +101,7 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-from numba import njit
+from .. import jit
 
 #: prefactor C of the sphere-sphere lubrication law (see module docstring)
 PREFACTORS = {"classical": 1.5 * math.pi, "seed": 3.0 * math.pi}
@@ -355,7 +355,7 @@ class ContactStats:
 # ---------------------------------------------------------------------------------------------
 # numba kernels: geometry
 # ---------------------------------------------------------------------------------------------
-@njit(cache=True)
+@jit.kernel
 def wrap_delta(d, L, periodic):
     """Minimum-image component of a separation along one axis of period L."""
     if periodic:
@@ -363,7 +363,7 @@ def wrap_delta(d, L, periodic):
     return d
 
 
-@njit(cache=True)
+@jit.kernel
 def _ridge_gap(dx, zr, a, hw, h):
     """Gap and (x, z) outward normal of a sphere to a ridge block spanning all y, occupying
     |dx| <= hw and zr <= h (zr: height above the wall carrying the block)."""
@@ -382,7 +382,7 @@ def _ridge_gap(dx, zr, a, hw, h):
     return -dside - a, (1.0 if dx >= 0.0 else -1.0), 0.0
 
 
-@njit(cache=True)
+@jit.kernel
 def surface_gap(x, y, z, a, geom, surf):
     """Gap s (distance minus a) and outward unit normal of a sphere centred at (x, y, z) to one
     surface. Returns ``(exists, s, nx, ny, nz)``; ``exists`` is False when the surface is absent
@@ -422,7 +422,7 @@ def surface_gap(x, y, z, a, geom, surf):
     return False, 0.0, 0.0, 0.0, 0.0
 
 
-@njit(cache=True)
+@jit.kernel
 def wall_gaps(pos, a, geom, out):
     """Gap of every sphere to every surface, (nsph, N_SURF) into ``out``; +inf where absent."""
     for i in range(pos.shape[0]):
@@ -434,7 +434,7 @@ def wall_gaps(pos, a, geom, out):
 # ---------------------------------------------------------------------------------------------
 # numba kernels: neighbour search
 # ---------------------------------------------------------------------------------------------
-@njit(cache=True)
+@jit.kernel
 def _neighbour_cells(c, nc, periodic, out):
     """Distinct cell indices c-1, c, c+1 along one axis (wrapped or clipped); their count."""
     m = 0
@@ -454,7 +454,7 @@ def _neighbour_cells(c, nc, periodic, out):
     return m
 
 
-@njit(cache=True)
+@jit.kernel
 def _scan_pairs(pos, agg, geom, r_list, nc, head, nxt, cell, pairs, fill):
     """Walk the cell list; count (and with ``fill`` store) pairs i < j of different agglomerates
     closer than r_list."""
@@ -486,7 +486,7 @@ def _scan_pairs(pos, agg, geom, r_list, nc, head, nxt, cell, pairs, fill):
     return count
 
 
-@njit(cache=True)
+@jit.kernel
 def build_pair_list(pos, agg, geom, r_list):
     """Pairs (i, j), i < j, of spheres of different agglomerates with centre distance <= r_list
     (minimum image on periodic axes), from a cell list with cells of size >= r_list. O(N).
@@ -516,7 +516,7 @@ def build_pair_list(pos, agg, geom, r_list):
     return pairs
 
 
-@njit(cache=True)
+@jit.kernel
 def build_wall_list(pos, a, geom, gap_list):
     """Indices (int64) of the spheres whose gap to some surface is <= gap_list."""
     n = pos.shape[0]
@@ -538,7 +538,7 @@ def build_wall_list(pos, a, geom, gap_list):
     return out
 
 
-@njit(cache=True)
+@jit.kernel
 def max_displacement2(pos, pos_ref, geom):
     """Largest squared displacement (minimum image) of any sphere since pos_ref."""
     best = 0.0
@@ -555,7 +555,7 @@ def max_displacement2(pos, pos_ref, geom):
 # ---------------------------------------------------------------------------------------------
 # numba kernels: forces
 # ---------------------------------------------------------------------------------------------
-@njit(cache=True)
+@jit.kernel
 def pair_forces(pos, vel, pairs, geom, a, soft_on, k, delta0, lub_on, c_lub, s0, delta_sat,
                 f_soft, f_lub, contact_i, contact_j, contact_s):
     """Sphere-sphere soft-sphere (eq. A4) and explicit lubrication (eq. A3) forces over a pair list,
@@ -614,7 +614,7 @@ def pair_forces(pos, vel, pairs, geom, a, soft_on, k, delta0, lub_on, c_lub, s0,
     return ncon, maxov, nlub, energy
 
 
-@njit(cache=True)
+@jit.kernel
 def wall_forces(pos, vel, wall_list, geom, a, soft_on, k, delta0, lub_on, c_lub, s0, delta_sat,
                 f_soft, f_lub, contact_i, contact_q, contact_s):
     """Sphere-wall soft-sphere (eq. A4 with the wall normal) and explicit lubrication forces for the
@@ -655,7 +655,7 @@ def wall_forces(pos, vel, wall_list, geom, a, soft_on, k, delta0, lub_on, c_lub,
     return ncon, maxov, nlub, energy
 
 
-@njit(cache=True)
+@jit.kernel
 def sphere_velocities(agg, arm, v_agg, w_agg, out):
     """Centre velocity of every sphere, v_a + w_a x (r_i - r_a), into ``out`` (nsph, 3)."""
     for i in range(agg.shape[0]):
@@ -665,7 +665,7 @@ def sphere_velocities(agg, arm, v_agg, w_agg, out):
         out[i, 2] = v_agg[b, 2] + w_agg[b, 0] * arm[i, 1] - w_agg[b, 1] * arm[i, 0]
 
 
-@njit(cache=True)
+@jit.kernel
 def _point_velocity_n(b, d, n, v_agg, w_agg):
     """(v_b + w_b x d) . n"""
     return ((v_agg[b, 0] + w_agg[b, 1] * d[2] - w_agg[b, 2] * d[1]) * n[0]
@@ -673,7 +673,7 @@ def _point_velocity_n(b, d, n, v_agg, w_agg):
             + (v_agg[b, 2] + w_agg[b, 0] * d[1] - w_agg[b, 1] * d[0]) * n[2])
 
 
-@njit(cache=True)
+@jit.kernel
 def _compliance(b, d, n, inv_mass, inv_inertia, c_out):
     """Inverse effective mass of body b along n at lever arm d: 1/M + (d x n).I^-1 (d x n);
     also writes I^-1 (d x n) (angular velocity change per unit impulse) into c_out."""
@@ -685,7 +685,7 @@ def _compliance(b, d, n, inv_mass, inv_inertia, c_out):
     return inv_mass[b] + cx * c_out[0] + cy * c_out[1] + cz * c_out[2]
 
 
-@njit(cache=True)
+@jit.kernel
 def lubrication_potential(s, s0, delta):
     """Phi(s) with dPhi/ds = 1/s_e - 1/s0 below s0 and 0 above (s_e = max(s, delta)): the damping
     of eq. A3 is zeta(s) = C mu a^2 Phi'(s), so the lubrication impulse of an approach from s1 to s2
@@ -697,7 +697,7 @@ def lubrication_potential(s, s0, delta):
     return math.log(delta) - delta / s0 + (1.0 / delta - 1.0 / s0) * (s - delta)
 
 
-@njit(cache=True)
+@jit.kernel
 def _lubrication_slope(s, s0, delta):
     """Phi'(s) = 1/s_e - 1/s0 below s0, 0 above."""
     if s >= s0:
@@ -705,7 +705,7 @@ def _lubrication_slope(s, s0, delta):
     return 1.0 / max(s, delta) - 1.0 / s0
 
 
-@njit(cache=True)
+@jit.kernel
 def lubrication_increment(s, ds, s0, delta):
     """Phi(s + ds) - Phi(s) (see :func:`lubrication_potential`), integrated piecewise from the
     step ds itself, so that it stays accurate for |ds| << s (no cancellation)."""
@@ -725,7 +725,7 @@ def lubrication_increment(s, ds, s0, delta):
     return tot if ds > 0.0 else -tot
 
 
-@njit(cache=True)
+@jit.kernel
 def _solve_gap_integral(b, s, dt, wc, s0, delta):
     """Root x of x + wc (Phi(s + x dt) - Phi(s)) = b (increasing in x, root between 0 and b):
     safeguarded Newton iteration, the iterate kept inside the bracket, so sign(x) = sign(b)."""
@@ -751,7 +751,7 @@ def _solve_gap_integral(b, s, dt, wc, s0, delta):
     return x
 
 
-@njit(cache=True)
+@jit.kernel
 def implicit_lubrication(dt, pos, agg, arm, pairs, wall_list, geom, a, pair_on, c_lub, wall_on,
                          c_lub_wall, s0, delta_sat, v_agg, w_agg, inv_mass, inv_inertia, n_sweeps,
                          scheme, impulse):

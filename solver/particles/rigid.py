@@ -54,7 +54,7 @@ order; :func:`advance` holds the loads over the step (first order in their varia
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from .. import jit
 
 KINDS = ("sphere", "doublet", "triplet", "quadruplet")
 NSPHERES = {"sphere": 1, "doublet": 2, "triplet": 3, "quadruplet": 4}
@@ -255,7 +255,7 @@ def euler_angular_acceleration(I_world, omega, torque):
 # ---------------------------------------------------------------------------------------------
 # numba kernels (float64 arrays, int64 indices, scalars as float64)
 # ---------------------------------------------------------------------------------------------
-@njit(cache=True)
+@jit.kernel
 def _rotmat(q0, q1, q2, q3, R):
     R[0, 0] = 1.0 - 2.0 * (q2 * q2 + q3 * q3)
     R[0, 1] = 2.0 * (q1 * q2 - q0 * q3)
@@ -268,7 +268,7 @@ def _rotmat(q0, q1, q2, q3, R):
     R[2, 2] = 1.0 - 2.0 * (q1 * q1 + q2 * q2)
 
 
-@njit(cache=True)
+@jit.kernel
 def kick(v, L, m, F, T, h):
     """``v += F h / m`` and ``L += T h`` (world frame) for all agglomerates, in place."""
     for a in range(v.shape[0]):
@@ -278,7 +278,7 @@ def kick(v, L, m, F, T, h):
             L[a, k] += T[a, k] * h
 
 
-@njit(cache=True)
+@jit.kernel
 def _qmul_right(w0, w1, w2, w3, c, px, py, pz):
     """Hamilton product (w0, w1, w2, w3) (c, px, py, pz) as a tuple."""
     return (w0 * c - (w1 * px + w2 * py + w3 * pz),
@@ -287,7 +287,7 @@ def _qmul_right(w0, w1, w2, w3, c, px, py, pz):
             w0 * pz + c * w3 + (w1 * py - w2 * px))
 
 
-@njit(cache=True)
+@jit.kernel
 def drift(x, v, q, L, Ib, h, Lx):
     """Force- and torque-free motion over ``h``, in place.
 
@@ -356,7 +356,7 @@ def drift(x, v, q, L, Ib, h, Lx):
         q[a, 3] = w3 * nrm
 
 
-@njit(cache=True)
+@jit.kernel
 def accelerations(q, L, m, Ib, F, T, dvdt, dwdt, omega):
     """Instantaneous accelerations of all agglomerates under total loads ``F``, ``T`` (N, 3).
 
@@ -384,7 +384,7 @@ def accelerations(q, L, m, Ib, F, T, dvdt, dwdt, omega):
             omega[a, k] = R[k, 0] * wb[0] + R[k, 1] * wb[1] + R[k, 2] * wb[2]
 
 
-@njit(cache=True)
+@jit.kernel
 def advance(x, v, q, L, m, Ib, F, T, dt, Lx, dvdt, dwdt, omega):
     """Advance all agglomerates by ``dt`` under total force ``F`` and torque ``T`` (N, 3), eq. 2.
 
@@ -401,7 +401,7 @@ def advance(x, v, q, L, m, Ib, F, T, dt, Lx, dvdt, dwdt, omega):
     kick(v, L, m, F, T, h)
 
 
-@njit(cache=True)
+@jit.kernel
 def sphere_kinematics(x, v, q, L, Ib, body, agg, r, arm, vs, omega):
     """World positions and velocities of all spheres, in place.
 
@@ -432,7 +432,7 @@ def sphere_kinematics(x, v, q, L, Ib, body, agg, r, arm, vs, omega):
         vs[s, 2] = v[a, 2] + omega[a, 0] * arm[s, 1] - omega[a, 1] * arm[s, 0]
 
 
-@njit(cache=True)
+@jit.kernel
 def assemble_loads(Fi, Ti, arm, agg, F, T):
     """Total force and torque about the centre of mass of each agglomerate, in place.
 

@@ -20,9 +20,7 @@ from ..ibm import calibration
 from .. import case as case_mod
 from ..lbm import collision
 from ..lbm import geometry
-from ..ibm import ibm
 from ..particles import interactions
-from ..lbm import lattice
 from ..particles import packing
 from ..particles import rigid
 from ..analytic import duct_profile
