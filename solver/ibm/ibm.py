@@ -154,6 +154,7 @@ from numba import prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 from .. import jit
+from ..particles.neighbours import find_root, pair_list
 
 KERNELS = ("roma3", "peskin4")
 KERNEL_WIDTH = {"roma3": 3, "peskin4": 4}
@@ -719,106 +720,6 @@ def _vspread(typingctx, arr, idx, w, f):
 
 
 @jit.kernel
-def _pair_list(c, cut, dims, periodic, all_images, pi, pj, ps):
-    """Ordered sphere pairs (i, j, image shift s) with |c_j + s - c_i| < cut, both directions
-    (and a sphere with its own images when ``all_images``: a periodic box shorter than 2 cut,
-    where the three nearest images along each periodic axis are tried). Without ``all_images``
-    the nearest image is taken and the spheres are swept in order of x. Returns the number of
-    pairs, or minus the number needed when the output arrays are too short."""
-    n = c.shape[0]
-    cap = pi.size
-    cut2 = cut * cut
-    cnt = 0
-    if all_images:
-        for i in range(n):
-            for j in range(n):
-                b = np.zeros(3)
-                for k in range(3):
-                    if periodic[k] != 0:
-                        b[k] = -float(dims[k]) * math.floor((c[j, k] - c[i, k]) / dims[k] + 0.5)
-                for ix in range(-1, 2):
-                    if ix != 0 and periodic[0] == 0:
-                        continue
-                    for iy in range(-1, 2):
-                        if iy != 0 and periodic[1] == 0:
-                            continue
-                        for iz in range(-1, 2):
-                            if iz != 0 and periodic[2] == 0:
-                                continue
-                            s0 = b[0] + ix * float(dims[0])
-                            s1 = b[1] + iy * float(dims[1])
-                            s2 = b[2] + iz * float(dims[2])
-                            if j == i and s0 == 0.0 and s1 == 0.0 and s2 == 0.0:
-                                continue
-                            d0 = c[j, 0] + s0 - c[i, 0]
-                            d1 = c[j, 1] + s1 - c[i, 1]
-                            d2 = c[j, 2] + s2 - c[i, 2]
-                            if d0 * d0 + d1 * d1 + d2 * d2 < cut2:
-                                if cnt < cap:
-                                    pi[cnt] = i
-                                    pj[cnt] = j
-                                    ps[cnt, 0] = int(s0)
-                                    ps[cnt, 1] = int(s1)
-                                    ps[cnt, 2] = int(s2)
-                                cnt += 1
-        return cnt if cnt <= cap else -cnt
-    L = float(dims[0])
-    xs = np.empty(n)
-    for i in range(n):
-        xs[i] = c[i, 0] - L * math.floor(c[i, 0] / L) if periodic[0] != 0 else c[i, 0]
-    order = np.argsort(xs)
-    for ii in range(n):
-        i = order[ii]
-        for step in range(1, n):
-            jj = ii + step
-            wrapped = False
-            if jj >= n:
-                if periodic[0] == 0:
-                    break
-                jj -= n
-                wrapped = True
-            j = order[jj]
-            dx = xs[j] - xs[i] + (L if wrapped else 0.0)
-            if dx >= cut:
-                break
-            d2 = 0.0
-            s0 = 0
-            s1 = 0
-            s2 = 0
-            for k in range(3):
-                d = c[j, k] - c[i, k]
-                sk = 0
-                if periodic[k] != 0:
-                    sk = -int(dims[k]) * int(math.floor(d / dims[k] + 0.5))
-                d += sk
-                d2 += d * d
-                if k == 0:
-                    s0 = sk
-                elif k == 1:
-                    s1 = sk
-                else:
-                    s2 = sk
-            if d2 < cut2:
-                if cnt + 1 < cap:
-                    pi[cnt] = i
-                    pj[cnt] = j
-                    pi[cnt + 1] = j
-                    pj[cnt + 1] = i
-                    ps[cnt, 0], ps[cnt, 1], ps[cnt, 2] = s0, s1, s2
-                    ps[cnt + 1, 0], ps[cnt + 1, 1], ps[cnt + 1, 2] = -s0, -s1, -s2
-                cnt += 2
-    return cnt if cnt <= cap else -cnt
-
-
-@jit.kernel
-def _find(parent, a):
-    while parent[a] != a:
-        parent[a] = parent[parent[a]]
-        a = parent[a]
-    return a
-
-
-@jit.kernel
 def _clusters(n, npair, pi, pj, ps, c, cut_nb, sph_agg, n_agg, implicit, cl_of, cl_first, cl_sph, nb_first,
               nb_list, nb_shift):
     """Clusters of spheres whose stencils may share nodes (pairs of the list) or that belong to
@@ -827,7 +728,7 @@ def _clusters(n, npair, pi, pj, ps, c, cut_nb, sph_agg, n_agg, implicit, cl_of, 
     ``cut_nb`` per sphere (whose markers may reach its inner cells)."""
     parent = np.arange(n)
     for q in range(npair):
-        a, b = _find(parent, pi[q]), _find(parent, pj[q])
+        a, b = find_root(parent, pi[q]), find_root(parent, pj[q])
         if a != b:
             parent[max(a, b)] = min(a, b)
     if implicit:
@@ -837,13 +738,13 @@ def _clusters(n, npair, pi, pj, ps, c, cut_nb, sph_agg, n_agg, implicit, cl_of, 
             if first[a] < 0:
                 first[a] = i
             else:
-                r1, r2 = _find(parent, first[a]), _find(parent, i)
+                r1, r2 = find_root(parent, first[a]), find_root(parent, i)
                 if r1 != r2:
                     parent[max(r1, r2)] = min(r1, r2)
     ncl = 0
     label = np.full(n, -1)
     for i in range(n):
-        r = _find(parent, i)
+        r = find_root(parent, i)
         if label[r] < 0:
             label[r] = ncl
             ncl += 1
@@ -1881,7 +1782,7 @@ class IBM:
             pi = self._work("pi", cap, (), np.int64)
             pj = self._work("pj", cap, (), np.int64)
             ps = self._work("ps", cap, (3,), np.int64)
-            npair = _pair_list(c, self._cut_cl, self._dims, self._per, self._all_images, pi, pj, ps)
+            npair = pair_list(c, self._cut_cl, self._dims, self._per, self._all_images, pi, pj, ps)
             if npair >= 0:
                 break
             self._work("pi", 2 * (-npair), (), np.int64)

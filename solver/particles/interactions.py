@@ -102,6 +102,7 @@ import math
 
 import numpy as np
 from .. import jit
+from .neighbours import minimum_image
 
 #: prefactor C of the sphere-sphere lubrication law (see module docstring)
 PREFACTORS = {"classical": 1.5 * math.pi, "seed": 3.0 * math.pi}
@@ -356,14 +357,6 @@ class ContactStats:
 # numba kernels: geometry
 # ---------------------------------------------------------------------------------------------
 @jit.kernel
-def wrap_delta(d, L, periodic):
-    """Minimum-image component of a separation along one axis of period L."""
-    if periodic:
-        return d - L * np.floor(d / L + 0.5)
-    return d
-
-
-@jit.kernel
 def _ridge_gap(dx, zr, a, hw, h):
     """Gap and (x, z) outward normal of a sphere to a ridge block spanning all y, occupying
     |dx| <= hw and zr <= h (zr: height above the wall carrying the block)."""
@@ -398,7 +391,7 @@ def surface_gap(x, y, z, a, geom, surf):
         p = x if ax == 0 else (y if ax == 1 else z)
         L = geom[GEOM_LX + ax]
         if ax == 2 and ridge:
-            dx = wrap_delta(x - geom[GEOM_XC], geom[GEOM_LX], geom[GEOM_PX] != 0.0)
+            dx = minimum_image(x - geom[GEOM_XC], geom[GEOM_LX], geom[GEOM_PX] != 0.0)
             if abs(dx) < hw and (surf == SURF_Z0 or geom[GEOM_SYM] != 0.0):
                 return False, 0.0, 0.0, 0.0, 0.0
         if surf % 2 == 0:
@@ -412,7 +405,7 @@ def surface_gap(x, y, z, a, geom, surf):
         return True, d - a, 0.0, 0.0, sg
     if not ridge:
         return False, 0.0, 0.0, 0.0, 0.0
-    dx = wrap_delta(x - geom[GEOM_XC], geom[GEOM_LX], geom[GEOM_PX] != 0.0)
+    dx = minimum_image(x - geom[GEOM_XC], geom[GEOM_LX], geom[GEOM_PX] != 0.0)
     if surf == SURF_RIDGE_LO:
         s, nx, nz = _ridge_gap(dx, z, a, hw, h)
         return True, s, nx, 0.0, nz
@@ -475,7 +468,7 @@ def _scan_pairs(pos, agg, geom, r_list, nc, head, nxt, cell, pairs, fill):
                         if j > i and agg[j] != agg[i]:
                             r2 = 0.0
                             for d in range(3):
-                                dd = wrap_delta(pos[i, d] - pos[j, d], geom[GEOM_LX + d], geom[GEOM_PX + d] != 0.0)
+                                dd = minimum_image(pos[i, d] - pos[j, d], geom[GEOM_LX + d], geom[GEOM_PX + d] != 0.0)
                                 r2 += dd * dd
                             if r2 <= r2max:
                                 if fill:
@@ -545,7 +538,7 @@ def max_displacement2(pos, pos_ref, geom):
     for i in range(pos.shape[0]):
         r2 = 0.0
         for d in range(3):
-            dd = wrap_delta(pos[i, d] - pos_ref[i, d], geom[GEOM_LX + d], geom[GEOM_PX + d] != 0.0)
+            dd = minimum_image(pos[i, d] - pos_ref[i, d], geom[GEOM_LX + d], geom[GEOM_PX + d] != 0.0)
             r2 += dd * dd
         if r2 > best:
             best = r2
@@ -575,9 +568,9 @@ def pair_forces(pos, vel, pairs, geom, a, soft_on, k, delta0, lub_on, c_lub, s0,
     for p in range(pairs.shape[0]):
         i = pairs[p, 0]
         j = pairs[p, 1]
-        dx = wrap_delta(pos[i, 0] - pos[j, 0], geom[GEOM_LX], geom[GEOM_PX] != 0.0)
-        dy = wrap_delta(pos[i, 1] - pos[j, 1], geom[GEOM_LY], geom[GEOM_PY] != 0.0)
-        dz = wrap_delta(pos[i, 2] - pos[j, 2], geom[GEOM_LZ], geom[GEOM_PZ] != 0.0)
+        dx = minimum_image(pos[i, 0] - pos[j, 0], geom[GEOM_LX], geom[GEOM_PX] != 0.0)
+        dy = minimum_image(pos[i, 1] - pos[j, 1], geom[GEOM_LY], geom[GEOM_PY] != 0.0)
+        dz = minimum_image(pos[i, 2] - pos[j, 2], geom[GEOM_LZ], geom[GEOM_PZ] != 0.0)
         r2 = dx * dx + dy * dy + dz * dz
         if r2 >= rcut2:
             continue
@@ -795,9 +788,9 @@ def implicit_lubrication(dt, pos, agg, arm, pairs, wall_list, geom, a, pair_on, 
         j = pairs[p, 1]
         if agg[i] == agg[j]:
             continue
-        dx = wrap_delta(pos[i, 0] - pos[j, 0], geom[GEOM_LX], geom[GEOM_PX] != 0.0)
-        dy = wrap_delta(pos[i, 1] - pos[j, 1], geom[GEOM_LY], geom[GEOM_PY] != 0.0)
-        dz = wrap_delta(pos[i, 2] - pos[j, 2], geom[GEOM_LZ], geom[GEOM_PZ] != 0.0)
+        dx = minimum_image(pos[i, 0] - pos[j, 0], geom[GEOM_LX], geom[GEOM_PX] != 0.0)
+        dy = minimum_image(pos[i, 1] - pos[j, 1], geom[GEOM_LY], geom[GEOM_PY] != 0.0)
+        dz = minimum_image(pos[i, 2] - pos[j, 2], geom[GEOM_LZ], geom[GEOM_PZ] != 0.0)
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         s = dist - 2.0 * a
         n[0], n[1], n[2] = dx / dist, dy / dist, dz / dist
