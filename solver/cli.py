@@ -1,5 +1,7 @@
-"""Command line: ``python -m solver run CASE.yaml --out OUT.nc``, ``units CASE.yaml``, ``bench``."""
+"""Command line: ``python -m solver run CASE.yaml --out OUT.nc``, ``units CASE.yaml``, ``warmup CASE.yaml...``,
+``bench``."""
 import argparse
+import json
 import logging
 import os
 import sys
@@ -37,7 +39,7 @@ def cmd_run(args):
         return 2
     _set_threads(args.threads)
     try:
-        status = run_mod.run_case(case, args.out, resume=args.resume)
+        status = run_mod.run_case(case, args.out, resume=args.resume, stop_after_steps=args.stop_after_steps)
     except case_mod.CaseError as err:
         print(f"error: {args.case}: {err}", file=sys.stderr)
         return 2
@@ -51,6 +53,7 @@ def cmd_run(args):
 
 def cmd_units(args):
     from . import case as case_mod
+    from . import cost
 
     try:
         case = case_mod.load(args.case)
@@ -58,12 +61,35 @@ def cmd_units(args):
         print(f"error: {args.case}: {err}", file=sys.stderr)
         return 2
     u = case_mod.derive_units(case)
-    steps = (case["time"]["spinup"] + case["time"]["stats"]) * u.steps_per_shear_time
-    nodes = u.H * u.H * u.L
+    est = cost.estimate(case, u)
+    if args.json:
+        print(json.dumps(dict(units=u.as_dict(), **est), indent=1))
+        return 0
     print(f"lattice parameters of {args.case}:")
     print(u.table())
-    print(f"  {'run length':<32}  {steps:.0f} steps, {steps * nodes:.3g} node updates "
-          f"(~{steps * nodes / 100e6 / 3600:.2g} h at 100 MLUPS)")
+    print(f"  {'run length':<32}  {est['steps']} steps, {est['steps'] * est['nodes']:.3g} node updates, "
+          f"{est['spheres']} spheres")
+    print(f"  {'estimate':<32}  ~{est['memory_mb']} MB resident, ~{est['runtime_s_per_thread_estimate'] / 3600:.2g} "
+          f"thread-hours")
+    return 0
+
+
+def cmd_warmup(args):
+    import tempfile
+
+    from . import case as case_mod
+    from . import run as run_mod
+
+    try:
+        cases = [case_mod.load(p) for p in args.cases]
+    except case_mod.CaseError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    _set_threads(args.threads)
+    with tempfile.TemporaryDirectory() as d:
+        done = run_mod.warmup(cases, d)
+    for kind, precision, ridge in done:
+        print(f"compiled: {kind}, {precision}, {'contraction' if ridge else 'uniform'}")
     return 0
 
 
@@ -94,10 +120,17 @@ def main(argv=None):
     r.add_argument("--out", required=True, help="output netCDF file")
     r.add_argument("--resume", action="store_true", help="continue from OUT.ckpt.npz if it exists")
     r.add_argument("--threads", type=_threads, default=None, help="numba threads (default: all)")
+    r.add_argument("--stop-after-steps", type=_threads, default=None, metavar="N",
+                   help="stop after N steps, leaving a checkpoint (status 'interrupted')")
     r.set_defaults(fn=cmd_run)
     u = sub.add_parser("units", help="print the derived lattice parameters and the cost of a case")
     u.add_argument("case")
+    u.add_argument("--json", action="store_true", help="print the parameters and the cost estimate as JSON")
     u.set_defaults(fn=cmd_units)
+    w = sub.add_parser("warmup", help="compile every kernel the given cases use (tiny copies), then exit")
+    w.add_argument("cases", nargs="+", help="case YAML files")
+    w.add_argument("--threads", type=_threads, default=None, help="numba threads (default: all)")
+    w.set_defaults(fn=cmd_warmup)
     b = sub.add_parser("bench", help="fluid-step benchmark (MLUPS and bandwidth roofline)")
     b.add_argument("--grid", action="append", help="NXxNYxNZ (repeatable; default 240x120x120 and 120x60x60)")
     b.add_argument("--precision", action="append", choices=["float32", "float64"])

@@ -1,9 +1,13 @@
 """The time loop of one case: setup, stepping, sampling, checkpoints, progress and failure.
 
-The same loop serves every scene with a fluid (``solver/scenes.py``): fluid step, immersed-boundary
-coupling, interactions and rigid-body update (``solver/suspension.py``), samples of the flow and of
-the contact forces (eqs 3-4 and the split per contact point) every ``sampling.every`` 1/gamma,
-field snapshots at the requested times, a checkpoint at a wall-clock interval and at the end.
+The same loop serves every scene with a fluid (``solver/scenes/``): fluid step, immersed-boundary
+coupling, interactions and rigid-body update (``solver/suspension.py``); at every step after the
+spin-up the contact forces (eqs 3-4 and the split per contact point) feed the pooled F_n*
+statistics (``solver/statistics.py``) and, for the traced agglomerates, the F_n* trace; every
+``sampling.every`` 1/gamma_w a sample of the flow and of every contact is appended to the netCDF
+file (``solver/io/netcdf.py``); field snapshots at the requested times; a checkpoint at a
+wall-clock interval (the file is synced with it). A finished case removes its checkpoint unless
+``checkpoint.keep``.
 """
 import hashlib
 import json
@@ -14,6 +18,7 @@ import sys
 import time
 
 import numpy as np
+import yaml
 
 from . import __version__
 from .lbm import collision
@@ -21,16 +26,13 @@ from .lbm import diagnostics
 from .lbm import fluid as fluid_mod
 from .ibm import ibm
 from .particles import interactions
-from .io import netcdf as output
+from .io import netcdf
+from . import statistics
 from .particles import rigid
 from .scenes import flow as scenes
 from . import suspension
 
 log = logging.getLogger("solver")
-
-#: bins of the F_n* histogram collected after the spin-up (outside counts go to the end bins)
-FN_EDGES = np.linspace(-200.0, 200.0, 801)
-
 
 class SimulationError(RuntimeError):
     """The run went unstable or lost track of its state."""
@@ -87,9 +89,19 @@ class CaseRun:
         self.n_total = self.n_spinup + int(round(case["time"]["stats"] * T))
         self.sample_every = max(1, int(round(case["sampling"]["every"] * T)))
         self.snap_steps = sorted({int(round(t * T)) for t in case["sampling"]["snapshots"]})
-        self.series = self._declare()
         self.wall_s = 0.0
         self._t_start = 0
+        self.writer = None
+        if self.susp is not None:
+            b = self.susp.bodies
+            cagg, self.contact_spheres = suspension.contact_table(b)
+            self.stats = statistics.ContactStatistics(cagg, b.n, case["statistics"]["thresholds"])
+            n_tr = case["sampling"]["trace_agglomerates"]
+            self.trace_contacts = np.flatnonzero(cagg < n_tr).astype(np.int64)
+            self.trace_every = case["sampling"]["trace_every"]
+            self.trace_buf = []
+            self.collisions_at_spinup = 0
+            self._contacts_at = -1
 
     def _suspension(self):
         sc, case = self.scene, self.case
@@ -108,71 +120,90 @@ class CaseRun:
                                      steps_per_contact=case["interactions"]["steps_per_contact"], fixed=sc.fixed)
 
     # -- output layout ------------------------------------------------------------------------
-    def _declare(self):
-        s = output.Series()
-        t = ("time",)
-        s.declare("t_star", t, "1", "time in units of the shear time (t gamma)")
-        s.declare("step", t, "1", "lattice time step")
-        s.declare("u_bulk", t, "lattice units", "mean streamwise velocity over the fluid volume")
-        s.declare("u_max", t, "lattice units", "peak fluid speed")
-        s.declare("mach_max", t, "1", "peak Mach number |u| sqrt(3)")
-        s.declare("mass", t, "lattice units", "total fluid mass")
-        s.declare("wall_force", ("time", "vec"), "lattice units", "force of the fluid on the walls (momentum exchange)")
-        s.coord("vec", ["x", "y", "z"], "1", "Cartesian component")
+    def _layout(self):
+        """Dimensions and variables of the output file (``solver/io/netcdf.py``)."""
+        lay = netcdf.Layout()
+        lay.dim("time")
+        lay.dim("snapshot")
+        t, L = ("time",), "1"  # lattice quantities carry units "1"; their long_name says "lattice units"
+        lay.record("t_star", t, "1", "time t gamma_w")
+        lay.record("step", t, "1", "lattice time step", np.int64)
+        lay.record("u_bulk", t, L, "mean streamwise velocity over the fluid volume (lattice units)")
+        lay.record("u_max", t, L, "peak fluid speed (lattice units)")
+        lay.record("mach_max", t, "1", "peak Mach number |u| sqrt(3)")
+        lay.record("mass", t, L, "total fluid mass (lattice units)")
+        lay.coord("vec", np.array(["x", "y", "z"]), "1", "Cartesian component")
+        lay.record("wall_force", t + ("vec",), L, "force of the fluid on the walls, momentum exchange (lattice units)")
         if self.susp is not None:
-            b = self.susp.bodies
-            cagg, csph = suspension.contact_table(b)
-            self.contact_agg = cagg
-            s.static("agglomerate_kind", ("agglomerate",), np.array(b.kinds, dtype=object), "1", "agglomerate type")
-            s.static("sphere_agglomerate", ("sphere",), b.agg, "1", "agglomerate of each primary sphere")
-            s.static("contact_agglomerate", ("contact",), cagg, "1", "agglomerate of each contact point")
-            s.static("contact_spheres", ("contact", "pair"), csph, "1",
-                     "spheres i, j of each contact (force of j on i; normal from i to j)")
-            s.coord("quat", ["w", "x", "y", "z"], "1", "unit quaternion component")
-            A, S, C = ("time", "agglomerate", "vec"), ("time", "sphere", "vec"), ("time", "contact")
-            s.declare("Fn_star", C, "1", "normal contact force F_n / (mu gamma a^2), tensile positive")
-            s.declare("contact_force_star", C + ("vec",), "1", "contact force (of sphere j on i) / (mu gamma a^2)")
-            s.declare("contact_torque_star", C + ("vec",), "1", "contact torque / (mu gamma a^3)")
-            s.declare("agglomerate_position", A, "lattice units", "agglomerate centre of mass")
-            s.declare("agglomerate_velocity", A, "lattice units", "agglomerate velocity")
-            s.declare("agglomerate_angular_velocity", A, "1/(lattice time)", "agglomerate angular velocity")
-            s.declare("agglomerate_orientation", ("time", "agglomerate", "quat"), "1", "orientation quaternion (body to world)")
-            s.declare("sphere_hydrodynamic_force", S, "lattice units", "hydrodynamic force on each primary sphere")
-            s.declare("sphere_hydrodynamic_torque", S, "lattice units", "hydrodynamic torque on each primary sphere about its centre")
-            s.declare("kinetic_energy_solids", t, "lattice units", "kinetic energy of all agglomerates")
-            s.declare("collisions", t, "1", "contact events (soft-sphere springs engaging) since the start")
-            s.declare("active_collisions", t, "1", "soft-sphere contacts engaged at the sample")
-            s.declare("max_overlap_over_a", t, "1", "largest sphere overlap / a since the previous sample")
-            s.declare("contact_residual", t, "1", "largest residual of the per-contact split / (mu gamma a^2)")
-            # statistics, collected after the spin-up only: histogram of F_n* over all contacts
-            s.coord("Fn_star_bin", 0.5 * (FN_EDGES[1:] + FN_EDGES[:-1]), "1", "centre of the F_n* histogram bin")
-            s.static("Fn_star_bin_edges", ("Fn_star_edge",), FN_EDGES, "1", "edges of the F_n* histogram bins")
-            self.fn_counts = np.zeros(FN_EDGES.size - 1, dtype=np.int64)
+            self._layout_particles(lay)
         for name in self.scene.extras:
-            long = {"drag_force": ("lattice units", "hydrodynamic force on the sphere along the flow"),
-                    "superficial_velocity": ("lattice units", "mean velocity over all nodes (volume flux per area)"),
-                    "K": ("1", "drag over Stokes drag F / (6 pi mu a U)")}[name]
-            s.declare(name, t, *long)
-        s.declare("snapshot_t_star", ("snapshot",), "1", "time of the snapshot (t gamma)")
-        s.declare("snapshot_velocity", ("snapshot", "vec", "z", "x"), "lattice units", "fluid velocity on the centre plane y = ny/2")
-        s.declare("snapshot_deformation_rate", ("snapshot", "z", "x"), "1/(lattice time)",
-                  "deformation rate (2 d_ij d_ij)^(1/2) on the centre plane y = ny/2")
-        s.declare("snapshot_sphere_position", ("snapshot", "sphere", "vec"), "lattice units", "sphere centres at the snapshot")
+            lay.record(name, t, *{
+                "drag_force": (L, "hydrodynamic force on the sphere along the flow (lattice units)"),
+                "superficial_velocity": (L, "mean velocity over all nodes, volume flux per area (lattice units)"),
+                "K": ("1", "drag over Stokes drag F / (6 pi mu a U)")}[name])
         geo = self.geometry
-        s.coord("z", np.arange(geo.nz) + 0.5, "lattice units", "wall-normal position")
-        s.coord("x", np.arange(geo.nx) + 0.5, "lattice units", "streamwise position")
-        return s
+        lay.coord("z", np.arange(geo.nz) + 0.5, L, "wall-normal node position (lattice units)")
+        lay.coord("x", np.arange(geo.nx) + 0.5, L, "streamwise node position (lattice units)")
+        lay.record("snapshot_t_star", ("snapshot",), "1", "time of the snapshot, t gamma_w")
+        lay.record("snapshot_velocity", ("snapshot", "vec", "z", "x"), L,
+                   "fluid velocity on the centre plane y = ny/2 (lattice units)", np.float32)
+        lay.record("snapshot_deformation_rate", ("snapshot", "z", "x"), L,
+                   "deformation rate (2 d_ij d_ij)^(1/2) on the centre plane y = ny/2 (lattice units)", np.float32)
+        n_sph = self.susp.bodies.r.shape[0] if self.susp is not None else 0
+        lay.dim("sphere", n_sph)
+        lay.record("snapshot_sphere_position", ("snapshot", "sphere", "vec"), L, "sphere centres at the snapshot (lattice units)")
+        lay.time_coordinate("time", "t_star")
+        lay.time_coordinate("snapshot", "snapshot_t_star")
+        return lay
+
+    def _layout_particles(self, lay):
+        b = self.susp.bodies
+        st = self.stats
+        t, L = ("time",), "1"
+        lay.static("agglomerate_kind", ("agglomerate",), np.array(b.kinds, dtype=object), "1", "agglomerate type")
+        lay.static("sphere_agglomerate", ("sphere",), b.agg, "1", "agglomerate of each primary sphere")
+        lay.static("contact_agglomerate", ("contact",), st.contact_agg, "1", "agglomerate of each contact point")
+        lay.static("contact_spheres", ("contact", "pair"), self.contact_spheres, "1",
+                   "spheres i, j of each contact (force of j on i; normal from i to j)")
+        lay.coord("quat", np.array(["w", "x", "y", "z"]), "1", "unit quaternion component")
+        A, S, C = t + ("agglomerate", "vec"), t + ("sphere", "vec"), t + ("contact",)
+        lay.record("Fn_star", C, "1", "normal contact force F_n / (mu gamma_w a^2), tensile positive", np.float32)
+        lay.record("contact_force_star", C + ("vec",), "1", "contact force (of sphere j on i) / (mu gamma_w a^2)", np.float32)
+        lay.record("contact_torque_star", C + ("vec",), "1", "contact torque / (mu gamma_w a^3)", np.float32)
+        lay.record("agglomerate_position", A, L, "agglomerate centre of mass (lattice units)")
+        lay.record("agglomerate_velocity", A, L, "agglomerate velocity (lattice units)")
+        lay.record("agglomerate_angular_velocity", A, L, "agglomerate angular velocity (lattice units)")
+        lay.record("agglomerate_orientation", t + ("agglomerate", "quat"), "1", "orientation quaternion, body to world")
+        lay.record("sphere_hydrodynamic_force", S, L, "hydrodynamic force on each primary sphere (lattice units)", np.float32)
+        lay.record("sphere_hydrodynamic_torque", S, L,
+                   "hydrodynamic torque on each primary sphere about its centre (lattice units)", np.float32)
+        lay.record("kinetic_energy_solids", t, L, "kinetic energy of all agglomerates (lattice units)")
+        lay.record("collisions", t, "1", "contact events (soft-sphere springs engaging) since the start", np.int64)
+        lay.record("active_collisions", t, "1", "soft-sphere contacts engaged at the sample", np.int64)
+        lay.record("max_overlap_over_a", t, "1", "largest sphere overlap / a since the previous sample")
+        lay.record("contact_residual", t, "1", "largest residual of the per-contact split / (mu gamma_w a^2)")
+        lay.coord("Fn_star_bin", 0.5 * (st.edges[1:] + st.edges[:-1]), "1", "centre of the F_n* histogram bin")
+        lay.static("Fn_star_bin_edges", ("Fn_star_edge",), st.edges, "1", "edges of the F_n* histogram bins")
+        lay.coord("threshold", st.thresholds, "1", "F_n* threshold of the first-passage and crossing counts")
+        lay.dim("trace_time")
+        lay.static("trace_contact", ("trace_contact",), self.trace_contacts, "1",
+                   "contact index (along contact) of each traced contact")
+        lay.record("trace_t_star", ("trace_time",), "1", "time of the trace record, t gamma_w")
+        lay.record("trace_Fn_star", ("trace_time", "trace_contact"), "1",
+                   "F_n* of the traced contacts at every trace step", np.float32)
+        lay.time_coordinate("trace_time", "trace_t_star")
 
     def attrs(self, status):
-        a = {f"case.{k}": v for k, v in output.flatten(self.case).items()}
+        a = {f"case_{k}": v for k, v in netcdf.flatten(self.case).items()}
         a.update(self.scene.attrs)
         a.update(
             scene=self.scene.name, steps_per_shear_time=self.T, spinup_end_t_star=self.n_spinup / self.T,
             force_unit=self.scene.force_unit, fluid_nodes=self.geometry.fluid_count, code_version=__version__,
-            wall_time_s=self.wall_s, mlups=self.mlups, status=status,
-            units_note="all dimensional values in lattice units")
+            wall_time_s=self.wall_s, mlups=self.mlups, status=status, case_yaml=yaml.safe_dump(self.case),
+            units_note="dimensional values in lattice units (dx = dt = rho0 = 1), stored with units '1'")
         if self.susp is not None:
-            a["particle_sub_steps"] = self.susp.sub_steps_taken
+            a.update(particle_sub_steps=self.susp.sub_steps_taken, stats_steps=self.stats.steps,
+                     stats_t_star=self.stats.steps / self.T)
         return a
 
     @property
@@ -188,16 +219,19 @@ class CaseRun:
             self.fluid.initialise(np.ones(u.shape[1]), u)
 
     def save_checkpoint(self):
+        self.flush("running")
         tmp = f"{self.ckpt}.tmp.npz"
-        arrays = {f"series__{k}": v for k, v in self.series.state().items()}
+        arrays = {f"count__{k}": np.array(v) for k, v in self.writer.counts.items()}
         if self.susp is not None:
             arrays.update({f"susp__{k}": v for k, v in self.susp.get_state().items()})
-            arrays["fn_counts"] = self.fn_counts
+            arrays.update({f"stats__{k}": v for k, v in self.stats.get_state().items()})
+            arrays["collisions_at_spinup"] = np.array(self.collisions_at_spinup)
         np.savez(tmp, f=self.fluid.f, parity=self.fluid.parity, time=self.fluid.time,
                  wall_s=self.wall_s, case_hash=_case_hash(self.case), **arrays)
         os.replace(tmp, self.ckpt)
 
     def load_checkpoint(self):
+        """Restore the state of the checkpoint; returns the record counts of the output file."""
         with np.load(self.ckpt, allow_pickle=False) as z:
             if str(z["case_hash"]) != _case_hash(self.case):
                 raise SimulationError(f"checkpoint {self.ckpt} belongs to a different case; remove it or run without --resume")
@@ -206,22 +240,39 @@ class CaseRun:
             self.fluid.time = int(z["time"])
             self.fluid._prepared = False
             self.wall_s = float(z["wall_s"])
-            self.series.restore({k[8:]: z[k] for k in z.files if k.startswith("series__")})
+            counts = {k[7:]: int(z[k]) for k in z.files if k.startswith("count__")}
             if self.susp is not None:
                 self.susp.set_state({k[6:]: z[k] for k in z.files if k.startswith("susp__")})
-                self.fn_counts[:] = z["fn_counts"]
+                self.stats.set_state({k[7:]: z[k] for k in z.files if k.startswith("stats__")})
+                self.collisions_at_spinup = int(z["collisions_at_spinup"])
         log.info("resumed from %s at step %d", self.ckpt, self.fluid.time)
+        return counts
 
-    def write(self, status):
+    def open_output(self, counts=None):
+        if counts is not None and not os.path.exists(self.out):
+            raise SimulationError(f"checkpoint {self.ckpt} found but its output {self.out} is missing; "
+                                  f"remove the checkpoint to start again")
+        self.writer = netcdf.Writer(self.out, self._layout(), self.attrs("running"), counts=counts)
+
+    def flush(self, status):
+        """Buffered trace records, the running statistics and the attributes into the file; sync."""
+        w = self.writer
         if self.susp is not None:
-            self.series.static("Fn_star_counts", ("Fn_star_bin",), self.fn_counts, "1",
-                               "samples of F_n* per bin over all contacts, after the spin-up")
-        output.write(self.out, self.series, self.attrs(status))
+            if self.trace_buf:
+                t, v = zip(*self.trace_buf)
+                w.append_block("trace_time", trace_t_star=np.array(t), trace_Fn_star=np.array(v))
+                self.trace_buf.clear()
+            for name, dims, values, units, long_name in self.stats.variables():
+                w.put(name, dims, values, units, long_name)
+            w.put("collisions_stats", (), np.int64(self.susp.collisions - self.collisions_at_spinup
+                                                  if self.fluid.time > self.n_spinup else 0), "1",
+                  "contact events (soft-sphere springs engaging) in the statistics window")
+        w.set_attrs(self.attrs(status))
+        w.sync()
 
     # -- sampling -----------------------------------------------------------------------------
-    def sample(self):
+    def check(self, s):
         fl = self.fluid
-        s = diagnostics.summary(fl)
         t_star = fl.time / self.T
         if not (math.isfinite(s.mass) and math.isfinite(s.u_max)):
             raise SimulationError(f"non-finite flow field at step {fl.time} (t* = {t_star:.3f}), first seen near "
@@ -229,50 +280,76 @@ class CaseRun:
         if s.mach_max > self.scene.mach_cap:
             raise SimulationError(f"peak Mach number {s.mach_max:.4f} exceeds the cap {self.scene.mach_cap:g} at step "
                                   f"{fl.time} (t* = {t_star:.3f}) at node (x, y, z) = {s.where_max}")
-        row = dict(t_star=t_star, step=fl.time, u_bulk=s.u_bulk, u_max=s.u_max, mach_max=s.mach_max,
+
+    def sample(self):
+        fl = self.fluid
+        s = diagnostics.summary(fl)
+        self.check(s)
+        row = dict(t_star=fl.time / self.T, step=fl.time, u_bulk=s.u_bulk, u_max=s.u_max, mach_max=s.mach_max,
                    mass=s.mass, wall_force=diagnostics.wall_force(fl))
         if self.susp is not None:
             row.update(self._sample_particles())
         if self.scene.extras:
             row.update(self._sample_box(s))
-        self.series.append(**row)
+        self.writer.append("time", **row)
         return s
+
+    def contact_forces(self):
+        """Per-contact normal force, force and torque vectors of the current step, in force units
+        of the case (eqs 3-4 and the split per contact point), computed once per step."""
+        if self._contacts_at != self.fluid.time:
+            sp = self.susp
+            _, _, per_kind = sp.contact_loads()
+            Fn, Fv, Tv = suspension.gather_contacts(sp.bodies, per_kind, self.stats.contact_agg.size)
+            resid = max((float(cl.residual.max()) for _, cl in per_kind.values() if cl.residual.size), default=0.0)
+            fu = self.scene.force_unit
+            self._contacts = (Fn / fu, Fv / fu, Tv / (fu * sp.bodies.a), resid / fu)
+            self._contacts_at = self.fluid.time
+        return self._contacts
 
     def _sample_particles(self):
         sp = self.susp
         b = sp.bodies
-        fu = self.scene.force_unit
-        _, _, per_kind = sp.contact_loads()
-        nc = self.contact_agg.size
-        Fn, Fv, Tv = suspension.gather_contacts(b, per_kind, nc)
-        resid = max((float(cl.residual.max()) for _, cl in per_kind.values() if cl.residual.size), default=0.0)
+        Fn, Fv, Tv, resid = self.contact_forces()
         row = dict(
-            Fn_star=(Fn / fu).astype(np.float32), contact_force_star=(Fv / fu).astype(np.float32),
-            contact_torque_star=(Tv / (fu * b.a)).astype(np.float32), agglomerate_position=b.x.copy(),
-            agglomerate_velocity=b.v.copy(), agglomerate_angular_velocity=b.omega.copy(),
-            agglomerate_orientation=b.q.copy(), sphere_hydrodynamic_force=sp.Fh.astype(np.float32),
-            sphere_hydrodynamic_torque=sp.Th.astype(np.float32),
+            Fn_star=Fn, contact_force_star=Fv, contact_torque_star=Tv, agglomerate_position=b.x,
+            agglomerate_velocity=b.v, agglomerate_angular_velocity=b.omega, agglomerate_orientation=b.q,
+            sphere_hydrodynamic_force=sp.Fh, sphere_hydrodynamic_torque=sp.Th,
             kinetic_energy_solids=float(b.kinetic_energy().sum()), collisions=sp.collisions,
-            active_collisions=sp.active_contacts, max_overlap_over_a=sp.max_overlap, contact_residual=resid / fu)
+            active_collisions=sp.active_contacts, max_overlap_over_a=sp.max_overlap, contact_residual=resid)
         sp.max_overlap = 0.0
-        if self.fluid.time > self.n_spinup:
-            self.fn_counts += np.histogram(np.clip(Fn / fu, FN_EDGES[0], FN_EDGES[-1]), FN_EDGES)[0]
         return row
+
+    def per_step(self):
+        """What is recorded at every step: the pooled F_n* statistics after the spin-up and the trace."""
+        fl = self.fluid
+        in_stats = fl.time > self.n_spinup
+        traced = self.trace_contacts.size and fl.time % self.trace_every == 0
+        if not (in_stats or traced):
+            return
+        Fn = self.contact_forces()[0]
+        t_star = fl.time / self.T
+        if in_stats:
+            if fl.time == self.n_spinup + 1:
+                self.collisions_at_spinup = self.susp.collisions
+            self.stats.add(Fn, t_star)
+        if traced:
+            self.trace_buf.append((t_star, Fn[self.trace_contacts].astype(np.float32)))
 
     def _sample_box(self, s):
         sp = self.susp
         g = self.fluid.body_force[0]
         n = self.geometry.fluid_count
         Fd = float(sp.Fh[0, 0])
-        # Guo velocity with the body force and the spheres' last forcing (the fluid gets -F_ibm)
-        U = s.u_bulk - 0.5 * g + 0.5 * (g * n - float(sp.ibm.F_ibm[0, 0]) if sp.ibm.F_ibm is not None else g * n) / n
+        # Guo velocity with the body force and the sphere's last forcing (the fluid gets the IBM force)
+        U = s.u_bulk - 0.5 * g + 0.5 * (g * n + float(sp.ibm.total_force[0])) / n
         a = self.scene.a
         return dict(drag_force=Fd, superficial_velocity=U, K=Fd / (6 * math.pi * self.scene.nu * a * U) if U else 0.0)
 
     def snapshot(self):
         U, G = diagnostics.plane_fields(self.fluid, self.geometry.ny // 2)
-        r = self.susp.bodies.r.copy() if self.susp is not None else np.zeros((0, 3))
-        self.series.append(snapshot_t_star=self.fluid.time / self.T, snapshot_velocity=U,
+        r = self.susp.bodies.r if self.susp is not None else np.zeros((0, 3))
+        self.writer.append("snapshot", snapshot_t_star=self.fluid.time / self.T, snapshot_velocity=U,
                            snapshot_deformation_rate=G, snapshot_sphere_position=r)
 
     # -- the loop -----------------------------------------------------------------------------
@@ -282,15 +359,17 @@ class CaseRun:
                 self.susp.step()
             except suspension.LostParticle as err:
                 raise SimulationError(f"lost particle at step {self.fluid.time} (t* = {self.fluid.time / self.T:.3f}): {err}") from None
+            self.per_step()
         else:
             self.fluid.step()
 
     def run(self, resume=False, checkpoint_s=None, stop_after_steps=None):
         checkpoint_s = checkpoint_s or self.case["checkpoint"]["wall_interval"]
         if resume and os.path.exists(self.ckpt):
-            self.load_checkpoint()
+            self.open_output(self.load_checkpoint())
         else:
             self.initialise()
+            self.open_output()
         log.info("case: %s (scene %s)\nlattice parameters:\n%s", self.out, self.scene.name, self.scene.table)
         fl = self.fluid
         self._t_start = fl.time
@@ -314,27 +393,74 @@ class CaseRun:
                     prog.update(fl.time, fl.time / self.T, self.mlups, mach)
                     if time.perf_counter() - last_ckpt > checkpoint_s:
                         self.save_checkpoint()
-                        self.write("running")
                         last_ckpt = time.perf_counter()
                 if stop_after_steps is not None and fl.time - self._t_start >= stop_after_steps:
                     status = "interrupted"
                     break
+            if status == "complete" and fl.time % self.sample_every:
+                self.check(diagnostics.summary(fl))
         except SimulationError as err:
             self.wall_s = wall0 + time.perf_counter() - t0
-            self.write(f"failed: {err}")
+            self.flush(f"failed: {err}")
+            self.writer.close()
             raise
         finally:
             prog.close()
         self.wall_s = wall0 + time.perf_counter() - t0
-        self.save_checkpoint()
-        self.write(status)
+        if status == "complete" and not self.case["checkpoint"]["keep"]:
+            self.flush(status)
+            self.writer.close()
+            if os.path.exists(self.ckpt):
+                os.remove(self.ckpt)
+        else:
+            self.save_checkpoint()
+            self.flush(status)
+            self.writer.close()
         return status
 
 
-def run_case(case, out, resume=False):
+def run_case(case, out, resume=False, stop_after_steps=None):
     """Run a validated case and write ``out`` (netCDF)."""
     if case["scene"] == "granular_box":
         from .scenes import granular
 
         return granular.run_case(case, out)
-    return CaseRun(case, out).run(resume=resume)
+    return CaseRun(case, out).run(resume=resume, stop_after_steps=stop_after_steps)
+
+
+def warmup_case(case):
+    """A tiny copy of a channel case that runs every kernel the case uses: the same scene,
+    agglomerate type, precision, contraction and interaction switches on a 15 x 15 x 30 grid,
+    with a spin-up and a statistics window of a few steps each, one sample and one snapshot."""
+    T = 100.0
+    tiny = dict(case, a_over_H=0.2, L_over_H=2.0, mach_cap=0.2,
+                resolution={"a": 3, "steps_per_shear_time": T, "mach": None},
+                time={"spinup": 3 / T, "stats": 3 / T}, ibm=dict(case["ibm"], calibrated=False),
+                sampling=dict(case["sampling"], every=3 / T, snapshots=[6 / T], trace_agglomerates=1, trace_every=1),
+                checkpoint=dict(case["checkpoint"], keep=False), initial_flow="developed")
+    if case["agglomerate"] != "none":
+        tiny["phi"] = 0.1 if case["agglomerate"] in ("sphere", "doublet") else 0.15
+    if case["h_over_H"] > 0:
+        tiny["h_over_H"] = 0.2
+    return tiny
+
+
+def warmup(cases, workdir):
+    """Compile (into numba's on-disk cache) every kernel the given validated cases use, once per
+    distinct combination of scene, agglomerate type, precision and contraction; returns the
+    combinations run."""
+    from . import case as case_mod
+
+    done = []
+    for c in cases:
+        if c["scene"] != "channel":
+            continue
+        key = (c["agglomerate"], c["precision"], c["h_over_H"] > 0)
+        if key in done:
+            continue
+        tiny = case_mod.validate(warmup_case(c))
+        out = os.path.join(workdir, f"warmup_{len(done)}.nc")
+        CaseRun(tiny, out).run()
+        os.remove(out)
+        done.append(key)
+    return done

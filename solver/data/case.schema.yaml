@@ -142,6 +142,32 @@ properties:
         type: array
         items: {type: number, minimum: 0}
         default: []
+      trace_agglomerates:
+        description: >
+          number of agglomerates (the first ones, by index) whose contacts' F_n* is recorded as a
+          trace every `trace_every` steps over the whole run (seed, Fig. 5)
+        type: integer
+        minimum: 0
+        default: 1
+      trace_every:
+        description: interval of the F_n* trace in time steps (1 resolves every collision spike)
+        type: integer
+        minimum: 1
+        default: 1
+  statistics:
+    description: statistics of F_n* accumulated at every time step after the spin-up
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      thresholds:
+        description: >
+          F_n* thresholds (units mu gamma_w a^2) of the first-passage and crossing counts
+          (breakage outlook); default 10^(k/20), k = 0..60 (1 to 1000)
+        type: array
+        items: {type: number, exclusiveMinimum: 0}
+        minItems: 1
+        default: [1.0, 1.122, 1.259, 1.413, 1.585, 1.778, 1.995, 2.239, 2.512, 2.818, 3.162, 3.548, 3.981, 4.467, 5.012, 5.623, 6.31, 7.079, 7.943, 8.913, 10.0, 11.22, 12.59, 14.13, 15.85, 17.78, 19.95, 22.39, 25.12, 28.18, 31.62, 35.48, 39.81, 44.67, 50.12, 56.23, 63.1, 70.79, 79.43, 89.13, 100.0, 112.2, 125.9, 141.3, 158.5, 177.8, 199.5, 223.9, 251.2, 281.8, 316.2, 354.8, 398.1, 446.7, 501.2, 562.3, 631.0, 707.9, 794.3, 891.3, 1000.0]
   initial_flow:
     description: start from rest (the seed) or from the developed single-phase flow
     enum: [rest, developed]
@@ -157,6 +183,10 @@ properties:
         type: number
         exclusiveMinimum: 0
         default: 600
+      keep:
+        description: keep the checkpoint of a finished case (by default it is removed at the end)
+        type: boolean
+        default: false
   seed:
     description: seed of the random number generator (initial packing)
     type: integer

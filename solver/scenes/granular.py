@@ -15,10 +15,10 @@ Units: lattice units throughout (dx = dt_lattice = 1, fluid density 1). ``t_star
 ``gamma_w = u_tau^2 / nu`` (nu is not used otherwise).
 """
 import math
-import os
 
 import numpy as np
 import xarray as xr
+import yaml
 
 from ..io import netcdf as output
 from ..particles import packing
@@ -252,12 +252,12 @@ def run_granular_box(params=None, n_steps=None, duration=None, sample_every=50,
 
 def _dataset(box, rows, n_steps):
     t = rows[:, 0]
-    e_unit = "rho0 dx^5 dt^-2 (lattice energy)"
+    e_unit = "1"  # lattice units: rho0 dx^5 dt^-2
     ds = xr.Dataset(
         data_vars={
             "t_star": ("time", t * box.gamma_w, {"units": "1", "long_name": "time times the wall shear rate u_tau^2/nu"}),
-            "kinetic_energy_solids": ("time", rows[:, 1], {"units": e_unit, "long_name": "total kinetic energy of the spheres"}),
-            "elastic_energy_solids": ("time", rows[:, 2], {"units": e_unit, "long_name": "elastic energy stored in engaged soft-sphere springs"}),
+            "kinetic_energy_solids": ("time", rows[:, 1], {"units": e_unit, "long_name": "total kinetic energy of the spheres (lattice units)"}),
+            "elastic_energy_solids": ("time", rows[:, 2], {"units": e_unit, "long_name": "elastic energy stored in engaged soft-sphere springs (lattice units)"}),
             "max_overlap_over_a": ("time", rows[:, 3], {"units": "1", "long_name": "largest overlap max(0, -s)/a over all contacts at the sample"}),
             "max_overlap_window_over_a": ("time", rows[:, 4], {"units": "1", "long_name": "largest overlap max(0, -s)/a over the steps since the previous sample"}),
             "collisions": ("time", rows[:, 5].astype(np.int64), {"units": "1", "long_name": "cumulative number of collision events started (sphere-sphere + sphere-wall)"}),
@@ -265,10 +265,10 @@ def _dataset(box, rows, n_steps):
             "collisions_sw": ("time", rows[:, 7].astype(np.int64), {"units": "1", "long_name": "cumulative number of sphere-wall collision events"}),
             "contacts_active": ("time", rows[:, 8].astype(np.int64), {"units": "1", "long_name": "number of engaged soft-sphere springs"}),
             "event_kind": ("event", np.array(box.events.kind, dtype=np.int64), {"units": "1", "long_name": "collision kind", "flag_values": "0 1", "flag_meanings": "sphere_sphere sphere_wall"}),
-            "event_start_time": ("event", np.array(box.events.start, dtype=np.float64), {"units": "dt (lattice time)", "long_name": "time at which the spring engaged"}),
+            "event_start_time": ("event", np.array(box.events.start, dtype=np.float64), {"units": "1", "long_name": "time at which the spring engaged (lattice time steps)"}),
             "event_max_overlap_over_a": ("event", np.array(box.events.max_overlap, dtype=np.float64), {"units": "1", "long_name": "largest overlap max(0, -s)/a during the collision event"}),
         },
-        coords={"time": ("time", t, {"units": "dt (lattice time)", "long_name": "time"})},
+        coords={"time": ("time", t, {"units": "1", "long_name": "time (lattice time steps)"})},
     )
     ip = box.iparams
     attrs = {f"param_{k}": v for k, v in box.p.items()}
@@ -320,11 +320,8 @@ def run_case(case, out):
     box = GranularBox(params, iparams=ip)
     every = max(1, int(round(case["sampling"]["every"] * u.steps_per_shear_time / box.dt)))
     ds = run_granular_box(params, duration=duration, sample_every=every, iparams=ip)
-    ds.attrs.update({f"case.{k}": str(v) if isinstance(v, (list, dict)) or v is None else v
-                     for k, v in output.flatten(case).items()})
-    ds.attrs.update(scene="granular_box", status="complete", **{k: v for k, v in u.as_dict().items()
-                                                                 if isinstance(v, (int, float, str))})
-    tmp = f"{out}.tmp"
-    ds.to_netcdf(tmp, engine="netcdf4")
-    os.replace(tmp, out)
+    attrs = {f"case_{k}": v for k, v in output.flatten(case).items()}
+    attrs.update(scene="granular_box", status="complete", case_yaml=yaml.safe_dump(case),
+                 **{k: v for k, v in u.as_dict().items() if isinstance(v, (int, float, str))})
+    output.write_dataset(out, ds, attrs)
     return "complete"

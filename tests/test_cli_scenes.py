@@ -1,0 +1,73 @@
+"""Every scene and every agglomerate shape a case YAML can reach, run through the CLI on a tiny
+case, with its netCDF read back: `python -m solver run CASE.yaml --out OUT.nc`."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import xarray as xr
+import yaml
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+CHANNEL = {"a_over_H": 0.2, "resolution": {"a": 3, "steps_per_shear_time": 100}, "initial_flow": "developed",
+           "ibm": {"calibrated": False}, "mach_cap": 0.2,
+           "time": {"spinup": 0.1, "stats": 0.15}, "sampling": {"every": 0.05, "snapshots": [0.2]},
+           "precision": "float32", "seed": 2}
+CASES = {
+    "channel_single_phase_symmetric": dict(CHANNEL, agglomerate="none", h_over_H=0.2, contraction="symmetric"),
+    "channel_sphere": dict(CHANNEL, agglomerate="sphere", phi=0.05),
+    "channel_doublet_ridge": dict(CHANNEL, agglomerate="doublet", phi=0.1, h_over_H=0.2),
+    "channel_triplet": dict(CHANNEL, agglomerate="triplet", phi=0.12),
+    "channel_quadruplet_float64": dict(CHANNEL, agglomerate="quadruplet", phi=0.15, precision="float64"),
+    "couette_doublet": {"scene": "couette", "agglomerate": "doublet", "box_over_a": [4, 4, 4],
+                        "resolution": {"a": 3, "steps_per_shear_time": 400}, "time": {"spinup": 0.0, "stats": 0.02},
+                        "sampling": {"every": 0.01}, "precision": "float64"},
+    "periodic_box_sphere": {"scene": "periodic_box", "agglomerate": "sphere", "box_over_a": 4,
+                            "resolution": {"a": 3, "steps_per_shear_time": 660}, "time": {"spinup": 0.0, "stats": 0.02},
+                            "sampling": {"every": 0.01}, "precision": "float64"},
+    "granular_box": {"scene": "granular_box", "agglomerate": "sphere", "n_agglomerates": 12, "box_over_a": [8, 8, 8],
+                     "resolution": {"a": 3, "steps_per_shear_time": 660}, "time": {"spinup": 0.0, "stats": 0.5},
+                     "sampling": {"every": 0.1}},
+}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_scene_through_the_cli(name, tmp_path):
+    spec = CASES[name]
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    out = tmp_path / f"{name}.nc"
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    r = subprocess.run([sys.executable, "-m", "solver", "run", str(path), "--out", str(out), "--threads", "1"],
+                       cwd=tmp_path, capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert not os.path.exists(f"{out}.ckpt.npz")
+    ds = xr.open_dataset(out)
+    assert ds.attrs["status"] == "complete" and ds.attrs["Conventions"] == "CF-1.8"
+    assert yaml.safe_load(ds.attrs["case_yaml"])["scene"] == spec.get("scene", "channel")
+    assert not any("." in k for k in ds.attrs)
+    for v in list(ds.data_vars) + list(ds.coords):
+        assert "units" in ds[v].attrs and ds[v].attrs.get("long_name"), v
+    scene = spec.get("scene", "channel")
+    if scene == "granular_box":
+        assert ds.attrs["n_spheres"] == 12 and ds.sizes["time"] >= 2
+        assert np.isfinite(ds.kinetic_energy_solids).all() and float(ds.kinetic_energy_solids[0]) > 0
+        return
+    assert np.isfinite(ds.u_bulk).all() and np.isfinite(ds.mass).all()
+    if scene == "channel" and spec["agglomerate"] == "none":
+        assert "Fn_star" not in ds and float(ds.u_bulk[-1]) > 0 and ds.sizes["snapshot"] == 1
+        return
+    kind = spec["agglomerate"]
+    assert set(ds.agglomerate_kind.values) == {kind}
+    contacts = {"sphere": 0, "doublet": 1, "triplet": 3, "quadruplet": 6}[kind]
+    assert ds.sizes["contact"] == contacts * ds.sizes["agglomerate"]
+    if scene == "periodic_box":
+        # a fixed sphere in a uniform flow: drag along +x, K of order one (tests/ibm checks its value)
+        assert float(ds.drag_force[-1]) > 0 and 0.5 < float(ds.K[-1]) < 3.0
+    if contacts and scene == "channel":
+        steps = ds.attrs["stats_steps"]
+        assert steps > 0 and int(ds.Fn_star_pooled_count) == steps * ds.sizes["contact"]
+        assert np.isfinite(ds.trace_Fn_star).all() and ds.sizes["trace_contact"] == contacts
+        assert float(ds.max_overlap_over_a.max()) < 0.05

@@ -1,0 +1,92 @@
+"""F_n* statistics pooled at every step (solver/statistics.py) and their path into the file: the
+histogram counts every contact at every step after the spin-up, first passages and upcrossings
+are exact, and a spike shorter than the output interval reaches the trace (the seed's Fig. 5)."""
+import numpy as np
+import xarray as xr
+
+from solver import case as case_mod
+from solver import run as run_mod
+from solver import statistics
+
+
+def test_pooled_statistics_of_known_series():
+    thresholds = [5.0, 10.0, 20.0]
+    st = statistics.ContactStatistics(np.array([0, 0, 1]), 2, thresholds)
+    series = np.array([[0.0, -1.0, 2.0],
+                       [6.0, -12.0, 2.0],    # contact 0 crosses 5; contact 1 reaches -12 (compressive)
+                       [11.0, -4.0, 2.0],    # contact 0 crosses 10
+                       [4.0, -11.0, 25.0],   # contact 1 crosses -10 again, contact 2 jumps past 20
+                       [7.0, -3.0, 1.0]])    # contact 0 crosses 5 a second time
+    for i, row in enumerate(series):
+        st.add(row, 0.1 * i)
+    assert st.counts.sum() == series.size and st.steps == 5
+    assert st.moments[0] == series.size
+    np.testing.assert_allclose(st.moments[1:3], [series.sum(), (series ** 2).sum()])
+    assert st.moments[3] == -12.0 and st.moments[4] == 25.0
+    edges = statistics.FN_EDGES
+    np.testing.assert_array_equal(st.counts, np.histogram(series.ravel(), edges)[0])
+    ten, comp = st.first[0], st.first[1]
+    np.testing.assert_allclose(ten[:, 0], [0.1, 0.2, np.nan])      # agglomerate 0: contacts 0, 1
+    np.testing.assert_allclose(ten[:, 1], [0.3, 0.3, 0.3])         # agglomerate 1: contact 2 at step 3
+    np.testing.assert_allclose(comp[:, 0], [0.1, 0.1, np.nan])
+    assert np.isnan(comp[:, 1]).all()
+    np.testing.assert_array_equal(st.crossings[0][:, 0], [2, 1, 0])
+    np.testing.assert_array_equal(st.crossings[1][:, 0], [2, 2, 0])  # -1 -> -12 and -4 -> -11
+    np.testing.assert_array_equal(st.crossings[0][:, 1], [1, 1, 1])
+    state = st.get_state()
+    other = statistics.ContactStatistics(np.array([0, 0, 1]), 2, thresholds)
+    other.set_state(state)
+    np.testing.assert_array_equal(other.counts, st.counts)
+    np.testing.assert_array_equal(other.crossings, st.crossings)
+
+
+def test_values_outside_the_bins_are_counted_at_the_ends():
+    st = statistics.ContactStatistics(np.array([0, 0]), 1, [1.0])
+    st.add(np.array([-1e4, 1e4]), 0.0)
+    assert st.counts[0] == 1 and st.counts[-1] == 1
+    assert st.moments[3] == -1e4 and st.moments[4] == 1e4
+
+
+TINY = {"agglomerate": "doublet", "phi": 0.04, "resolution": {"a": 2, "steps_per_shear_time": 300},
+        "ibm": {"calibrated": False}, "time": {"spinup": 0.1, "stats": 0.2},
+        "sampling": {"every": 0.1, "trace_agglomerates": 2, "trace_every": 1}, "precision": "float64", "seed": 3}
+
+
+def test_every_step_pooled_and_a_short_spike_traced(tmp_path):
+    case = case_mod.validate(TINY)
+    out = tmp_path / "spike.nc"
+    cr = run_mod.CaseRun(case, str(out))
+    n_spinup, n_total, every = cr.n_spinup, cr.n_total, cr.sample_every
+    spike_steps = {n_spinup + every + 3, n_spinup + every + 4, n_spinup + every + 5}  # between two samples
+    assert not any(s % every == 0 for s in spike_steps)
+    original = cr.contact_forces
+
+    def with_spike():
+        Fn, Fv, Tv, res = original()
+        if cr.fluid.time in spike_steps:
+            Fn = Fn.copy()
+            Fn[0] = 150.0
+        return Fn, Fv, Tv, res
+
+    cr.contact_forces = with_spike
+    assert cr.run() == "complete"
+    ds = xr.open_dataset(out)
+    nc = ds.sizes["contact"]
+    steps = n_total - n_spinup
+    assert ds.attrs["stats_steps"] == steps
+    assert int(ds.Fn_star_pooled_count) == steps * nc == int(ds.Fn_star_counts.sum())
+    assert float(ds.Fn_star_pooled_max) == 150.0
+    # the samples miss the spike; the trace (every step, whole run) holds all three of its steps
+    assert float(ds.Fn_star.max()) < 150.0
+    assert ds.sizes["trace_time"] == n_total and 0 in ds.trace_contact.values
+    tr = ds.trace_Fn_star.sel(trace_contact=0).values
+    hit = np.flatnonzero(tr == 150.0) + 1  # trace record k is step k + 1
+    assert set(hit) == spike_steps
+    # the trace agrees with the samples where both exist
+    steps_sampled = ds.step.values[1:]
+    np.testing.assert_array_equal(ds.trace_Fn_star.values[steps_sampled - 1][:, :1][:, 0] == 150.0, False)
+    np.testing.assert_allclose(ds.trace_Fn_star.values[steps_sampled - 1],
+                               ds.Fn_star.values[1:][:, ds.trace_contact.values], rtol=1e-6)
+    first = ds.first_passage_tensile.sel(threshold=100.0, method="nearest").values
+    assert first[int(ds.contact_agglomerate[0])] == min(spike_steps) / cr.T
+    assert not (tmp_path / "spike.nc.ckpt.npz").exists()  # a finished case leaves no checkpoint
