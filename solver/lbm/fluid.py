@@ -31,6 +31,10 @@ def _runs(dst, q, src, corr):
     return q[starts], dst[starts], src[starts], lens.astype(np.int64), corr[starts]
 
 
+#: fluid nodes per chunk of the initial equilibrium (bounds the temporaries to ~40 MB)
+INIT_CHUNK = 1 << 18
+
+
 class Fluid:
     """D3Q19 TRT lattice-Boltzmann fluid on a ``Geometry`` with a uniform body force.
 
@@ -226,7 +230,10 @@ class Fluid:
         self.f[:] = 0.0
         self.parity = 0
         self.time = 0
-        self.set_populations(self.fluid_nodes, lattice.equilibrium(rho, u))
+        nodes = self.fluid_nodes
+        for s in range(0, nodes.size, INIT_CHUNK):  # in chunks: the (19, n) float64 temporaries stay small
+            sl = slice(s, s + INIT_CHUNK)
+            self.set_populations(nodes[sl], lattice.equilibrium(rho[sl], u[:, sl]))
 
     def velocity_at(self, nodes, force=None):
         """u = (j + F/2)/rho (Guo) at ``nodes``; ``force`` the total force there (3, n) or None

@@ -52,6 +52,13 @@ class Scene:
     extras: list = field(default_factory=list)  # names of scene measurements
 
 
+def _streamwise(ux):
+    """Velocity (3, n) with streamwise component ``ux`` (n,) and no cross-flow."""
+    u = np.zeros((3, ux.size))
+    u[0] = ux
+    return u
+
+
 def _box(case, scene):
     box = case.get("box_over_a", SCENE_BOX_DEFAULTS[scene])
     return box
@@ -95,7 +102,7 @@ def channel(case):
                u.mach_cap, dict(u.as_dict()), u.table())
     if case["initial_flow"] == "developed":
         prof = np.broadcast_to(duct_profile(u.H, u.f0, u.mu)[:, :, None], (u.H, u.H, u.L))
-        sc.initial_velocity = lambda fl: np.stack([prof[geo.fluid_mask], 0 * prof[geo.fluid_mask], 0 * prof[geo.fluid_mask]])
+        sc.initial_velocity = lambda fl: _streamwise(prof[geo.fluid_mask])
     kind = case["agglomerate"]
     if kind != "none":
         cg = interactions.ContactGeometry.from_lattice(geo)
@@ -139,7 +146,7 @@ def couette(case):
     sc = Scene("couette", geo, nu, (0.0, 0.0, 0.0), T, nu * gamma * a * a, a, case["mach_cap"], attrs, table)
     zc = np.arange(nz) + 0.5
     ux = np.broadcast_to((gamma * (zc - 0.5 * nz))[:, None, None], (nz, ny, nx))
-    sc.initial_velocity = lambda fl: np.stack([ux[geo.fluid_mask], 0 * ux[geo.fluid_mask], 0 * ux[geo.fluid_mask]])
+    sc.initial_velocity = lambda fl: _streamwise(ux[geo.fluid_mask])
     kind = case["agglomerate"] if case["agglomerate"] != "none" else None
     if kind is not None:
         axis = np.asarray(case["initial_axis"], dtype=float)
