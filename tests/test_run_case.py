@@ -1,15 +1,13 @@
-"""One case end to end through the CLI: the netCDF contents, kill and resume, bad case files,
-failure handling."""
+"""One case end to end: the netCDF contents through the CLI, stop and resume (in process, and a
+real SIGKILL of the CLI), failure handling. Bad case files: tests/test_units_case_cli.py."""
+import copy
 import os
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 import xarray as xr
-import yaml
 
 from solver import case as case_mod
 from solver import run as run_mod
@@ -18,24 +16,22 @@ TINY = {"agglomerate": "doublet", "phi": 0.04, "resolution": {"a": 2, "steps_per
         "ibm": {"calibrated": False}, "time": {"spinup": 0.2, "stats": 0.3},
         "sampling": {"every": 0.05, "snapshots": [0.5]}, "precision": "float64",
         "checkpoint": {"wall_interval": 0.5}, "seed": 3}
-
-
-def _cli(*args, cwd):
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return subprocess.run([sys.executable, "-m", "solver", *args], cwd=cwd, capture_output=True, text=True, env=env)
-
-
-def _write(path, spec):
-    path.write_text(yaml.safe_dump(spec))
-    return path
+#: TINY with a checkpoint (and a netCDF write) at every sample, for the kill test
+TINY_CKPT_ALWAYS = {**TINY, "checkpoint": {"wall_interval": 1e-6}}
+#: TINY: 150 steps (spin-up 60), a sample every 15 steps, 11 samples
+N_TOTAL, N_SPINUP, EVERY = 150, 60, 15
+#: steps before the stop: past the spin-up and between two samples, so that the histogram, the
+#: series and the particle state all cross the checkpoint
+STOP_AFTER = 70
 
 
 @pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
+def tiny_run(tmp_path_factory, cli, write_case):
+    """TINY run uninterrupted through the CLI."""
     d = tmp_path_factory.mktemp("tiny")
-    path = _write(d / "case.yaml", TINY)
+    path = write_case(d / "case.yaml", TINY)
     out = d / "full.nc"
-    r = _cli("run", str(path), "--out", str(out), "--threads", "1", cwd=d)
+    r = cli("run", path, "--out", out, "--threads", "1", cwd=d)
     assert r.returncode == 0, r.stderr
     return d, path, out
 
@@ -65,50 +61,73 @@ def test_tiny_case_netcdf(tiny_run):
     assert ds.attrs["status"] == "complete"
 
 
-def test_kill_and_resume_gives_the_uninterrupted_result(tiny_run):
-    d, path, full = tiny_run
-    out = d / "killed.nc"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "solver", "run", str(path), "--out", str(out), "--threads", "1"],
-                            cwd=d, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+def _assert_same_run(full, out):
+    """Every data variable of the netCDF ``out`` and the fluid and particle state of its final
+    checkpoint are bitwise those of the run ``full``."""
+    with xr.open_dataset(full) as a, xr.open_dataset(out) as b:
+        assert b.attrs["status"] == "complete"
+        assert sorted(a.data_vars) == sorted(b.data_vars)
+        for v in a.data_vars:
+            np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
+    with np.load(f"{full}.ckpt.npz") as za, np.load(f"{out}.ckpt.npz") as zb:
+        assert int(za["time"]) == int(zb["time"]) == N_TOTAL
+        for k in ("f", "susp__x", "susp__v", "susp__q", "susp__L", "fn_counts"):
+            assert np.array_equal(za[k], zb[k]), k
+
+
+def test_stop_and_resume_gives_the_uninterrupted_result(tiny_run, tmp_path):
+    """``CaseRun.run(stop_after_steps=...)`` stops part way (status, checkpoint, shorter time axis);
+    a new ``CaseRun`` resumed from the checkpoint ends bitwise where the uninterrupted run does."""
+    _, _, full = tiny_run
+    out = str(tmp_path / "stopped.nc")
+    first = run_mod.CaseRun(case_mod.validate(copy.deepcopy(TINY)), out)
+    assert (first.n_total, first.n_spinup, first.sample_every) == (N_TOTAL, N_SPINUP, EVERY)
+    assert first.run(stop_after_steps=STOP_AFTER) == "interrupted"
+    assert os.path.exists(f"{out}.ckpt.npz")
+    with np.load(f"{out}.ckpt.npz") as z:
+        assert int(z["time"]) == STOP_AFTER
+    with xr.open_dataset(out) as ds, xr.open_dataset(full) as ref:
+        assert ds.attrs["status"] == "interrupted"
+        n = STOP_AFTER // EVERY + 1  # samples at steps 0, 15, ..., 60
+        assert ds.sizes["time"] == n < ref.sizes["time"]
+        np.testing.assert_array_equal(ds.step.values, ref.step.values[:n])
+    second = run_mod.CaseRun(case_mod.validate(copy.deepcopy(TINY)), out)
+    assert second.run(resume=True) == "complete"
+    assert second._t_start == STOP_AFTER  # it went on from the checkpoint, not from step 0
+    _assert_same_run(full, out)
+
+
+def test_sigkill_of_the_cli_then_resume_gives_the_uninterrupted_result(tiny_run, tmp_path, cli, cli_popen,
+                                                                       write_case):
+    """A real SIGKILL, sent as soon as the first checkpoint and netCDF file are on disk (both are
+    written atomically, here at every sample): the run has not finished then (the test fails if
+    it has), what it wrote is readable, and ``--resume`` completes it bitwise."""
+    _, _, full = tiny_run
+    path = write_case(tmp_path / "case.yaml", TINY_CKPT_ALWAYS)
+    out = tmp_path / "killed.nc"
     ckpt = f"{out}.ckpt.npz"
-    t0 = time.time()
-    while not (os.path.exists(ckpt) and os.path.exists(out)) and time.time() - t0 < 120:
-        time.sleep(0.05)
-    time.sleep(0.3)
-    killed = proc.poll() is None
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    if killed:  # what was written stays readable
-        with xr.open_dataset(out) as ds:
-            assert ds.attrs["status"] in ("running", "complete")
-    r = _cli("run", str(path), "--out", str(out), "--threads", "1", "--resume", cwd=d)
+    proc = cli_popen("run", path, "--out", out, "--threads", "1", cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 600  # a hang guard only: the test waits for files, not for time
+        while not (os.path.exists(ckpt) and out.exists()):
+            assert proc.poll() is None, f"the run ended (rc {proc.returncode}) before its first checkpoint"
+            assert time.monotonic() < deadline, "no checkpoint appeared"
+            time.sleep(0.005)
+        assert proc.poll() is None, "the run finished before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["status"] == "running"  # killed part way
+        assert 1 <= ds.sizes["time"] < N_TOTAL // EVERY + 1
+    with np.load(ckpt) as z:
+        assert 0 < int(z["time"]) < N_TOTAL
+    r = cli("run", path, "--out", out, "--threads", "1", "--resume", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    a, b = xr.open_dataset(full), xr.open_dataset(out)
-    for v in a.data_vars:
-        np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
-    with np.load(f"{full}.ckpt.npz") as za, np.load(ckpt) as zb:
-        assert np.array_equal(za["f"], zb["f"])
-        assert np.array_equal(za["susp__x"], zb["susp__x"]) and np.array_equal(za["susp__L"], zb["susp__L"])
-
-
-@pytest.mark.parametrize("change,words", [
-    ({"agglomerat": "doublet"}, ["agglomerat", "allowed keys"]),
-    ({"phi": -0.1}, ["phi", ">= 0"]),
-    ({"phi": 0.29, "agglomerate": "quadruplet", "resolution": {"a": 2, "steps_per_shear_time": 300}},
-     ["too large to place"]),
-    ({"agglomerate": "pentuplet"}, ["agglomerate", "quadruplet"]),
-    ({"h_over_H": 0.1, "resolution": {"a": 0.2, "steps_per_shear_time": 300}}, ["h_over_H", "raise resolution.a"]),
-])
-def test_bad_case_files_are_refused_before_compute(tmp_path, change, words):
-    spec = {**TINY, **change}
-    path = _write(tmp_path / "bad.yaml", spec)
-    out = tmp_path / "out.nc"
-    r = _cli("run", str(path), "--out", str(out), cwd=tmp_path)
-    assert r.returncode == 2, r.stderr
-    for w in words:
-        assert w in r.stderr
-    assert not out.exists() and not os.path.exists(f"{out}.ckpt.npz")
+    assert "resumed from" in r.stderr
+    _assert_same_run(full, out)
 
 
 def test_instability_stops_with_a_clear_message_and_readable_output(tmp_path):

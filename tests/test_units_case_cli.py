@@ -1,16 +1,11 @@
-"""Units, case validation and the command line (single-phase channel)."""
-import os
-import subprocess
-import sys
-
+"""Units, case defaults and the command line (single-phase channel); the one set of bad case
+files, each refused through the CLI before any output is written."""
 import numpy as np
 import pytest
 import xarray as xr
-import yaml
 
 from solver import case
 from solver import units
-from solver.units import UnitsError
 
 
 def test_paper_setting():
@@ -29,39 +24,6 @@ def test_mach_target_sets_time_step():
     assert abs(u.mach_expected - 0.05) < 1e-12
 
 
-@pytest.mark.parametrize("kwargs,field", [
-    (dict(a=-1), "resolution.a"),
-    (dict(a=0), "resolution.a"),
-    (dict(h_over_H=0.5), "h_over_H"),
-    (dict(h_over_H=-0.1), "h_over_H"),
-    (dict(a=0.5, h_over_H=0.05), "h_over_H"),          # ridge thinner than one node
-    (dict(steps_per_shear_time=200), "steps_per_shear_time"),  # Mach over the cap
-    (dict(a=6, steps_per_shear_time=1e7), "steps_per_shear_time"),  # nu too small
-    (dict(L_over_H=0), "L_over_H"),
-    (dict(Re_w=0), "Re_w"),
-])
-def test_bad_units_name_the_field(kwargs, field):
-    with pytest.raises(UnitsError, match=field) as err:
-        units.channel_units(**kwargs)
-    assert "allowed" in str(err.value)
-
-
-@pytest.mark.parametrize("raw,words", [
-    ({"phii": 0.1}, ["phii", "allowed keys"]),
-    ({"phi": -0.1}, ["phi", "minimum", ">= 0"]),
-    ({"agglomerate": "pentuplet"}, ["agglomerate", "doublet"]),
-    ({"resolution": {"a": 6, "stpes": 1}}, ["resolution.stpes"]),
-    ({"precision": "float16"}, ["precision", "float32"]),
-    ({"time": {"spinup": -1}}, ["time.spinup"]),
-    ({"h_over_H": 0.1, "resolution": {"a": 0.2}}, ["h_over_H", "raise resolution.a"]),
-])
-def test_bad_case_names_the_key(raw, words):
-    with pytest.raises(case.CaseError) as err:
-        case.validate(raw)
-    for w in words:
-        assert w in str(err.value)
-
-
 def test_defaults_are_the_seed_values():
     c = case.validate({})
     assert c["Re_w"] == 2.6 and c["a_over_H"] == 0.05 and c["density_ratio"] == 2.5
@@ -69,33 +31,29 @@ def test_defaults_are_the_seed_values():
     assert c["time"] == {"spinup": 50, "stats": 150} and c["w_over_L"] == 0.1 and c["L_over_H"] == 2.0
 
 
-def _cli(*args, cwd):
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return subprocess.run([sys.executable, "-m", "solver", *args], cwd=cwd, capture_output=True, text=True, env=env)
+#: a valid single-phase channel case that runs in seconds; every bad case changes it
+SMALL = {"agglomerate": "none", "h_over_H": 0.2, "resolution": {"a": 1.2, "steps_per_shear_time": 400},
+         "time": {"spinup": 0.5, "stats": 1.0}, "sampling": {"every": 0.25, "snapshots": [1.0]},
+         "precision": "float64"}
 
 
 @pytest.fixture(scope="module")
-def tiny_case(tmp_path_factory):
+def tiny_case(tmp_path_factory, write_case):
     d = tmp_path_factory.mktemp("cli")
-    spec = {"agglomerate": "none", "h_over_H": 0.2, "resolution": {"a": 1.2, "steps_per_shear_time": 400},
-            "time": {"spinup": 0.5, "stats": 1.0}, "sampling": {"every": 0.25, "snapshots": [1.0]},
-            "precision": "float64"}
-    path = d / "case.yaml"
-    path.write_text(yaml.safe_dump(spec))
-    return d, path
+    return d, write_case(d / "case.yaml", SMALL)
 
 
-def test_cli_units(tiny_case):
+def test_cli_units(tiny_case, cli):
     d, path = tiny_case
-    r = _cli("units", str(path), cwd=d)
+    r = cli("units", path, cwd=d)
     assert r.returncode == 0, r.stderr
     assert "nu = mu" in r.stdout and "f0" in r.stdout and "run length" in r.stdout
 
 
-def test_cli_run_writes_self_describing_netcdf(tiny_case):
+def test_cli_run_writes_self_describing_netcdf(tiny_case, cli):
     d, path = tiny_case
     out = d / "out.nc"
-    r = _cli("run", str(path), "--out", str(out), "--threads", "1", cwd=d)
+    r = cli("run", path, "--out", out, "--threads", "1", cwd=d)
     assert r.returncode == 0, r.stderr
     assert "nu = mu" in r.stderr  # the conversion table is printed with the run
     ds = xr.open_dataset(out)
@@ -110,11 +68,60 @@ def test_cli_run_writes_self_describing_netcdf(tiny_case):
     assert ds.attrs["status"] == "complete"
 
 
-def test_cli_rejects_bad_case_before_compute(tmp_path):
-    path = tmp_path / "bad.yaml"
-    path.write_text("phi: 0.5\nagglomerat: doublet\n")
+#: bad case files: (change to SMALL, words the error must hold: the key and what is allowed)
+BAD_CASES = {
+    # misspelt keys, at the top and nested: the allowed keys are listed
+    "misspelt-key": ({"agglomerat": "doublet"}, ["unknown key 'agglomerat'", "allowed keys here:", " agglomerate,"]),
+    "misspelt-nested-key": ({"resolution": {"a": 1.2, "stpes": 1}},
+                            ["unknown key 'resolution.stpes'", "allowed keys here: a, mach, steps_per_shear_time"]),
+    # out of range: the range is named
+    "below-minimum": ({"phi": -0.1}, ["phi = -0.1", "allowed: >= 0, <= 0.3"]),
+    "above-maximum": ({"phi": 0.5}, ["phi = 0.5", "allowed: >= 0, <= 0.3"]),
+    "nested-below-minimum": ({"time": {"spinup": -1, "stats": 1.0}}, ["time.spinup = -1", "allowed: >= 0"]),
+    "exclusive-minimum": ({"sampling": {"every": 0}}, ["sampling.every = 0", "allowed: > 0"]),
+    "radius-zero": ({"resolution": {"a": 0, "steps_per_shear_time": 400}}, ["resolution.a = 0", "allowed: > 0"]),
+    "length-zero": ({"L_over_H": 0}, ["L_over_H = 0", "allowed: > 0"]),
+    "reynolds-zero": ({"Re_w": 0}, ["Re_w = 0", "allowed: > 0"]),
+    "ridge-too-high": ({"h_over_H": 0.5}, ["h_over_H = 0.5", "allowed: >= 0, < 0.5"]),
+    "not-in-set": ({"precision": "float16"}, ["precision = 'float16'", "allowed: one of float32 | float64"]),
+    "unknown-agglomerate": ({"agglomerate": "pentuplet"},
+                            ["agglomerate = 'pentuplet'", "one of none | sphere | doublet | triplet | quadruplet"]),
+    # wrong types
+    "string-for-number": ({"phi": "abc"}, ["phi = 'abc'", "not of type 'number'", "allowed: >= 0, <= 0.3"]),
+    "list-for-number": ({"phi": [0.1]}, ["phi = [0.1]", "not of type 'number'"]),
+    "nested-string-for-number": ({"resolution": {"a": "six", "steps_per_shear_time": 400}},
+                                 ["resolution.a = 'six'", "not of type 'number'", "allowed: > 0"]),
+    # ranges that depend on other keys (lattice units, scene)
+    "ridge-below-one-node": ({"h_over_H": 0.1, "resolution": {"a": 0.2, "steps_per_shear_time": 400}},
+                             ["h_over_H = 0.1", "allowed range", "raise resolution.a"]),
+    "mach-over-cap": ({"resolution": {"a": 1.2, "steps_per_shear_time": 40}},
+                      ["resolution.steps_per_shear_time = 40", "allowed range: steps_per_shear_time >= 122"]),
+    "viscosity-too-small": ({"resolution": {"a": 6, "steps_per_shear_time": 1e7}},
+                            ["resolution.steps_per_shear_time = 1e+07", "allowed range [0.001, 5.0]"]),
+    "no-solids-with-agglomerates": ({"agglomerate": "doublet", "phi": 0}, ["phi = 0", "allowed range (0, 0.3]"]),
+    "too-dense-to-place": ({"agglomerate": "quadruplet", "phi": 0.29,
+                            "resolution": {"a": 2, "steps_per_shear_time": 300}}, ["phi = 0.29", "lower phi"]),
+    # several errors at once: all named
+    "two-errors": ({"phi": 0.5, "agglomerat": "doublet"}, ["unknown key 'agglomerat'", "phi = 0.5", "<= 0.3"]),
+}
+
+
+@pytest.mark.parametrize("change,words", list(BAD_CASES.values()), ids=list(BAD_CASES))
+def test_bad_case_is_refused_before_any_output(tmp_path, cli, write_case, change, words):
+    """``run`` exits with status 2 and one error line that names the key and the allowed values,
+    without a traceback and without writing any file next to the case."""
+    path = write_case(tmp_path / "bad.yaml", {**SMALL, **change})
     out = tmp_path / "out.nc"
-    r = _cli("run", str(path), "--out", str(out), cwd=tmp_path)
-    assert r.returncode == 2
-    assert "agglomerat" in r.stderr and "phi" in r.stderr
-    assert not out.exists()
+    r = cli("run", path, "--out", out, "--threads", "1", cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith(f"error: {path}: ") and "Traceback" not in r.stderr, r.stderr
+    for w in words:
+        assert w in r.stderr, (w, r.stderr)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml"]  # no out.nc, checkpoint or temporary
+
+
+def test_case_file_must_be_a_mapping(tmp_path, cli):
+    path = tmp_path / "bad.yaml"
+    path.write_text("- 1\n- 2\n")
+    r = cli("units", path, cwd=tmp_path)
+    assert r.returncode == 2 and "must hold a mapping of keys to values, not list" in r.stderr

@@ -1,6 +1,5 @@
 """Fluid core: the fused in-place kernel against a plain reference step, the square-duct
 solution, force balance, mass conservation, precision, viscosity independence of TRT walls."""
-import numba
 import numpy as np
 import pytest
 
@@ -106,17 +105,6 @@ def test_force_read_on_runs_only_matches_dense_field(dtype, periodic, ridge):
         fl[0].step(F)
         fl[1].step(noise, runs)
         assert np.array_equal(fl[0].f, fl[1].f)
-
-
-def test_threads_give_identical_results():
-    out = []
-    for n in (1, 2):
-        numba.set_num_threads(n)
-        fl = make(20, 9, 9, ridge=geometry.Ridge(3, 5, 9))
-        fl.run(7)
-        out.append(fl.f.copy())
-    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-    assert np.array_equal(out[0], out[1])
 
 
 # -- square duct ---------------------------------------------------------------------------------

@@ -1,0 +1,112 @@
+"""Shared fixtures: the command line in a subprocess (``cli``), case files (``write_case``) and
+the thread-count check (``same_at_1_and_2_threads``).
+
+The test folders are put on ``sys.path`` so that one test module can import the setup helpers of
+another (``from test_ibm import _scene_bodies``) instead of copying them; pytest imports test
+modules by their base name (no ``__init__.py`` here), so the names stay the same module.
+"""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+TESTS = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(TESTS)
+for _sub in sorted(os.listdir(TESTS)):
+    _p = os.path.join(TESTS, _sub)
+    if os.path.isdir(_p) and not _sub.startswith((".", "_")) and _p not in sys.path:
+        sys.path.append(_p)
+
+
+def _cli_env():
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (ROOT, os.environ.get("PYTHONPATH")) if p)
+    return env
+
+
+@pytest.fixture(scope="session")
+def cli():
+    """``cli(*args, cwd=DIR)``: run ``python -m solver ARGS`` of this checkout in a subprocess and
+    return the ``CompletedProcess`` (text stdout and stderr captured)."""
+    env = _cli_env()
+
+    def run(*args, cwd):
+        return subprocess.run([sys.executable, "-m", "solver", *map(str, args)], cwd=cwd,
+                              capture_output=True, text=True, env=env)
+    return run
+
+
+@pytest.fixture(scope="session")
+def cli_popen():
+    """``cli_popen(*args, cwd=DIR)``: start ``python -m solver ARGS`` without waiting (a ``Popen``,
+    output discarded)."""
+    env = _cli_env()
+
+    def start(*args, cwd):
+        return subprocess.Popen([sys.executable, "-m", "solver", *map(str, args)], cwd=cwd, env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return start
+
+
+@pytest.fixture(scope="session")
+def write_case():
+    """``write_case(path, spec)``: write the case dict ``spec`` as YAML to ``path``; returns ``path``."""
+    def write(path, spec):
+        path.write_text(yaml.safe_dump(spec))
+        return path
+    return write
+
+
+def _flatten(x, key="result"):
+    """``(key, ndarray)`` pairs of a result made of arrays, numbers and (nested) tuples, lists, dicts."""
+    if isinstance(x, dict):
+        for k in sorted(x):
+            yield from _flatten(x[k], f"{key}[{k!r}]")
+    elif isinstance(x, (tuple, list)):
+        for i, v in enumerate(x):
+            yield from _flatten(v, f"{key}[{i}]")
+    else:
+        yield key, np.asarray(x)
+
+
+def assert_bitwise_equal(a, b):
+    """``a`` and ``b`` (arrays, numbers, nested containers of them) agree bit for bit: same
+    structure, shapes, dtypes and bytes (so NaN = NaN and -0.0 != 0.0)."""
+    fa, fb = list(_flatten(a)), list(_flatten(b))
+    assert [k for k, _ in fa] == [k for k, _ in fb], "results differ in structure"
+    for (k, x), (_, y) in zip(fa, fb):
+        assert x.shape == y.shape and x.dtype == y.dtype, f"{k}: {x.shape} {x.dtype} vs {y.shape} {y.dtype}"
+        if x.dtype == object:
+            assert x.tolist() == y.tolist(), k
+        else:
+            n = int(np.count_nonzero(np.ascontiguousarray(x).view(np.uint8) != np.ascontiguousarray(y).view(np.uint8)))
+            assert n == 0, f"{k}: differs at 1 and 2 threads ({n} bytes)"
+
+
+@pytest.fixture
+def same_at_1_and_2_threads():
+    """``check(fn)``: call ``fn()`` with numba at 1 and at 2 threads, assert that both results are
+    bitwise identical (``assert_bitwise_equal``) and return the result. ``fn`` must build its
+    state afresh on each call. The thread count is restored afterwards; skipped where numba has
+    fewer than 2 threads."""
+    import numba
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has one thread only (NUMBA_NUM_THREADS)")
+    old = numba.get_num_threads()
+
+    def check(fn):
+        out = []
+        try:
+            for n in (1, 2):
+                numba.set_num_threads(n)
+                out.append(fn())
+                assert numba.get_num_threads() == n
+        finally:
+            numba.set_num_threads(old)
+        assert_bitwise_equal(out[0], out[1])
+        return out[0]
+    return check
