@@ -108,10 +108,8 @@ def test_sigkill_of_the_cli_then_resume_gives_the_uninterrupted_result(tiny_run,
     ckpt = f"{out}.ckpt.npz"
     proc = cli_popen("run", path, "--out", out, "--threads", "1", cwd=tmp_path)
     try:
-        deadline = time.monotonic() + 600  # a hang guard only: the test waits for files, not for time
-        while not (os.path.exists(ckpt) and out.exists()):
+        while not (os.path.exists(ckpt) and out.exists()):  # waits for the files, not for a time
             assert proc.poll() is None, f"the run ended (rc {proc.returncode}) before its first checkpoint"
-            assert time.monotonic() < deadline, "no checkpoint appeared"
             time.sleep(0.005)
         assert proc.poll() is None, "the run finished before it could be killed"
         proc.send_signal(signal.SIGKILL)

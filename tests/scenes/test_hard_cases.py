@@ -2,7 +2,6 @@
 small (at a = 3, so that they run in seconds): a dense random suspension, an agglomerate driven into
 the corner between the ridge and the wall, a contact across the periodic boundary, a light solid."""
 import numpy as np
-import pytest
 
 from solver import case as case_mod
 from solver import run as run_mod

@@ -2,7 +2,13 @@
 a free sphere and a tetrahedral quadruplet rotate at gamma/2; a touching doublet follows Jeffery's
 orbit with Bretherton constant B = 0.592 (half-turn period 7.80/gamma) and carries the normal force
 F_n = 19.2 mu gamma a^2 sin(2 phi) (physics sheet section 4c). Fast versions at a = 3; the a = 6
-versions are marked slow (``pytest -m slow``)."""
+versions are marked slow (``pytest -m slow``).
+
+Tolerances on the half-turn period and the peak |F_n*| come from the resolution study of
+docs/validation.md (errors at a = 3, 4, 6, 8: period +4.8, +3.8, +2.6, +2.6%; peak -1.8, -1.0,
++0.3, +0.9%) and do not widen with resolution: a = 3 and 4 within 5% (period) and 5% (peak);
+a = 6 and 8 within 3% and 5%. What is left at a = 6 and 8 (+2.6% on the period) is the setup
+(walls 6a away, finite Re_p), not the resolution."""
 import numpy as np
 import pytest
 import xarray as xr
@@ -12,6 +18,8 @@ from solver.particles import rigid
 from solver import run as run_mod
 
 B_REF, FN_REF, HALF_PERIOD = 0.592, 19.2, 7.80
+#: relative tolerances (half-turn period, peak |F_n*|) by sphere radius, from the resolution study
+TOLERANCE = {3: (0.05, 0.05), 4: (0.05, 0.05), 6: (0.03, 0.05), 8: (0.03, 0.05)}
 
 
 def shear_run(tmp_path, kind, a, T, duration, axis=(1.0, 0.0, 0.0), box=12.0, every=0.05):
@@ -62,8 +70,10 @@ def test_doublet_in_shear_a3(tmp_path):
     B, C, t_half, peak = doublet_analysis(ds)
     print(f"\n[doublet a=3] B = {B:.4f} (ref {B_REF}); half-turn period {t_half:.3f}/gamma (ref {HALF_PERIOD}); "
           f"F_n* = {C:.2f} sin 2phi (ref {FN_REF}), peak |F_n*| = {peak:.2f}")
-    assert abs(t_half / HALF_PERIOD - 1) < 0.05
-    assert abs(C / FN_REF - 1) < 0.10
+    tol_period, tol_peak = TOLERANCE[3]
+    assert abs(t_half / HALF_PERIOD - 1) < tol_period
+    assert abs(peak / FN_REF - 1) < tol_peak
+    assert abs(C / FN_REF - 1) < 0.10  # the sin 2phi fit over the whole run
 
 
 @pytest.mark.slow
@@ -73,6 +83,6 @@ def test_doublet_in_shear_resolution(tmp_path, a, T):
     B, C, t_half, peak = doublet_analysis(ds)
     print(f"\n[doublet a={a}] B = {B:.4f}; half-turn {t_half:.3f}/gamma (error {100 * (t_half / HALF_PERIOD - 1):+.1f}%); "
           f"F_n* = {C:.2f} sin 2phi; peak {peak:.2f} (error {100 * (peak / FN_REF - 1):+.1f}%)")
-    if a == 6:
-        assert abs(t_half / HALF_PERIOD - 1) < 0.03
-        assert abs(peak / FN_REF - 1) < 0.05
+    tol_period, tol_peak = TOLERANCE[a]
+    assert abs(t_half / HALF_PERIOD - 1) < tol_period
+    assert abs(peak / FN_REF - 1) < tol_peak
