@@ -26,13 +26,13 @@ def _set_threads(n):
 
 def cmd_run(args):
     from . import case as case_mod
-    from . import run as run_mod
 
     try:
         case = case_mod.load(args.case)
     except case_mod.CaseError as err:
         print(f"error: {args.case}: {err}", file=sys.stderr)
         return 2
+    from . import run as run_mod  # the kernels load only for a valid case
     out_dir = os.path.dirname(os.path.abspath(args.out))
     if not os.path.isdir(out_dir):
         print(f"error: --out {args.out}: directory {out_dir} does not exist", file=sys.stderr)

@@ -15,9 +15,9 @@ from solver import run as run_mod
 TINY = {"agglomerate": "doublet", "phi": 0.04, "resolution": {"a": 2, "steps_per_shear_time": 300},
         "ibm": {"calibrated": False}, "time": {"spinup": 0.2, "stats": 0.3},
         "sampling": {"every": 0.05, "snapshots": [0.5]}, "precision": "float64",
-        "checkpoint": {"wall_interval": 0.5}, "seed": 3}
+        "checkpoint": {"wall_interval": 0.5, "keep": True}, "seed": 3}
 #: TINY with a checkpoint (and a netCDF write) at every sample, for the kill test
-TINY_CKPT_ALWAYS = {**TINY, "checkpoint": {"wall_interval": 1e-6}}
+TINY_CKPT_ALWAYS = {**TINY, "checkpoint": {"wall_interval": 1e-6, "keep": True}}
 #: TINY: 150 steps (spin-up 60), a sample every 15 steps, 11 samples
 N_TOTAL, N_SPINUP, EVERY = 150, 60, 15
 #: steps before the stop: past the spin-up and between two samples, so that the histogram, the
@@ -52,11 +52,11 @@ def test_tiny_case_netcdf(tiny_run):
         assert ds[v].attrs.get("units") is not None and ds[v].attrs.get("long_name"), v
     assert np.all(np.isfinite(ds.Fn_star)) and float(np.abs(ds.Fn_star[-1]).max()) > 0
     assert float(ds.contact_residual.max()) < 1e-9
-    # the histogram holds the samples after the spin-up only
-    after = ds.t_star.values > ds.attrs["spinup_end_t_star"] + 1e-9
-    assert int(ds.Fn_star_counts.sum()) == after.sum() * ds.sizes["contact"]
+    # the histogram holds every contact at every step after the spin-up (0.3 / gamma at 300 steps)
+    assert ds.attrs["stats_steps"] == 90
+    assert int(ds.Fn_star_counts.sum()) == 90 * ds.sizes["contact"] == int(ds.Fn_star_pooled_count)
     for a in ("spinup_end_t_star", "code_version", "wall_time_s", "mlups", "nu", "f0", "H", "L", "a_input",
-              "case.agglomerate", "case.phi", "n_agglomerates", "phi_achieved"):
+              "case_agglomerate", "case_phi", "n_agglomerates", "phi_achieved"):
         assert a in ds.attrs, a
     assert ds.attrs["status"] == "complete"
 
@@ -71,7 +71,7 @@ def _assert_same_run(full, out):
             np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
     with np.load(f"{full}.ckpt.npz") as za, np.load(f"{out}.ckpt.npz") as zb:
         assert int(za["time"]) == int(zb["time"]) == N_TOTAL
-        for k in ("f", "susp__x", "susp__v", "susp__q", "susp__L", "fn_counts"):
+        for k in ("f", "susp__x", "susp__v", "susp__q", "susp__L", "stats__counts"):
             assert np.array_equal(za[k], zb[k]), k
 
 
