@@ -1,8 +1,46 @@
-# Default reproduction: which cases `snakemake --cores 2` runs. Each entry names a case YAML under
-# config/cases/ (the case schema is solver/data/case.schema.yaml). Add a case by adding a file
-# there and its name here.
-cases:
-  - single_phase_uniform
-  - single_phase_h0.2
-  - single_phase_h0.3
-threads_per_case: 2
+# The default study: `snakemake --cores 2` runs one solver job per point of the axes below and
+# draws Figures 2-6, the tables and the breakage outlook from their netCDF. The workflow schema
+# is workflow/schemas/config.schema.yaml; the keys under `profile` are case keys
+# (solver/data/case.schema.yaml) and are validated by the solver when the DAG is built.
+study:
+  agglomerate: [doublet, triplet, quadruplet]
+  phi: [0.031, 0.062, 0.093]
+  h_over_H: [0.0, 0.2, 0.3]
+
+# Every case of the study: resolution, durations and output. The one place for these numbers.
+profile:
+  resolution: {a: 3, steps_per_shear_time: 660}
+  initial_flow: developed
+  time: {spinup: 10, stats: 40}
+  sampling: {every: 0.05}         # snapshot: end of the run unless sampling.snapshots is given
+  precision: float32
+  interactions: {prefactor: classical}
+  seed: 1
+
+# Per axis value, deep-merged into the profile (in axis order); may also set `threads`.
+# Example: overrides: {phi: {0.031: {time: {stats: 60}}}}
+overrides: {}
+
+threads: 2                        # numba threads (and cpus_per_task) of each solver job
+
+# Extra single cases, files <case_dir>/<name>.yaml, run besides the study (single-phase ones get
+# results/tables/summary_single_phase.csv), e.g. cases: [single_phase_uniform, single_phase_h0.2]
+cases: []
+case_dir: config/cases
+
+# Which study point feeds which panel: [agglomerate, phi, h_over_H].
+figures:
+  fig5_phi: [[quadruplet, 0.093, 0.0], [quadruplet, 0.062, 0.0], [quadruplet, 0.031, 0.0]]
+  fig5_geometry: [[quadruplet, 0.062, 0.0], [quadruplet, 0.062, 0.2], [quadruplet, 0.062, 0.3]]
+  fig5_shape: [[doublet, 0.062, 0.0], [triplet, 0.062, 0.0], [quadruplet, 0.062, 0.0]]
+  flow_uniform: [quadruplet, 0.093, 0.0]
+  flow_contracted: [[quadruplet, 0.062, 0.2], [quadruplet, 0.062, 0.3]]
+
+# Breakage outlook: threshold ranges of |F_n*| (units mu gamma_w a^2) read from first_passage_*.
+breakage:
+  tensile: [10, 100]
+  compressive: [10, 100]
+
+# Testing: stop each solver job after this many steps (leaves its checkpoint; the job fails as
+# incomplete and a rerun without the flag resumes). null: run to the end.
+stop_after_steps: null

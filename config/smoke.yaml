@@ -1,7 +1,24 @@
-# CI smoke workflow: the same rules on tiny cases (a few seconds each).
+# Smoke workflow: the whole DAG (all 27 study points, so every figure panel exists) on tiny grids:
+#   snakemake --cores 2 --configfile config/smoke.yaml --directory /tmp/smoke -s Snakefile
+# a = 3 at a/H = 0.15 gives H = 20, L = 40 (at least one agglomerate at every phi of the axes);
+# 80 steps per 1/gamma_w with a raised Mach cap; 0.3 + 0.6 shear times. Needs no default results.
+study:
+  agglomerate: [doublet, triplet, quadruplet]
+  phi: [0.031, 0.062, 0.093]
+  h_over_H: [0.0, 0.2, 0.3]
+profile:
+  a_over_H: 0.15
+  mach_cap: 0.2
+  resolution: {a: 3, steps_per_shear_time: 80}
+  initial_flow: developed
+  time: {spinup: 0.3, stats: 0.6}
+  sampling: {every: 0.1}
+  precision: float32
+  interactions: {prefactor: classical}
+  seed: 1
+  checkpoint: {wall_interval: 1}
+threads: 1
 cases:
   - smoke_uniform
   - smoke_h0.3
-  - smoke_doublets
 case_dir: config/smoke
-threads_per_case: 1

@@ -1,33 +1,66 @@
 rule summary_single_phase:
     input:
-        expand("results/{case}.nc", case=SINGLE_PHASE),
+        SINGLE_PHASE_NC,
     output:
-        "results/summary_single_phase.csv",
+        "results/tables/summary_single_phase.csv",
     log:
         "results/logs/summary_single_phase.log",
+    conda:
+        "../envs/aggloforce.yaml"
     script:
         "../scripts/summary_single_phase.py"
 
 
-rule summary_particles:
+rule tables:
     input:
-        expand("results/{case}.nc", case=PARTICLE),
+        PARTICLE_NC,
     output:
-        "results/summary_particles.csv",
+        summary_csv=report("results/tables/summary.csv", caption="../report/summary.rst", category="Tables"),
+        summary_md="results/tables/summary.md",
+        trends_csv=report("results/tables/trends.csv", caption="../report/trends.rst", category="Tables"),
+        trends_md="results/tables/trends.md",
     log:
-        "results/logs/summary_particles.log",
+        "results/logs/tables.log",
+    conda:
+        "../envs/aggloforce.yaml"
     script:
-        "../scripts/summary_particles.py"
+        "../scripts/tables.py"
 
 
-rule figures_particles:
+rule breakage:
     input:
-        expand("results/{case}.nc", case=PARTICLE),
+        PARTICLE_NC,
     output:
-        timeseries="results/figures/fn_timeseries.png",
-        pdf="results/figures/fn_pdf.png",
-        flow=expand("results/figures/flow_{case}.png", case=PARTICLE),
+        csv=report("results/tables/breakage.csv", caption="../report/breakage_table.rst", category="Breakage"),
+        md="results/tables/breakage.md",
+        pdf="results/figures/breakage_rate.pdf",
+        png=report("results/figures/breakage_rate.png", caption="../report/breakage_figure.rst", category="Breakage"),
+    params:
+        ranges=config["breakage"],
+        study=config["study"],
     log:
-        "results/logs/figures_particles.log",
+        "results/logs/breakage.log",
+    conda:
+        "../envs/aggloforce.yaml"
     script:
-        "../scripts/figures_particles.py"
+        "../scripts/breakage.py"
+
+
+rule figures:
+    input:
+        STUDY_NC,
+    output:
+        **{f"fig{n}_pdf": f"results/figures/fig{n}.pdf" for n in (2, 3, 4, 5, 6)},
+        **{
+            f"fig{n}_png": report(f"results/figures/fig{n}.png", caption=f"../report/fig{n}.rst", category="Figures")
+            for n in (2, 3, 4, 5, 6)
+        },
+    params:
+        panels=config["figures"],
+        study=config["study"],
+    log:
+        "results/logs/figures.log",
+    conda:
+        "../envs/aggloforce.yaml"
+    script:
+        "../scripts/figures.py"

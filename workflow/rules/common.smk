@@ -1,37 +1,76 @@
+# Configuration -> cases, at DAG build. Every case (study points and extra single cases) is validated
+# by the solver's case schema here, so a bad key or value stops the workflow before any job starts.
 import os
+import re
+import sys
 
 from snakemake.utils import validate
 
-validate(config, os.path.join(workflow.basedir, "workflow/schemas/config.schema.yaml"), set_default=True)
+sys.path.insert(0, os.path.join(workflow.basedir, "workflow", "scripts"))
+import study  # noqa: E402  (workflow/scripts/study.py)
+from solver import case as case_mod  # noqa: E402
+from solver import cli as solver_cli  # noqa: E402
 
-CASES = config["cases"]
+validate(config, os.path.join(workflow.basedir, "workflow", "schemas", "config.schema.yaml"), set_default=True)
+
+STUDY = study.study_cases(config)
+EXTRA = study.extra_cases(config, root=workflow.basedir)
+if set(STUDY) & set(EXTRA):
+    raise ValueError(f"cases: {sorted(set(STUDY) & set(EXTRA))} also name study points; rename them")
+ALL = {**STUDY, **EXTRA}
+SPECS = study.validate_all(ALL, case_mod.validate)
+SINGLE_PHASE = [c for c in EXTRA if SPECS[c]["agglomerate"] == "none"]
+PARTICLE = list(STUDY) + [c for c in EXTRA if SPECS[c]["agglomerate"] != "none"]
+CASE_TEXT = {name: study.case_text(raw) for name, (raw, _) in ALL.items()}
+THREADS = {name: threads for name, (_, threads) in ALL.items()}
 
 
-def _load_cases():
-    """Validate every case file before any job starts (solver.case names the bad key and range)."""
-    from solver import case as case_mod
-
-    loaded = {}
-    for name in CASES:
-        path = os.path.join(config["case_dir"], f"{name}.yaml")
-        try:
-            loaded[name] = case_mod.load(path)
-        except case_mod.CaseError as err:
-            raise ValueError(f"case {name!r}: {err}") from None
-    return loaded
+def _units(name):
+    got = study.units_json(ALL[name][0], solver_cli.main)
+    if got is None:
+        spec = SPECS[name]
+        got = study.fallback_units(spec, case_mod.derive_units(spec))
+    return study.resources(got, THREADS[name])
 
 
-CASE_SPECS = _load_cases()
-SINGLE_PHASE = [c for c in CASES if CASE_SPECS[c]["agglomerate"] == "none"]
-PARTICLE = [c for c in CASES if CASE_SPECS[c]["agglomerate"] != "none"]
-SUMMARIES = (["results/summary_single_phase.csv"] if SINGLE_PHASE else []) + (
-    ["results/summary_particles.csv", "results/figures/fn_pdf.png"] if PARTICLE else []
+RESOURCES = {name: _units(name) for name in ALL}
+
+
+def run_path(name, ext):
+    return f"results/runs/{name}.{ext}"
+
+
+def point_path(point):
+    return run_path(study.case_id(*point), "nc")
+
+
+FIG = config["figures"]
+FIGURE_INPUTS = sorted(
+    {point_path(p) for key in ("fig5_phi", "fig5_geometry", "fig5_shape", "flow_contracted") for p in FIG[key]}
+    | {point_path(FIG["flow_uniform"])}
 )
+# a panel whose point is not in the study is drawn as "absent" (no input is requested for it)
+FIGURE_INPUTS = [p for p in FIGURE_INPUTS if os.path.basename(p)[:-3] in STUDY]
+STUDY_NC = [run_path(name, "nc") for name in STUDY]
+PARTICLE_NC = [run_path(name, "nc") for name in PARTICLE]
+SINGLE_PHASE_NC = [run_path(name, "nc") for name in SINGLE_PHASE]
+STOP = "" if config["stop_after_steps"] is None else f" --stop-after-steps {config['stop_after_steps']}"
+
+TARGETS = [
+    "results/tables/summary.csv",
+    "results/tables/summary.md",
+    "results/tables/trends.csv",
+    "results/tables/trends.md",
+    "results/tables/breakage.csv",
+    "results/tables/breakage.md",
+    "results/figures/breakage_rate.pdf",
+]
+TARGETS += [f"results/figures/fig{n}.pdf" for n in (2, 3, 4, 5, 6)]
+if SINGLE_PHASE:
+    TARGETS.append("results/tables/summary_single_phase.csv")
+if not PARTICLE:
+    TARGETS = ["results/tables/summary_single_phase.csv"]
 
 
 wildcard_constraints:
-    case="|".join(CASES),
-
-
-def case_file(wildcards):
-    return os.path.join(config["case_dir"], f"{wildcards.case}.yaml")
+    name="|".join(map(re.escape, ALL)) or "no-case",

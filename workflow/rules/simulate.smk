@@ -1,24 +1,54 @@
+rule case_file:
+    # the case a solver job runs, next to its result; the text is a param, so a changed profile
+    # rewrites it (and reruns the case) while an unchanged one is left alone
+    output:
+        "results/runs/{name}.yaml",
+    params:
+        text=lambda w: CASE_TEXT[w.name],
+    log:
+        "results/logs/{name}.case.log",
+    run:
+        with open(output[0], "w") as fh:
+            fh.write(params.text)
+
+
 rule warmup:
-    # compile (and cache) the numba kernels once, before parallel solver jobs use them
+    # compile (and cache) every numba kernel the cases use once, before parallel solver jobs race
+    # to compile them; `ancient` in run_case: rerunning it (new cases) does not rerun old results
+    input:
+        expand("results/runs/{name}.yaml", name=ALL),
     output:
         touch("results/.kernels_compiled"),
     log:
         "results/logs/warmup.log",
+    conda:
+        "../envs/aggloforce.yaml"
     shell:
-        "python -m solver bench --grid 8x8x8 --steps 1 --repeats 1 --threads 1 > {log} 2>&1"
+        "python -m solver warmup {input} > {log} 2>&1"
 
 
 rule run_case:
     input:
-        case=case_file,
-        compiled="results/.kernels_compiled",
+        case="results/runs/{name}.yaml",
+        compiled=ancient("results/.kernels_compiled"),
     output:
-        "results/{case}.nc",
+        "results/runs/{name}.nc",
     log:
-        "results/logs/{case}.log",
+        "results/logs/{name}.log",
     benchmark:
-        "results/benchmarks/{case}.tsv"
-    threads: config["threads_per_case"]
+        "results/benchmarks/{name}.tsv"
+    params:
+        stop=STOP,
+        check=os.path.join(workflow.basedir, "workflow", "scripts", "check_complete.py"),
+    threads: lambda w: THREADS[w.name]
+    resources:
+        mem_mb=lambda w: RESOURCES[w.name]["mem_mb"],
+        runtime=lambda w: RESOURCES[w.name]["runtime"],
+        cpus_per_task=lambda w: THREADS[w.name],
+    conda:
+        "../envs/aggloforce.yaml"
     shell:
-        # the checkpoint (results/{wildcards.case}.nc.ckpt.npz) is not an output: a rerun resumes
-        "python -m solver run {input.case} --out {output} --threads {threads} --resume > {log} 2>&1"
+        # the checkpoint {output}.ckpt.npz is not an output: a job that stopped early (or was killed)
+        # leaves it, Snakemake removes the unfinished netCDF, and the rerun resumes from it
+        "python -m solver run {input.case} --out {output} --threads {threads} --resume{params.stop} > {log} 2>&1"
+        " && python {params.check} {output} >> {log} 2>&1"

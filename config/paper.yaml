@@ -1,0 +1,11 @@
+# The seed's resolution and durations: `snakemake --cores N --configfile config/paper.yaml`.
+# Merged over config/config.yaml (only the profile changes): a = 6 (H = 120, L = 240), 1320 time
+# steps per 1/gamma_w, started from rest, 50/gamma_w spin-up and 150/gamma_w of statistics.
+profile:
+  resolution: {a: 6, steps_per_shear_time: 1320}
+  initial_flow: rest
+  time: {spinup: 50, stats: 150}
+  sampling: {every: 0.05}
+  precision: float32
+  interactions: {prefactor: classical}
+  seed: 1

@@ -1,0 +1,138 @@
+"""Reading a case's netCDF (the contract in docs: attributes, pooled F_n* statistics, histogram,
+first passages). Shared by the table, breakage and figure scripts; no physics here."""
+import os
+
+import numpy as np
+import xarray as xr
+import yaml
+
+
+def name_of(path):
+    """Case id of a result file ``results/runs/<id>.nc``."""
+    return os.path.basename(str(path)).removesuffix(".nc")
+
+
+def open_case(path):
+    return xr.open_dataset(path)
+
+
+def case_of(ds):
+    """The validated case of a run: ``case_yaml`` (full YAML), else rebuilt from the flattened
+    ``case_*`` (or older ``case.*``) attributes."""
+    if "case_yaml" in ds.attrs:
+        return yaml.safe_load(ds.attrs["case_yaml"])
+    case = {}
+    for key, value in ds.attrs.items():
+        if key.startswith("case."):  # dotted names can be unflattened; "_" names only for known keys
+            node = case
+            *head, last = key[5:].split(".")
+            for part in head:
+                node = node.setdefault(part, {})
+            node[last] = value
+    for key in ("agglomerate", "phi", "h_over_H"):
+        if f"case_{key}" in ds.attrs:
+            case[key] = ds.attrs[f"case_{key}"]
+    for key in ("spinup", "stats"):
+        if f"case_time_{key}" in ds.attrs:
+            case.setdefault("time", {})[key] = ds.attrs[f"case_time_{key}"]
+    return case
+
+
+def has_contacts(ds):
+    return "Fn_star_counts" in ds and ds.sizes.get("contact", 0) > 0
+
+
+def histogram(ds):
+    """(bin centres, bin edges, counts as float) of the pooled F_n* histogram."""
+    return (ds["Fn_star_bin"].values.astype(float), ds["Fn_star_bin_edges"].values.astype(float),
+            ds["Fn_star_counts"].values.astype(float))
+
+
+def pdf(ds):
+    """(bin centres, probability density): counts over (total count x bin width)."""
+    centres, edges, counts = histogram(ds)
+    total = counts.sum()
+    dens = counts / (total * np.diff(edges)) if total > 0 else np.zeros_like(counts)
+    return centres, dens
+
+
+def percentiles(edges, counts, qs):
+    """Percentiles (0..100) of a histogram, linear within a bin (NaN for an empty histogram)."""
+    total = counts.sum()
+    if total <= 0:
+        return [float("nan")] * len(qs)
+    cdf = np.concatenate([[0.0], np.cumsum(counts)]) / total
+    out = []
+    for q in qs:
+        target = q / 100.0
+        i = int(np.searchsorted(cdf, target, side="left"))
+        i = min(max(i, 1), len(edges) - 1)
+        lo, hi = cdf[i - 1], cdf[i]
+        frac = 0.0 if hi <= lo else (target - lo) / (hi - lo)
+        out.append(float(edges[i - 1] + frac * (edges[i] - edges[i - 1])))
+    return out
+
+
+def pooled_moments(ds):
+    """(count, mean, std, min, max) of F_n* from the pooled scalars."""
+    n = float(ds["Fn_star_pooled_count"])
+    if n <= 0:
+        return 0, float("nan"), float("nan"), float("nan"), float("nan")
+    s, s2 = float(ds["Fn_star_pooled_sum"]), float(ds["Fn_star_pooled_sum_sq"])
+    mean = s / n
+    var = max(s2 / n - mean * mean, 0.0)
+    return int(n), mean, float(np.sqrt(var)), float(ds["Fn_star_pooled_min"]), float(ds["Fn_star_pooled_max"])
+
+
+def tail_fit(centres, dens, start, side, centre):
+    """Fit the log-PDF of one tail (F >= start for side "high", F <= start for "low"):
+    Gaussian  log p = c0 - (F - m)^2 / (2 s^2)  against  exponential  log p = c0 - |F - m| / lam,
+    with m = ``centre`` (the pooled mean), both linear least squares in two coefficients.
+    Returns (better, coefficient, rms_gauss, rms_exp): better is "gaussian" (coefficient s) or
+    "exponential" (coefficient lam), or "n/a" with fewer than 3 non-empty bins."""
+    sel = (centres >= start) if side == "high" else (centres <= start)
+    sel &= dens > 0
+    if sel.sum() < 3:
+        return "n/a", float("nan"), float("nan"), float("nan")
+    d = np.abs(centres[sel] - centre)
+    y = np.log(dens[sel])
+    fits = {}
+    for kind, x in (("gaussian", d * d), ("exponential", d)):
+        A = np.column_stack([np.ones_like(x), x])
+        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+        rms = float(np.sqrt(np.mean((A @ coef - y) ** 2)))
+        slope = coef[1]
+        if slope >= 0:
+            scale = float("inf")
+        elif kind == "gaussian":
+            scale = float(np.sqrt(-1.0 / (2.0 * slope)))
+        else:
+            scale = float(-1.0 / slope)
+        fits[kind] = (rms, scale)
+    better = "gaussian" if fits["gaussian"][0] <= fits["exponential"][0] else "exponential"
+    return better, fits[better][1], fits["gaussian"][0], fits["exponential"][0]
+
+
+def window(ds):
+    """(start t*, length t*) of the statistics window."""
+    start = float(ds.attrs.get("spinup_end_t_star", case_of(ds).get("time", {}).get("spinup", 0.0)))
+    length = float(ds.attrs.get("stats_t_star", case_of(ds).get("time", {}).get("stats", 0.0)))
+    return start, length
+
+
+def point_of(ds):
+    """(agglomerate, phi, h_over_H) of a run."""
+    c = case_of(ds)
+    return str(c.get("agglomerate")), float(c.get("phi", float("nan"))), float(c.get("h_over_H", float("nan")))
+
+
+def markdown(df, floatfmt="{:.4g}"):
+    """A pandas table as GitHub Markdown (no extra dependency)."""
+    def cell(v):
+        if isinstance(v, float):
+            return "" if np.isnan(v) else floatfmt.format(v)
+        return str(v)
+
+    lines = ["| " + " | ".join(map(str, df.columns)) + " |", "|" + "---|" * len(df.columns)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join(lines) + "\n"
