@@ -1,6 +1,10 @@
 # The seed's resolution and durations: `snakemake --cores N --configfile config/paper.yaml`.
-# Merged over config/config.yaml (only the profile changes): a = 6 (H = 120, L = 240), 1320 time
+# Self-contained (Snakemake reads only the --configfile given): a = 6 (H = 120, L = 240), 1320 time
 # steps per 1/gamma_w, started from rest, 50/gamma_w spin-up and 150/gamma_w of statistics.
+study:
+  agglomerate: [doublet, triplet, quadruplet]
+  phi: [0.031, 0.062, 0.093]
+  h_over_H: [0.0, 0.2, 0.3]
 profile:
   resolution: {a: 6, steps_per_shear_time: 1320}
   initial_flow: rest
@@ -9,3 +13,4 @@ profile:
   precision: float32
   interactions: {prefactor: classical}
   seed: 1
+threads: 2

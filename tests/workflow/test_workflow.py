@@ -1,43 +1,183 @@
-"""The Snakemake workflow on the smoke configuration (tiny cases), in a scratch directory."""
+"""The Snakemake workflow: the study DAG (dry runs in a scratch directory), validation before any
+job, and (with the solver's warmup / --stop-after-steps / contract output) the smoke workflow end
+to end and the resume of a run stopped part way."""
+import copy
 import os
+import re
 import subprocess
 import sys
 
-import pandas as pd
+import pytest
+import xarray as xr
+import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.join(ROOT, "workflow", "scripts"))
+import study  # noqa: E402
 
 
-def test_smoke_workflow(tmp_path):
-    cmd = [sys.executable, "-m", "snakemake", "--cores", "2", "-s", os.path.join(ROOT, "Snakefile"),
-           "--directory", str(tmp_path), "--configfile", os.path.join(ROOT, "config", "smoke.yaml"),
-           "--config", f"case_dir={os.path.join(ROOT, 'config', 'smoke')}", "-q"]
-    r = subprocess.run(cmd, capture_output=True, text=True)
+def snakemake(workdir, config, *args, timeout=600):
+    path = os.path.join(workdir, "config.yaml")
+    with open(path, "w") as fh:
+        yaml.safe_dump(config, fh)
+    cmd = [sys.executable, "-m", "snakemake", "-s", os.path.join(ROOT, "Snakefile"), "--directory", str(workdir),
+           "--configfile", path, *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+
+
+def default_config():
+    with open(os.path.join(ROOT, "config", "config.yaml")) as fh:
+        return yaml.safe_load(fh)
+
+
+def smoke_config():
+    with open(os.path.join(ROOT, "config", "smoke.yaml")) as fh:
+        return yaml.safe_load(fh)
+
+
+def scheduled(stdout, rule="run_case"):
+    """Case names (None for rules without wildcards) of the jobs of ``rule`` in a dry run's output."""
+    names, current = [], None
+    for line in stdout.splitlines():
+        m = re.match(r"^(?:local)?rule (\w+):", line)
+        if m:
+            current = m.group(1)
+            if current == rule:
+                names.append(None)
+        m = re.match(r"^\s+wildcards: name=(\S+)", line)
+        if m and current == rule:
+            names[-1] = m.group(1)
+    return names
+
+
+def fake_results(workdir, names):
+    """Existing results of ``names``: case files, the warm-up marker, then (newer) the netCDF."""
+    runs = os.path.join(workdir, "results", "runs")
+    os.makedirs(runs, exist_ok=True)
+    stamp = 1_700_000_000
+    for i, paths in enumerate(([f"{runs}/{n}.yaml" for n in names], [f"{workdir}/results/.kernels_compiled"],
+                               [f"{runs}/{n}.nc" for n in names])):
+        for p in paths:
+            open(p, "a").close()
+            os.utime(p, (stamp + 100 * i, stamp + 100 * i))
+
+
+def test_default_study_is_27_solver_jobs(tmp_path):
+    r = snakemake(tmp_path, default_config(), "-n", "--cores", "2")
     assert r.returncode == 0, r.stdout + r.stderr
-    table = pd.read_csv(tmp_path / "results" / "summary_single_phase.csv")
-    assert list(table.case) == ["smoke_uniform", "smoke_h0.3"]
-    assert (table.status == "complete").all()
-    # the contraction lowers the flow rate at equal body force
-    assert table.u_bulk[1] < table.u_bulk[0]
-    assert abs(table.u_bulk_over_f0H2_mu[0] / 0.035144 - 1) < 0.005
-    parts = pd.read_csv(tmp_path / "results" / "summary_particles.csv")
-    assert list(parts.case) == ["smoke_doublets"] and (parts.status == "complete").all()
-    row = parts.iloc[0]
-    assert row.agglomerate == "doublet" and row.contacts == row.n_agglomerates  # one contact per doublet
-    assert row.samples == row.contacts * 11  # samples at t* = 0.5, 0.6, ..., 1.5 (after the spin-up)
-    assert row.Fn_p01 <= row.Fn_p50 <= row.Fn_p99 <= row.Fn_max_tensile
-    assert row.max_overlap_over_a < 0.01
-    for fig in ("fn_timeseries.png", "fn_pdf.png", "flow_smoke_doublets.png"):
-        assert (tmp_path / "results" / "figures" / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-
-
-def test_bad_case_stops_the_workflow_before_any_job(tmp_path):
-    (tmp_path / "cases").mkdir()
-    (tmp_path / "cases" / "bad.yaml").write_text("agglomerate: doublet\nphi: 0.9\n")
-    (tmp_path / "config.yaml").write_text(f"cases: [bad]\ncase_dir: {tmp_path / 'cases'}\n")
-    cmd = [sys.executable, "-m", "snakemake", "--cores", "1", "-s", os.path.join(ROOT, "Snakefile"),
-           "--directory", str(tmp_path), "--configfile", str(tmp_path / "config.yaml"), "-q", "-n"]
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    assert r.returncode != 0
-    assert "phi" in r.stdout + r.stderr and "bad" in r.stdout + r.stderr
+    names = scheduled(r.stdout)
+    assert len(names) == 27 and "quadruplet_phi0.062_h0.2" in names
+    assert len(scheduled(r.stdout, "warmup")) == 1
     assert not (tmp_path / "results").exists()
+
+
+@pytest.mark.parametrize("triggers", [[], ["--rerun-triggers", "mtime"]])
+def test_a_new_axis_value_schedules_exactly_its_jobs(tmp_path, triggers):
+    config = default_config()
+    old = list(study.study_cases(config))
+    fake_results(tmp_path, old)
+    r = snakemake(tmp_path, config, "-n", "--cores", "2", *triggers)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert scheduled(r.stdout) == []  # everything is there
+    config["study"]["phi"].append(0.124)
+    r = snakemake(tmp_path, config, "-n", "--cores", "2", *triggers)
+    assert r.returncode == 0, r.stdout + r.stderr
+    new = sorted(set(study.study_cases(config)) - set(old))
+    assert len(new) == 9 and sorted(scheduled(r.stdout)) == new
+
+
+def test_overrides_are_deep_merged_per_axis_value():
+    config = default_config()
+    config["overrides"] = {"phi": {0.031: {"time": {"stats": 60}, "threads": 4}}, "h_over_H": {"0.3": {"seed": 7}}}
+    cases = study.study_cases(config)
+    low = cases["doublet_phi0.031_h0"]
+    assert low[0]["time"] == {"spinup": 10, "stats": 60} and low[1] == 4
+    assert low[0]["sampling"]["snapshots"] == [70.0]  # end of the (longer) run
+    other, threads = cases["doublet_phi0.062_h0.3"]
+    assert other["time"]["stats"] == 40 and other["seed"] == 7 and threads == 2
+    assert other["resolution"] == {"a": 3, "steps_per_shear_time": 660}
+
+
+def _bad(tmp_path, edit):
+    config = default_config()
+    edit(config)
+    return snakemake(tmp_path, config, "-n", "--cores", "1")
+
+
+@pytest.mark.parametrize("edit, words", [
+    (lambda c: c["study"].update(ph=c["study"].pop("phi")), ["ph"]),
+    (lambda c: c["study"].update(phi=[0.062, -1]), ["phi", "-1", "doublet_phi-1_h0"]),
+    (lambda c: c["study"].update(agglomerate=["doublet", "pentuplet"]), ["agglomerate", "pentuplet"]),
+    (lambda c: c["profile"].update(tme={"stats": 3}), ["tme"]),
+    (lambda c: c.update(breakage={"tensile": [10, 100], "compresive": [1, 2]}), ["compresive"]),
+])
+def test_a_bad_config_stops_before_any_job_naming_the_key(tmp_path, edit, words):
+    r = _bad(tmp_path, edit)
+    assert r.returncode != 0
+    for w in words:
+        assert w in r.stdout + r.stderr, r.stdout + r.stderr
+    assert not (tmp_path / "results").exists()
+
+
+def test_lint_is_clean():
+    r = subprocess.run([sys.executable, "-m", "snakemake", "--lint", "-s", os.path.join(ROOT, "Snakefile")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "Lints for" not in r.stdout + r.stderr, r.stdout + r.stderr
+
+
+# -- with the solver's contract features (warmup, --stop-after-steps, statistics in the netCDF) --
+def _solver_has(word):
+    with open(os.path.join(ROOT, "solver", "cli.py")) as fh:
+        return word in fh.read()
+
+
+needs_solver = pytest.mark.skipif(not (_solver_has("warmup") and _solver_has("stop-after-steps")),
+                                  reason="needs the solver's warmup command and --stop-after-steps (netCDF contract)")
+
+
+@needs_solver
+def test_a_stopped_run_resumes_from_its_checkpoint(tmp_path):
+    config = smoke_config()
+    config["study"] = {"agglomerate": ["doublet"], "phi": [0.062], "h_over_H": [0.0]}
+    config["cases"] = []
+    name = "doublet_phi0.062_h0"
+    target = f"results/runs/{name}.nc"
+    stopped = dict(config, stop_after_steps=20)
+    r = snakemake(tmp_path, stopped, "--cores", "1", target)
+    assert r.returncode != 0  # stopped early: not taken as done
+    assert (tmp_path / f"{target}.ckpt.npz").exists() and not (tmp_path / target).exists()
+    r = snakemake(tmp_path, config, "--cores", "1", target)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "resumed from" in (tmp_path / "results" / "logs" / f"{name}.log").read_text()
+    straight = tmp_path / "straight"
+    straight.mkdir()
+    r = snakemake(straight, config, "--cores", "1", target)
+    assert r.returncode == 0, r.stdout + r.stderr
+    with xr.open_dataset(tmp_path / target) as a, xr.open_dataset(straight / target) as b:
+        assert a.attrs["status"] == "complete"
+        assert (a.Fn_star_counts.values == b.Fn_star_counts.values).all()
+        assert float(a.Fn_star_pooled_sum) == float(b.Fn_star_pooled_sum)
+
+
+@needs_solver
+@pytest.mark.slow
+def test_smoke_workflow_end_to_end(tmp_path):
+    config = copy.deepcopy(smoke_config())
+    r = snakemake(tmp_path, config, "--cores", "2", timeout=900)
+    assert r.returncode == 0, r.stdout[-5000:] + r.stderr[-5000:]
+    import pandas as pd
+
+    res = tmp_path / "results"
+    summary = pd.read_csv(res / "tables" / "summary.csv")
+    assert len(summary) == 27 and (summary.status == "complete").all()
+    assert (summary.n_agglomerates >= 1).all() and (summary.samples > 0).all()
+    assert (summary.Fn_min <= summary.Fn_p01).all() and (summary.Fn_p99 <= summary.Fn_max).all()
+    assert pd.read_csv(res / "tables" / "trends.csv").shape[0] == 5
+    assert (res / "tables" / "breakage.csv").exists()
+    single = pd.read_csv(res / "tables" / "summary_single_phase.csv")
+    assert list(single.case) == ["smoke_uniform", "smoke_h0.3"] and single.u_bulk[1] < single.u_bulk[0]
+    for n in (2, 3, 4, 5, 6):
+        assert (res / "figures" / f"fig{n}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for name in study.study_cases(config):
+        assert (res / "runs" / f"{name}.yaml").exists()

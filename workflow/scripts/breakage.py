@@ -91,6 +91,7 @@ def main(inputs, ranges, study, out):
     figure(df, study, [out["pdf"], out["png"]])
 
 
-if "snakemake" in globals():
-    sys.stderr = open(snakemake.log[0], "w")
-    main(list(snakemake.input), snakemake.params.ranges, snakemake.params.study, dict(snakemake.output.items()))
+smk = globals().get("snakemake")  # set when Snakemake runs this as a script:
+if smk is not None:
+    sys.stderr = open(smk.log[0], "w")
+    main(list(smk.input), smk.params.ranges, smk.params.study, dict(smk.output.items()))

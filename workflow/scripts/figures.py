@@ -88,6 +88,8 @@ def fig2(path, stem):
                 ax.quiver(X[:, ::2], Z[:, ::2], p["u"][0][:, ::2], p["u"][2][:, ::2], scale_units="xy",
                           angles="xy", width=0.0015)
                 sphere_sections(ax, p, colour="0.4")
+                ax.set_xlim(0, p["L"])
+                ax.set_ylim(0, p["H"])
                 ax.set_title(f"{ncread.name_of(path)}, t* = {p['t']:.3g}, centre plane (1 in 2 vectors along x)", fontsize=9)
     ax.set_aspect("equal")
     ax.set_xlabel("x (lattice units)")
@@ -111,6 +113,8 @@ def contour_pair(axes, path, label):
             cs = ax.contourf(p["x"], p["z"], field, levels=16, cmap="viridis")
             plt.colorbar(cs, ax=ax, label=lab, shrink=0.8)
             sphere_sections(ax, p)
+            ax.set_xlim(0, p["L"])
+            ax.set_ylim(0, p["H"])
             ax.set_aspect("equal")
             ax.set_title(f"{ncread.name_of(path)}, t* = {p['t']:.3g}", fontsize=8)
 
@@ -207,7 +211,8 @@ def draw_all(paths, panels, axes_cfg, outdir):
     fig6(axes_cfg, paths, stem(6))
 
 
-if "snakemake" in globals():
-    sys.stderr = open(snakemake.log[0], "w")
-    draw_all(list(snakemake.input), snakemake.params.panels, snakemake.params.study,
-             os.path.dirname(snakemake.output.fig2_pdf))
+smk = globals().get("snakemake")  # set when Snakemake runs this as a script:
+if smk is not None:
+    sys.stderr = open(smk.log[0], "w")
+    draw_all(list(smk.input), smk.params.panels, smk.params.study,
+             os.path.dirname(smk.output.fig2_pdf))

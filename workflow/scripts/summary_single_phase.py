@@ -22,6 +22,7 @@ def main(inputs, output):
     pd.DataFrame(rows).to_csv(output, index=False, float_format="%.6g")
 
 
-if "snakemake" in globals():
-    sys.stderr = open(snakemake.log[0], "w")
-    main(list(snakemake.input), snakemake.output[0])
+smk = globals().get("snakemake")  # set when Snakemake runs this as a script:
+if smk is not None:
+    sys.stderr = open(smk.log[0], "w")
+    main(list(smk.input), smk.output[0])

@@ -52,67 +52,72 @@ def _width(row):
     return row.Fn_p99 - row.Fn_p01
 
 
-def trend_tails_widen_with_phi(df):
-    hits, total, notes = 0, 0, []
+def _tally(finding, unit, checks):
+    """(finding, verdict, numbers) from (holds, note) pairs, one per comparison."""
+    checks = list(checks)
+    hits = sum(bool(ok) for ok, _ in checks)
+    return finding, _verdict(hits, len(checks)), f"{hits}/{len(checks)} {unit}; " + "; ".join(n for _, n in checks)
+
+
+def _phi_checks(df):
     for (agg, h), g in df.groupby(["agglomerate", "h_over_H"], sort=False):
-        g = g.sort_values("phi")
-        if len(g) < 2:
-            continue
-        w = [_width(r) for r in g.itertuples()]
-        ok = all(b > a for a, b in zip(w, w[1:]))
-        total += 1
-        hits += ok
-        notes.append(f"{agg} h/H={h:g}: " + " < ".join(f"{x:.3g}" for x in w) + ("" if ok else " (not monotone)"))
-    return ("PDF tails widen with phi (1%-99% width increases with phi at fixed shape and geometry)",
-            _verdict(hits, total), f"{hits}/{total} groups; " + "; ".join(notes))
+        w = [_width(r) for r in g.sort_values("phi").itertuples()]
+        if len(w) >= 2:
+            ok = all(y > x for x, y in zip(w, w[1:]))
+            yield ok, f"{agg} h/H={h:g}: " + " < ".join(f"{x:.3g}" for x in w) + ("" if ok else " (not monotone)")
+
+
+def trend_tails_widen_with_phi(df):
+    return _tally("PDF tails widen with phi (1%-99% width increases with phi at fixed shape and geometry)",
+                  "groups", _phi_checks(df))
+
+
+def _shape_checks(df):
+    for phi, g in df[df.h_over_H == 0].groupby("phi"):
+        w = {r.agglomerate: _width(r) for r in g.itertuples()}
+        others = [w[k] for k in ("triplet", "quadruplet") if k in w]
+        if "doublet" in w and others:
+            yield w["doublet"] < min(others), f"phi={phi:g}: " + ", ".join(f"{k} {v:.3g}" for k, v in w.items())
 
 
 def trend_doublets_narrower(df):
-    hits, total, notes = 0, 0, []
-    uni = df[df.h_over_H == 0]
-    for phi, g in uni.groupby("phi"):
-        w = {r.agglomerate: _width(r) for r in g.itertuples()}
-        others = [w[k] for k in ("triplet", "quadruplet") if k in w]
-        if "doublet" not in w or not others:
-            continue
-        ok = w["doublet"] < min(others)
-        total += 1
-        hits += ok
-        notes.append(f"phi={phi:g}: " + ", ".join(f"{k} {v:.3g}" for k, v in w.items()))
-    return ("doublets have narrower PDFs than triplets and quadruplets in the uniform channel",
-            _verdict(hits, total), f"{hits}/{total} phi values; " + "; ".join(notes))
+    return _tally("doublets have narrower PDFs than triplets and quadruplets in the uniform channel",
+                  "phi values", _shape_checks(df))
+
+
+def _contraction_pairs(df, shapes=None):
+    """(shape, phi, uniform row, contracted rows) per shape and phi with a uniform-channel case."""
+    sub = df if shapes is None else df[df.agglomerate.isin(shapes)]
+    for (agg, phi), g in sub.groupby(["agglomerate", "phi"], sort=False):
+        base = g[g.h_over_H == 0]
+        if not base.empty:
+            yield agg, phi, base.iloc[0], g[g.h_over_H > 0].sort_values("h_over_H")
+
+
+def _widen_checks(df):
+    for agg, phi, b, cont in _contraction_pairs(df):
+        for r in cont.itertuples():
+            yield _width(r) > _width(b), f"{agg} phi={phi:g} h/H={r.h_over_H:g}: {_width(b):.3g} -> {_width(r):.3g}"
 
 
 def trend_contractions_widen(df):
-    hits, total, notes = 0, 0, []
-    for (agg, phi), g in df.groupby(["agglomerate", "phi"], sort=False):
-        base = g[g.h_over_H == 0]
-        if base.empty:
+    return _tally("contractions widen the PDFs (1%-99% width at h/H > 0 above the uniform channel's)",
+                  "pairs", _widen_checks(df))
+
+
+def _tail_checks(df):
+    for agg, phi, b, cont in _contraction_pairs(df, ("triplet", "quadruplet")):
+        if cont.empty:
             continue
-        w0 = _width(base.iloc[0])
-        for r in g[g.h_over_H > 0].itertuples():
-            ok = _width(r) > w0
-            total += 1
-            hits += ok
-            notes.append(f"{agg} phi={phi:g} h/H={r.h_over_H:g}: {w0:.3g} -> {_width(r):.3g}")
-    return ("contractions widen the PDFs (1%-99% width at h/H > 0 above the uniform channel's)",
-            _verdict(hits, total), f"{hits}/{total} pairs; " + "; ".join(notes))
+        m = cont.iloc[-1]  # the strongest contraction
+        for side in ("tensile", "compressive"):
+            ok = b[f"{side}_tail"] == "gaussian" and m[f"{side}_tail"] == "exponential"
+            yield ok, f"{agg} phi={phi:g} {side}: h/H=0 {b[f'{side}_tail']}, h/H={m.h_over_H:g} {m[f'{side}_tail']}"
 
 
 def trend_gauss_to_exponential(df):
-    hits, total, notes = 0, 0, []
-    for (agg, phi), g in df[df.agglomerate.isin(["triplet", "quadruplet"])].groupby(["agglomerate", "phi"], sort=False):
-        base, most = g[g.h_over_H == 0], g[g.h_over_H == g.h_over_H.max()]
-        if base.empty or g.h_over_H.max() <= 0:
-            continue
-        b, m = base.iloc[0], most.iloc[0]
-        for side in ("tensile", "compressive"):
-            ok = b[f"{side}_tail"] == "gaussian" and m[f"{side}_tail"] == "exponential"
-            total += 1
-            hits += ok
-            notes.append(f"{agg} phi={phi:g} {side}: h/H=0 {b[f'{side}_tail']}, h/H={m.h_over_H:g} {m[f'{side}_tail']}")
-    return ("contractions turn the tails of triplets and quadruplets from Gaussian toward exponential",
-            _verdict(hits, total), f"{hits}/{total} tails; " + "; ".join(notes))
+    return _tally("contractions turn the tails of triplets and quadruplets from Gaussian toward exponential",
+                  "tails", _tail_checks(df))
 
 
 def trend_peak_level(df):
@@ -146,6 +151,7 @@ def main(inputs, out):
     write(trends(df), out["trends_csv"], out["trends_md"], "Findings of the seed against this run")
 
 
-if "snakemake" in globals():
-    sys.stderr = open(snakemake.log[0], "w")
-    main(list(snakemake.input), dict(snakemake.output.items()))
+smk = globals().get("snakemake")  # set when Snakemake runs this as a script:
+if smk is not None:
+    sys.stderr = open(smk.log[0], "w")
+    main(list(smk.input), dict(smk.output.items()))

@@ -1,0 +1,83 @@
+"""Synthetic result files following the netCDF contract of a particle-laden case (docs), so the
+table, breakage and figure scripts are tested without running the solver."""
+import numpy as np
+import xarray as xr
+import yaml
+
+EDGES = np.arange(-200.0, 200.0 + 0.25, 0.5)
+THRESHOLDS = 10.0 ** (np.arange(61) / 20.0)
+N_PER = {"doublet": 2, "triplet": 3, "quadruplet": 4}
+CONTACTS_PER = {"doublet": 1, "triplet": 3, "quadruplet": 6}
+
+
+def dataset(agglomerate="quadruplet", phi=0.062, h_over_H=0.0, n_agg=3, width=5.0, tail="gaussian",
+            spinup=1.0, stats=4.0, T=20, H=12, seed=0):
+    """One case: F_n* samples drawn from a Gaussian or Laplace law of scale ``width`` (mean 1)."""
+    rng = np.random.default_rng(seed)
+    nc = CONTACTS_PER[agglomerate] * n_agg
+    ns = N_PER[agglomerate] * n_agg
+    steps = int(stats * T)
+    draw = rng.normal if tail == "gaussian" else rng.laplace
+    fn = 1.0 + draw(0.0, width, size=(steps, nc))
+    counts = np.histogram(np.clip(fn, EDGES[0], EDGES[-1]), EDGES)[0].astype(np.int64)
+    t_win = spinup + np.arange(1, steps + 1) / T
+    # first passage: first step at which any contact of an agglomerate reaches the threshold
+    agg_of = np.repeat(np.arange(n_agg), CONTACTS_PER[agglomerate])
+    fp = {}
+    for mode, sign in (("tensile", 1.0), ("compressive", -1.0)):
+        out = np.full((THRESHOLDS.size, n_agg), np.nan)
+        for k in range(n_agg):
+            peak = (sign * fn[:, agg_of == k]).max(axis=1)
+            for i, thr in enumerate(THRESHOLDS):
+                hit = np.nonzero(peak >= thr)[0]
+                if hit.size:
+                    out[i, k] = t_win[hit[0]]
+        fp[mode] = out
+    n_time = int((spinup + stats) * 2) + 1
+    t_star = np.linspace(0.0, spinup + stats, n_time)
+    nx, nz = 2 * H, H
+    x = np.arange(nx) + 0.5
+    z = np.arange(nz) + 0.5
+    profile = (z * (H - z) / H**2)[None, :, None] * np.ones((1, 1, nx))
+    vel = np.concatenate([profile, 0.01 * profile, 0.02 * profile], axis=0)[None] * 0.05
+    rate = np.abs(np.gradient(vel[0, 0], axis=0))[None]
+    spheres = np.column_stack([rng.uniform(0, nx, ns), rng.uniform(0, H, ns), rng.uniform(2, H - 2, ns)])[None]
+    trace_t = np.arange(int((spinup + stats) * T) + 1) / T
+    case = dict(agglomerate=agglomerate, phi=phi, h_over_H=h_over_H, time=dict(spinup=spinup, stats=stats))
+    ds = xr.Dataset(
+        dict(
+            t_star=("time", t_star),
+            Fn_star=(("time", "contact"), rng.normal(1.0, width, (n_time, nc)).astype(np.float32)),
+            collisions=("time", np.arange(n_time)),
+            contact_agglomerate=("contact", agg_of),
+            Fn_star_counts=("Fn_star_bin", counts),
+            Fn_star_bin=("Fn_star_bin", 0.5 * (EDGES[1:] + EDGES[:-1])),
+            Fn_star_bin_edges=("Fn_star_edge", EDGES),
+            Fn_star_pooled_count=fn.size, Fn_star_pooled_sum=float(fn.sum()),
+            Fn_star_pooled_sum_sq=float((fn**2).sum()), Fn_star_pooled_min=float(fn.min()),
+            Fn_star_pooled_max=float(fn.max()), collisions_stats=7,
+            threshold=("threshold", THRESHOLDS),
+            first_passage_tensile=(("threshold", "agglomerate"), fp["tensile"]),
+            first_passage_compressive=(("threshold", "agglomerate"), fp["compressive"]),
+            trace_t_star=("trace_time", trace_t),
+            trace_Fn_star=(("trace_time", "trace_contact"),
+                           (1.0 + width * np.sin(np.outer(trace_t, np.arange(1, CONTACTS_PER[agglomerate] + 1)))).astype(np.float32)),
+            trace_contact=("trace_contact", np.arange(CONTACTS_PER[agglomerate])),
+            snapshot_t_star=("snapshot", [spinup + stats]),
+            snapshot_velocity=(("snapshot", "vec", "z", "x"), vel),
+            snapshot_deformation_rate=(("snapshot", "z", "x"), rate),
+            snapshot_sphere_position=(("snapshot", "sphere", "vec"), spheres),
+        ),
+        coords=dict(x=("x", x), z=("z", z)),
+        attrs=dict(Conventions="CF-1.8", scene="channel", status="complete", case_yaml=yaml.safe_dump(case),
+                   case_agglomerate=agglomerate, case_phi=phi, case_h_over_H=h_over_H, case_time_spinup=spinup,
+                   a=2.0, H=float(H), L=float(nx), steps_per_shear_time=float(T), spinup_end_t_star=spinup,
+                   n_agglomerates=n_agg, phi_achieved=phi * 0.97, wall_time_s=12.5, mlups=3.2,
+                   stats_steps=steps, stats_t_star=stats),
+    )
+    return ds
+
+
+def write(path, **kw):
+    dataset(**kw).to_netcdf(path)
+    return path
