@@ -1,7 +1,8 @@
 # Smoke workflow: the whole DAG (all 27 study points, so every figure panel exists) on tiny grids:
 #   snakemake --cores 2 --configfile config/smoke.yaml --directory /tmp/smoke -s Snakefile
 # a = 3 at a/H = 0.15 gives H = 20, L = 40 (at least one agglomerate at every phi of the axes);
-# 80 steps per 1/gamma_w with a raised Mach cap; 0.3 + 0.6 shear times. Needs no default results.
+# 70 steps per 1/gamma_w (nu = 0.85, inside the IBM calibration) with the Mach cap raised to 0.2
+# (expected 0.15); 0.3 + 0.6 shear times. Needs no results of the default run.
 study:
   agglomerate: [doublet, triplet, quadruplet]
   phi: [0.031, 0.062, 0.093]
@@ -9,7 +10,7 @@ study:
 profile:
   a_over_H: 0.15
   mach_cap: 0.2
-  resolution: {a: 3, steps_per_shear_time: 80}
+  resolution: {a: 3, steps_per_shear_time: 70}
   initial_flow: developed
   time: {spinup: 0.3, stats: 0.6}
   sampling: {every: 0.1}

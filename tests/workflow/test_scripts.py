@@ -53,7 +53,7 @@ def test_tail_fit_tells_gaussian_from_exponential():
     assert better == "gaussian" and scale == pytest.approx(4.0, rel=1e-6)
     better, scale, *_ = ncread.tail_fit(x, lap, -5.0, "low", 0.0)
     assert better == "exponential" and scale == pytest.approx(3.0, rel=1e-6)
-    assert ncread.tail_fit(x, np.zeros_like(x), 5.0, "high", 0.0)[0] == "n/a"
+    assert ncread.tail_fit(x, np.zeros_like(x), 5.0, "high", 0.0)[0] == "undetermined"
 
 
 def test_summary_rows(grid):

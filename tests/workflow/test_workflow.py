@@ -146,10 +146,12 @@ def test_a_stopped_run_resumes_from_its_checkpoint(tmp_path):
     stopped = dict(config, stop_after_steps=20)
     r = snakemake(tmp_path, stopped, "--cores", "1", target)
     assert r.returncode != 0  # stopped early: not taken as done
-    assert (tmp_path / f"{target}.ckpt.npz").exists() and not (tmp_path / target).exists()
+    part = tmp_path / "results" / "runs" / f"{name}.part.nc"
+    assert (tmp_path / f"{part}.ckpt.npz").exists() and part.exists() and not (tmp_path / target).exists()
     r = snakemake(tmp_path, config, "--cores", "1", target)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "resumed from" in (tmp_path / "results" / "logs" / f"{name}.log").read_text()
+    assert not part.exists() and not os.path.exists(f"{part}.ckpt.npz")
     straight = tmp_path / "straight"
     straight.mkdir()
     r = snakemake(straight, config, "--cores", "1", target)

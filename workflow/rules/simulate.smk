@@ -39,6 +39,7 @@ rule run_case:
         "results/benchmarks/{name}.tsv"
     params:
         stop=STOP,
+        part=lambda w, output: output[0].removesuffix(".nc") + ".part.nc",
         check=os.path.join(workflow.basedir, "workflow", "scripts", "check_complete.py"),
     threads: lambda w: THREADS[w.name]
     resources:
@@ -48,7 +49,8 @@ rule run_case:
     conda:
         "../envs/aggloforce.yaml"
     shell:
-        # the checkpoint {output}.ckpt.npz is not an output: a job that stopped early (or was killed)
-        # leaves it, Snakemake removes the unfinished netCDF, and the rerun resumes from it
-        "python -m solver run {input.case} --out {output} --threads {threads} --resume{params.stop} > {log} 2>&1"
-        " && python {params.check} {output} >> {log} 2>&1"
+        # the solver writes {params.part} and its checkpoint {params.part}.ckpt.npz, neither of
+        # them an output: a job stopped early (--stop-after-steps, or killed) leaves both, and the
+        # rerun resumes from them; only a complete run is moved to {output}
+        "python -m solver run {input.case} --out {params.part} --threads {threads} --resume{params.stop} > {log} 2>&1"
+        " && python {params.check} {params.part} >> {log} 2>&1 && mv {params.part} {output}"

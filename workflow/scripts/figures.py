@@ -116,6 +116,8 @@ def contour_pair(axes, path, label):
             ax.set_xlim(0, p["L"])
             ax.set_ylim(0, p["H"])
             ax.set_aspect("equal")
+            ax.set_xlabel("x (lattice units)")
+            ax.set_ylabel("z (lattice units)")
             ax.set_title(f"{ncread.name_of(path)}, t* = {p['t']:.3g}", fontsize=8)
 
 

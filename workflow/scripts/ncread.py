@@ -89,11 +89,11 @@ def tail_fit(centres, dens, start, side, centre):
     Gaussian  log p = c0 - (F - m)^2 / (2 s^2)  against  exponential  log p = c0 - |F - m| / lam,
     with m = ``centre`` (the pooled mean), both linear least squares in two coefficients.
     Returns (better, coefficient, rms_gauss, rms_exp): better is "gaussian" (coefficient s) or
-    "exponential" (coefficient lam), or "n/a" with fewer than 3 non-empty bins."""
+    "exponential" (coefficient lam), or "undetermined" with fewer than 3 non-empty bins."""
     sel = (centres >= start) if side == "high" else (centres <= start)
     sel &= dens > 0
     if sel.sum() < 3:
-        return "n/a", float("nan"), float("nan"), float("nan")
+        return "undetermined", float("nan"), float("nan"), float("nan")
     d = np.abs(centres[sel] - centre)
     y = np.log(dens[sel])
     fits = {}
@@ -131,8 +131,8 @@ def markdown(df, floatfmt="{:.4g}"):
     def cell(v):
         if isinstance(v, float):
             return "" if np.isnan(v) else floatfmt.format(v)
-        return str(v)
+        return str(v).replace("|", "\\|")
 
-    lines = ["| " + " | ".join(map(str, df.columns)) + " |", "|" + "---|" * len(df.columns)]
+    lines = ["| " + " | ".join(cell(c) for c in df.columns) + " |", "|" + "---|" * len(df.columns)]
     lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.itertuples(index=False)]
     return "\n".join(lines) + "\n"

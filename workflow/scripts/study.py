@@ -67,7 +67,7 @@ def point_case(config, point):
     sampling = case.setdefault("sampling", {})
     if "snapshots" not in sampling and "time" in case:
         # one snapshot at the end of the run unless the profile chooses its own times
-        sampling["snapshots"] = [float(case["time"].get("spinup", 0)) + float(case["time"].get("stats", 0))]
+        sampling["snapshots"] = [round(float(case["time"].get("spinup", 0)) + float(case["time"].get("stats", 0)), 9)]
     return case, int(threads)
 
 

@@ -12,6 +12,8 @@ UNDISTURBED_PEAK = 20.0  # F_n* from the wall shear rate of the undisturbed chan
 
 def case_row(path):
     with ncread.open_case(path) as ds:
+        if "Fn_star_counts" not in ds:  # single-phase: no contacts
+            return None
         agg, phi, h = ncread.point_of(ds)
         row = dict(case=ncread.name_of(path), agglomerate=agg, phi=phi, h_over_H=h,
                    n_agglomerates=int(ds.attrs.get("n_agglomerates", ds.sizes.get("agglomerate", 0))),
@@ -19,7 +21,8 @@ def case_row(path):
                    contacts=int(ds.sizes.get("contact", 0)), stats_steps=int(ds.attrs.get("stats_steps", 0)))
         count, mean, std, fmin, fmax = ncread.pooled_moments(ds)
         centres, edges, counts = ncread.histogram(ds)
-        p01, p10, p50, p90, p99 = ncread.percentiles(edges, counts, [1, 10, 50, 90, 99])
+        # within-bin interpolation may overshoot the true extremes: clip to them
+        p01, p10, p50, p90, p99 = np.clip(ncread.percentiles(edges, counts, [1, 10, 50, 90, 99]), fmin, fmax)
         _, dens = ncread.pdf(ds)
         row.update(samples=count, Fn_mean=mean, Fn_std=std, Fn_p01=p01, Fn_p50=p50, Fn_p99=p99,
                    Fn_min=fmin, Fn_max=fmax)
@@ -39,7 +42,7 @@ def case_row(path):
 
 
 def summary(paths):
-    return pd.DataFrame([case_row(p) for p in paths])
+    return pd.DataFrame([r for r in map(case_row, paths) if r is not None])
 
 
 def _verdict(hits, total):
@@ -64,11 +67,11 @@ def _phi_checks(df):
         w = [_width(r) for r in g.sort_values("phi").itertuples()]
         if len(w) >= 2:
             ok = all(y > x for x, y in zip(w, w[1:]))
-            yield ok, f"{agg} h/H={h:g}: " + " < ".join(f"{x:.3g}" for x in w) + ("" if ok else " (not monotone)")
+            yield ok, f"{agg} h/H={h:g}: " + " -> ".join(f"{x:.3g}" for x in w) + ("" if ok else " (not monotone)")
 
 
 def trend_tails_widen_with_phi(df):
-    return _tally("PDF tails widen with phi (1%-99% width increases with phi at fixed shape and geometry)",
+    return _tally("PDF tails widen with phi (1%-99% width, phi ascending, increases at fixed shape and geometry)",
                   "groups", _phi_checks(df))
 
 
