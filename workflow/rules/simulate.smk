@@ -40,7 +40,6 @@ rule run_case:
     params:
         stop=STOP,
         part=lambda w, output: output[0].removesuffix(".nc") + ".part.nc",
-        check=os.path.join(workflow.basedir, "workflow", "scripts", "check_complete.py"),
     threads: lambda w: THREADS[w.name]
     resources:
         mem_mb=lambda w: RESOURCES[w.name]["mem_mb"],
@@ -53,4 +52,7 @@ rule run_case:
         # them an output: a job stopped early (--stop-after-steps, or killed) leaves both, and the
         # rerun resumes from them; only a complete run is moved to {output}
         "python -m solver run {input.case} --out {params.part} --threads {threads} --resume{params.stop} > {log} 2>&1"
-        " && python {params.check} {params.part} >> {log} 2>&1 && mv {params.part} {output}"
+        # (a run stopped by --stop-after-steps exits 0 with status "interrupted": not done)
+        " && python -c \"import sys, xarray; s = xarray.open_dataset(sys.argv[1]).attrs.get('status');"
+        " sys.exit(0 if s == 'complete' else f'{{sys.argv[1]}}: status {{s}}; rerun to resume')\" {params.part}"
+        " >> {log} 2>&1 && mv {params.part} {output}"
