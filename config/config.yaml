@@ -42,5 +42,6 @@ breakage:
   compressive: [10, 100]
 
 # Testing: stop each solver job after this many steps (leaves its checkpoint; the job fails as
-# incomplete and a rerun without the flag resumes). null: run to the end.
+# incomplete and a rerun without the flag resumes). null: run to the end. The flag is a rule param:
+# where complete results exist, add --rerun-triggers mtime so that they are not rerun.
 stop_after_steps: null
