@@ -68,9 +68,11 @@ def figure(df, study, outs):
             for (phi, mode), g in sub.groupby(["phi", "mode"]):
                 g = g[g.rate_per_agglomerate > 0]
                 if not g.empty:
-                    ax.loglog(g.threshold, g.rate_per_agglomerate, "-" if mode == "tensile" else "--",
+                    ax.loglog(g.threshold, g.rate_per_agglomerate, ".-" if mode == "tensile" else ".--", ms=3,
                               color=colours.get(phi, "k"), label=f"phi={phi:g} {mode}")
             ax.set_title(f"{shape}, h/H={h:g}", fontsize=9)
+            if not df.empty:
+                ax.set_xlim(df.threshold.min(), df.threshold.max())
             if i == len(geoms) - 1:
                 ax.set_xlabel(r"threshold $|F_n^*|$")
             if j == 0:
