@@ -163,7 +163,6 @@ def test_a_stopped_run_resumes_from_its_checkpoint(tmp_path):
 
 
 @needs_solver
-@pytest.mark.slow
 def test_smoke_workflow_end_to_end(tmp_path):
     config = copy.deepcopy(smoke_config())
     r = snakemake(tmp_path, config, "--cores", "2", timeout=900)
