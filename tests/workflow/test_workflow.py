@@ -126,17 +126,7 @@ def test_lint_is_clean():
     assert "Lints for" not in r.stdout + r.stderr, r.stdout + r.stderr
 
 
-# -- with the solver's contract features (warmup, --stop-after-steps, statistics in the netCDF) --
-def _solver_has(word):
-    with open(os.path.join(ROOT, "solver", "cli.py")) as fh:
-        return word in fh.read()
-
-
-needs_solver = pytest.mark.skipif(not (_solver_has("warmup") and _solver_has("stop-after-steps")),
-                                  reason="needs the solver's warmup command and --stop-after-steps (netCDF contract)")
-
-
-@needs_solver
+# -- end to end, with the solver --
 def test_a_stopped_run_resumes_from_its_checkpoint(tmp_path):
     config = smoke_config()
     config["study"] = {"agglomerate": ["doublet"], "phi": [0.062], "h_over_H": [0.0]}
@@ -162,7 +152,6 @@ def test_a_stopped_run_resumes_from_its_checkpoint(tmp_path):
         assert float(a.Fn_star_pooled_sum) == float(b.Fn_star_pooled_sum)
 
 
-@needs_solver
 def test_smoke_workflow_end_to_end(tmp_path):
     config = copy.deepcopy(smoke_config())
     r = snakemake(tmp_path, config, "--cores", "2", timeout=900)
