@@ -14,26 +14,33 @@ Indices are unsigned so that numba emits no negative-index wraparound in the inn
 constant reaches the kernel in the array dtype (``prm``), so float32 arithmetic stays float32.
 
 Collision: two-relaxation-time (TRT) with Guo's forcing split into even and odd parts, velocity
-u = (j + F/2)/rho from the pre-collision populations (see ``solver/collision.py``).
+u = (j + F/2)/rho from the pre-collision populations (see ``solver/lbm/collision.py``).
 """
 import numpy as np
-from llvmlite import ir
-from numba import prange, types
-from numba.core import cgutils
-from numba.extending import intrinsic
+from numba import prange
 
 from . import lattice
 from .. import jit
+from ..jit import prefetch
 
 #: chunk length along x (compile-time constant: buffer offsets and the collision loop's trip
 #: count are constants, which is what lets LLVM vectorise). 120 splits the paper's rows of 240
 #: into two chunks; a shorter last chunk is collided over all CH slots (wasted, harmless work).
 CH = 120
-NROW = 22  # 19 populations + 3 force components
-for _k in range(NROW):
-    globals()[f"O{_k}"] = np.uint64(_k * CH)
-CHU = np.uint64(CH)
 NQ = lattice.Q
+NROW = NQ + 3  # 19 populations + 3 force components
+
+
+def row_offsets(n_rows, chunk, first=0):
+    """Offsets ``k * chunk`` (unsigned, compile-time constants of the kernels) of the rows
+    ``first..n_rows - 1`` of a chunk buffer."""
+    return tuple(np.uint64(k * chunk) for k in range(first, n_rows))
+
+
+#: offset of row k (direction q = k < 19, force component k - 19) of the ``stream_collide`` buffer
+(O0, O1, O2, O3, O4, O5, O6, O7, O8, O9, O10, O11, O12, O13, O14, O15, O16, O17, O18,
+ O19, O20, O21) = row_offsets(NROW, CH)
+CHU = np.uint64(CH)
 _CX = lattice.c[:, 0].copy()
 
 #: order of the entries of the ``prm`` array
@@ -48,25 +55,6 @@ def params(s_plus, s_minus, body_force, dtype):
                 gx=gx, gy=gy, gz=gz, w0=lattice.w[0], w1=lattice.w[1], w2=lattice.w[7],
                 half=0.5, one=1.0, three=3.0, c45=4.5, c15=1.5, nine=9.0)
     return np.array([vals[k] for k in PRM_NAMES], dtype=dtype)
-
-
-@intrinsic
-def prefetch(typingctx, arr, idx):
-    """Software prefetch (llvm.prefetch, read, high locality) of ``arr[idx]``."""
-    sig = types.void(arr, idx)
-
-    def codegen(context, builder, signature, args):
-        aryty = signature.args[0]
-        ary = context.make_array(aryty)(context, builder, args[0])
-        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [args[1]], wraparound=False)
-        i8p = ir.IntType(8).as_pointer()
-        i32 = ir.IntType(32)
-        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
-        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
-        builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 2), ir.Constant(i32, 1)])
-        return context.get_dummy_value()
-
-    return sig, codegen
 
 
 #: what ``_force_rows`` does on the forced span of a chunk
@@ -401,8 +389,9 @@ def gather_populations(f, src_off, NX, wrap, nodes, out):
 
 #: chunk length of ``moments_runs`` (compile-time constant of its local buffer)
 CHM = 64
-for _k in range(1, NQ):
-    globals()[f"O{_k}C"] = np.uint64(_k * CHM)
+#: offset of the row of direction q = 1..18 of the ``moments_runs`` buffer
+(O1C, O2C, O3C, O4C, O5C, O6C, O7C, O8C, O9C, O10C, O11C, O12C, O13C, O14C, O15C, O16C, O17C,
+ O18C) = row_offsets(NQ, CHM, 1)
 
 
 @jit.parallel
