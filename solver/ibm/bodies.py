@@ -1,0 +1,188 @@
+"""The rigid bodies in the forcing (implicit coupling): the 6x6 system of each agglomerate, its
+solve, and the exact load increments of each pass.
+
+The IBM exchanges momentum with the fluid of a kernel shell about two lattice spacings thick
+within one step. Its mass (and moment) is comparable to the sphere's own at a = 3-6 (the
+spin-down time of a sphere at the seed's a = 6, rho_s = 2.5, nu = 1.61 is 3.7 steps), so driving
+the markers with the sphere velocity of the start of the step and advancing the sphere with the
+resulting load (explicit coupling) is unstable: a period-2 oscillation that grows, for the seed's
+sphere without warm start, and with it at rho_s / rho = 1.5 (a = 6) or 2.5 (a = 3). The markers
+are therefore driven to the velocity the agglomerate will have at the end of the step,
+``v_a + (F_h + F_other) / m_a`` and ``I_a^-1 (L_a + T_h + T_other)``, solved together with the
+forcing: every pass solves a 6x6 system per agglomerate for the body's response to its own force
+increment (marker 'added mass' ``2 rho beta dV``, beta the share of the spread force landing
+outside the spheres), then moves the end-of-step velocity by the exact load increment. The loads
+returned are the exact ones; advancing the agglomerates with them (``rigid.Agglomerates.advance``)
+reproduces ``v_end`` and ``omega_end``. This is stable for density ratios down to 0.5 at a = 3
+(tested at 1.5).
+"""
+import numpy as np
+
+from .. import jit
+
+
+@jit.inline
+def push_body(bd, i, fx, fy, fz, tx, ty, tz):
+    """Move the end-of-step velocities of sphere i's agglomerate by the load (F, T) on the sphere
+    (T about its centre): v += F / m, omega += I^-1 (T + arm x F)."""
+    a = bd.sph_agg[i]
+    arm = bd.arm
+    Tx = tx + arm[i, 1] * fz - arm[i, 2] * fy
+    Ty = ty + arm[i, 2] * fx - arm[i, 0] * fz
+    Tz = tz + arm[i, 0] * fy - arm[i, 1] * fx
+    bd.va[a, 0] += fx / bd.mass[a]
+    bd.va[a, 1] += fy / bd.mass[a]
+    bd.va[a, 2] += fz / bd.mass[a]
+    for k in range(3):
+        bd.wa[a, k] += bd.Iinv[a, k, 0] * Tx + bd.Iinv[a, k, 1] * Ty + bd.Iinv[a, k, 2] * Tz
+
+
+@jit.kernel
+def assemble_body(a, bd, csum):
+    """The 6x6 matrix ``bd.A0[a]`` of agglomerate a: its mass and inertia plus the marker 'added
+    mass' sums ``csum`` of its spheres (see :func:`forcing.interp_sphere`)."""
+    s_first, s_last = bd.first[a], bd.first[a + 1]
+    arm, mass, Iw, A0 = bd.arm, bd.mass, bd.Iw, bd.A0
+    for p in range(6):
+        for q in range(6):
+            A0[a, p, q] = 0.0
+    for p in range(3):
+        A0[a, p, p] = mass[a]
+        for q in range(3):
+            A0[a, 3 + p, 3 + q] = Iw[a, p, q]
+    for i in range(s_first, s_last):
+        ax, ay, az = arm[i, 0], arm[i, 1], arm[i, 2]
+        C0 = csum[i, 0]
+        # s = sum c r and Q = sum c r r^T, r = arm + off
+        sx = C0 * ax + csum[i, 1]
+        sy = C0 * ay + csum[i, 2]
+        sz = C0 * az + csum[i, 3]
+        Qxx = C0 * ax * ax + 2.0 * ax * csum[i, 1] + csum[i, 4]
+        Qyy = C0 * ay * ay + 2.0 * ay * csum[i, 2] + csum[i, 5]
+        Qzz = C0 * az * az + 2.0 * az * csum[i, 3] + csum[i, 6]
+        Qxy = C0 * ax * ay + ax * csum[i, 2] + ay * csum[i, 1] + csum[i, 7]
+        Qxz = C0 * ax * az + ax * csum[i, 3] + az * csum[i, 1] + csum[i, 8]
+        Qyz = C0 * ay * az + ay * csum[i, 3] + az * csum[i, 2] + csum[i, 9]
+        tr = Qxx + Qyy + Qzz
+        for p in range(3):
+            A0[a, p, p] += C0
+        A0[a, 0, 4] += sz
+        A0[a, 0, 5] -= sy
+        A0[a, 1, 3] -= sz
+        A0[a, 1, 5] += sx
+        A0[a, 2, 3] += sy
+        A0[a, 2, 4] -= sx
+        A0[a, 3, 1] -= sz
+        A0[a, 3, 2] += sy
+        A0[a, 4, 0] += sz
+        A0[a, 4, 2] -= sx
+        A0[a, 5, 0] -= sy
+        A0[a, 5, 1] += sx
+        A0[a, 3, 3] += tr - Qxx
+        A0[a, 4, 4] += tr - Qyy
+        A0[a, 5, 5] += tr - Qzz
+        A0[a, 3, 4] -= Qxy
+        A0[a, 4, 3] -= Qxy
+        A0[a, 3, 5] -= Qxz
+        A0[a, 5, 3] -= Qxz
+        A0[a, 4, 5] -= Qyz
+        A0[a, 5, 4] -= Qyz
+
+
+@jit.kernel
+def solve_body(a, bd, esum):
+    """``bd.xs[a]``: the body's response for this pass's right-hand side -(sum c e, sum c r x e)."""
+    s_first, s_last = bd.first[a], bd.first[a + 1]
+    arm = bd.arm
+    bb = np.zeros(6)
+    for i in range(s_first, s_last):
+        ax, ay, az = arm[i, 0], arm[i, 1], arm[i, 2]
+        E0x, E0y, E0z = esum[i, 0], esum[i, 1], esum[i, 2]
+        bb[0] -= E0x
+        bb[1] -= E0y
+        bb[2] -= E0z
+        bb[3] -= esum[i, 3] + ay * E0z - az * E0y
+        bb[4] -= esum[i, 4] + az * E0x - ax * E0z
+        bb[5] -= esum[i, 5] + ax * E0y - ay * E0x
+    A = bd.A0[a].copy()
+    solve6(A, bb, bd.xs[a])
+
+
+@jit.kernel
+def solve6(A, b, x):
+    """x = A^-1 b for one 6x6 system (Gaussian elimination, partial pivoting; A, b overwritten)."""
+    n = 6
+    for c in range(n):
+        p = c
+        for r in range(c + 1, n):
+            if abs(A[r, c]) > abs(A[p, c]):
+                p = r
+        if p != c:
+            for k in range(n):
+                t = A[c, k]
+                A[c, k] = A[p, k]
+                A[p, k] = t
+            t = b[c]
+            b[c] = b[p]
+            b[p] = t
+        for r in range(c + 1, n):
+            f = A[r, c] / A[c, c]
+            for k in range(c, n):
+                A[r, k] -= f * A[c, k]
+            b[r] -= f * b[c]
+    for r in range(n - 1, -1, -1):
+        t = b[r]
+        for k in range(r + 1, n):
+            t -= A[r, k] * x[k]
+        x[r] = t / A[r, r]
+
+
+@jit.kernel
+def apply_loads(i, prm, ps, cross, dFm, bd, loads):
+    """Exact load increments of sphere i for this pass into ``loads`` (minus its marker forces,
+    plus the share of the spread force on its inner cells: its own markers' (``ps.sums``) and,
+    through the cross entries, its neighbours'); for implicit coupling move its agglomerate's
+    end-of-step velocities."""
+    dV = prm.dV
+    sums = ps.sums
+    x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
+    Fsph, Tsph, Fibm, Tibm, Fin, Tin = loads
+    gf0 = sums[i, 6]
+    gf1 = sums[i, 7]
+    gf2 = sums[i, 8]
+    gt0 = sums[i, 9]
+    gt1 = sums[i, 10]
+    gt2 = sums[i, 11]
+    for q in range(x_first[i], x_first[i + 1]):
+        m = x_m[q]
+        fx, fy, fz = dFm[m, 0], dFm[m, 1], dFm[m, 2]
+        g0, g1, g2, g3 = x_g[q, 0], x_g[q, 1], x_g[q, 2], x_g[q, 3]
+        gf0 += g0 * fx
+        gf1 += g0 * fy
+        gf2 += g0 * fz
+        gt0 += g2 * fz - g3 * fy
+        gt1 += g3 * fx - g1 * fz
+        gt2 += g1 * fy - g2 * fx
+    dfx = dV * (gf0 - sums[i, 0])
+    dfy = dV * (gf1 - sums[i, 1])
+    dfz = dV * (gf2 - sums[i, 2])
+    dtx = dV * (gt0 - sums[i, 3])
+    dty = dV * (gt1 - sums[i, 4])
+    dtz = dV * (gt2 - sums[i, 5])
+    Fsph[i, 0] += dfx
+    Fsph[i, 1] += dfy
+    Fsph[i, 2] += dfz
+    Tsph[i, 0] += dtx
+    Tsph[i, 1] += dty
+    Tsph[i, 2] += dtz
+    for k in range(3):
+        Fibm[i, k] -= dV * sums[i, k]
+        Tibm[i, k] -= dV * sums[i, 3 + k]
+    Fin[i, 0] += dV * gf0
+    Fin[i, 1] += dV * gf1
+    Fin[i, 2] += dV * gf2
+    Tin[i, 0] += dV * gt0
+    Tin[i, 1] += dV * gt1
+    Tin[i, 2] += dV * gt2
+    if prm.implicit:
+        push_body(bd, i, dfx, dfy, dfz, dtx, dty, dtz)

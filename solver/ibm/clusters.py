@@ -1,0 +1,141 @@
+"""Clusters of spheres that share no stencil node with the others, and the neighbours whose
+markers reach a sphere's inner cells.
+
+Spheres closer than 2 (r_m + hw sqrt 3) may share stencil nodes; the connected groups of such
+spheres (and of the spheres of one agglomerate) share none with the others. The multi-direct
+passes of a cluster only read and write its own nodes, so each cluster runs its whole step alone,
+on one thread (``forcing.py``). The pairs come from ``solver.particles.neighbours.pair_list``.
+"""
+import numpy as np
+
+from .. import jit
+from ..jit import prange
+from ..particles.neighbours import find_root
+
+
+@jit.inline
+def _union(parent, a, b):
+    """Join the union-find sets of ``a`` and ``b`` (the smaller root becomes the root)."""
+    ra, rb = find_root(parent, a), find_root(parent, b)
+    if ra != rb:
+        parent[max(ra, rb)] = min(ra, rb)
+
+
+@jit.kernel
+def _components(parent, label):
+    """Number the union-find sets of ``parent`` in order of their first element: label[i] the
+    set of element i; returns the number of sets."""
+    n = parent.size
+    ncl = 0
+    root_label = np.full(n, -1)
+    for i in range(n):
+        r = find_root(parent, i)
+        if root_label[r] < 0:
+            root_label[r] = ncl
+            ncl += 1
+        label[i] = root_label[r]
+    return ncl
+
+
+@jit.kernel
+def _group(label, ngroup, first, members):
+    """The elements of each group in increasing order: ``members[first[k]:first[k + 1]]``."""
+    n = label.size
+    for k in range(ngroup + 1):
+        first[k] = 0
+    for i in range(n):
+        first[label[i] + 1] += 1
+    for k in range(ngroup):
+        first[k + 1] += first[k]
+    fill = first[:ngroup].copy()
+    for i in range(n):
+        members[fill[label[i]]] = i
+        fill[label[i]] += 1
+
+
+@jit.kernel
+def clusters(pairs, c, cut_nb, sph_agg, n_agg, implicit, cl, nb):
+    """Clusters of spheres whose stencils may share nodes (the pairs ``pairs`` = (npair, pi, pj,
+    ps), ps the image shift) or that belong to one agglomerate (with ``implicit``; ``sph_agg``:
+    agglomerate of each sphere, ``n_agg`` of them). Returns the number of clusters and fills
+    ``cl`` = (cl_of, cl_first, cl_sph): the cluster of each sphere and the spheres of each
+    cluster; ``nb`` = (nb_first, nb_list, nb_shift): the pairs closer than ``cut_nb`` per sphere
+    (whose markers may reach its inner cells)."""
+    npair, pi, pj, ps = pairs
+    cl_of, cl_first, cl_sph = cl
+    n = c.shape[0]
+    parent = np.arange(n)
+    for q in range(npair):
+        _union(parent, pi[q], pj[q])
+    if implicit:
+        first = np.full(n_agg, -1)
+        for i in range(n):
+            a = sph_agg[i]
+            if first[a] < 0:
+                first[a] = i
+            else:
+                _union(parent, first[a], i)
+    ncl = _components(parent, cl_of[:n])
+    _group(cl_of[:n], ncl, cl_first, cl_sph)
+    _neighbours(pairs, c, cut_nb, nb)
+    return ncl
+
+
+@jit.kernel
+def _neighbours(pairs, c, cut_nb, nb):
+    """The pairs closer than ``cut_nb`` (none if it is not positive), grouped by first sphere:
+    ``nb`` = (nb_first, nb_list, nb_shift)."""
+    npair, pi, pj, ps = pairs
+    nb_first, nb_list, nb_shift = nb
+    n = c.shape[0]
+    cut2 = cut_nb * cut_nb
+    for i in range(n + 1):
+        nb_first[i] = 0
+    keep = np.zeros(npair, dtype=np.bool_)
+    for q in range(npair):
+        i, j = pi[q], pj[q]
+        d2 = 0.0
+        for k in range(3):
+            d = c[j, k] + ps[q, k] - c[i, k]
+            d2 += d * d
+        if cut_nb > 0.0 and d2 < cut2:
+            keep[q] = True
+            nb_first[i + 1] += 1
+    for i in range(n):
+        nb_first[i + 1] += nb_first[i]
+    fill = nb_first[:n].copy()
+    for q in range(npair):
+        if keep[q]:
+            i = pi[q]
+            nb_list[fill[i]] = pj[q]
+            for k in range(3):
+                nb_shift[fill[i], k] = ps[q, k]
+            fill[i] += 1
+
+
+@jit.parallel
+def count_cross(c, offs, nb_first, nb_list, nb_shift, hw, R_in, x_first, cand):
+    """The markers of the neighbours whose stencil box (half-width hw) reaches the ball of radius
+    R_in around each sphere, whose stencils may reach its cells: their number x_first[i + 1],
+    and themselves, as p NL + j (marker j of neighbour p of the list), from cand[nb_first[i] NL]
+    on (for :func:`setup.cross_sphere`)."""
+    nsph = c.shape[0]
+    NL = offs.shape[0]
+    cut2 = R_in * R_in
+    for i in prange(nsph):
+        n = 0
+        base = nb_first[i] * NL
+        for p in range(nb_first[i], nb_first[i + 1]):
+            jn = nb_list[p]
+            for j in range(NL):
+                d2 = 0.0
+                for k in range(3):
+                    d = abs(c[jn, k] + offs[j, k] + nb_shift[p, k] - c[i, k]) - hw
+                    if d > 0.0:
+                        d2 += d * d
+                if d2 < cut2:
+                    cand[base + n] = p * NL + j
+                    n += 1
+        x_first[i + 1] = n
+
+
