@@ -22,6 +22,15 @@ from .. import jit
 
 
 @jit.inline
+def add_inner_share(acc, g, fx, fy, fz):
+    """``acc`` (6-tuple) plus the share of a marker force f on inner cells, ``g`` = (gam,
+    gam_vec): (gam f, gam_vec x f)."""
+    g0, g1, g2, g3 = g[0], g[1], g[2], g[3]
+    return (acc[0] + g0 * fx, acc[1] + g0 * fy, acc[2] + g0 * fz,
+            acc[3] + (g2 * fz - g3 * fy), acc[4] + (g3 * fx - g1 * fz), acc[5] + (g1 * fy - g2 * fx))
+
+
+@jit.inline
 def push_body(bd, i, fx, fy, fz, tx, ty, tz):
     """Move the end-of-step velocities of sphere i's agglomerate by the load (F, T) on the sphere
     (T about its centre): v += F / m, omega += I^-1 (T + arm x F)."""
@@ -147,22 +156,11 @@ def apply_loads(i, prm, ps, cross, dFm, bd, loads):
     sums = ps.sums
     x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
     Fsph, Tsph, Fibm, Tibm, Fin, Tin = loads
-    gf0 = sums[i, 6]
-    gf1 = sums[i, 7]
-    gf2 = sums[i, 8]
-    gt0 = sums[i, 9]
-    gt1 = sums[i, 10]
-    gt2 = sums[i, 11]
+    acc = (sums[i, 6], sums[i, 7], sums[i, 8], sums[i, 9], sums[i, 10], sums[i, 11])
     for q in range(x_first[i], x_first[i + 1]):
         m = x_m[q]
-        fx, fy, fz = dFm[m, 0], dFm[m, 1], dFm[m, 2]
-        g0, g1, g2, g3 = x_g[q, 0], x_g[q, 1], x_g[q, 2], x_g[q, 3]
-        gf0 += g0 * fx
-        gf1 += g0 * fy
-        gf2 += g0 * fz
-        gt0 += g2 * fz - g3 * fy
-        gt1 += g3 * fx - g1 * fz
-        gt2 += g1 * fy - g2 * fx
+        acc = add_inner_share(acc, x_g[q], dFm[m, 0], dFm[m, 1], dFm[m, 2])
+    gf0, gf1, gf2, gt0, gt1, gt2 = acc
     dfx = dV * (gf0 - sums[i, 0])
     dfy = dV * (gf1 - sums[i, 1])
     dfz = dV * (gf2 - sums[i, 2])

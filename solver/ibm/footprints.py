@@ -255,19 +255,33 @@ def _velocity(j, inv_rho, hg):
     return (j + hg) * inv_rho
 
 
+@jit.inline
+def _slot_arrays(nodes):
+    """The slot moments G, velocities U and half the body force (the Guo shift g/2)."""
+    g = nodes.g
+    return nodes.G, nodes.U, 0.5 * g[0], 0.5 * g[1], 0.5 * g[2]
+
+
+@jit.inline
+def _next_x(px, nx, per_x):
+    """The padded x index after ``px`` along a run (x = 1 after x = nx when x is periodic)."""
+    px += 1
+    if per_x and px > nx:
+        px = 1
+    return px
+
+
 @jit.parallel
 def node_state(runs, NX, nx, per_x, solid, nodes, K):
     """Per slot: zero the solid nodes' moments; U = ((j + g/2) / rho, 1 / (2 rho)) (the Guo
     velocity with the uniform body force g only; zeros at solid nodes and at the dummy slot K)."""
-    run_row, run_x0, run_len, run_base = runs.row, runs.x0, runs.length, runs.base
-    G, U, g = nodes
-    hx, hy, hz = 0.5 * g[0], 0.5 * g[1], 0.5 * g[2]
-    for r in prange(run_row.size):
-        row = run_row[r]
-        px = run_x0[r]
-        k = run_base[r]
-        for i in range(run_len[r]):
-            if solid[row * NX + px]:
+    G, U, hx, hy, hz = _slot_arrays(nodes)
+    for r in prange(runs.row.size):
+        n0 = runs.row[r] * NX
+        px = runs.x0[r]
+        k = runs.base[r]
+        for i in range(runs.length[r]):
+            if solid[n0 + px]:
                 for c in range(4):
                     G[k, c] = 0.0
                     U[k, c] = 0.0
@@ -278,9 +292,7 @@ def node_state(runs, NX, nx, per_x, solid, nodes, K):
                 U[k, 2] = _velocity(G[k, 2], inv, hz)
                 U[k, 3] = 0.5 * inv
             k += 1
-            px += 1
-            if per_x and px > nx:
-                px = 1
+            px = _next_x(px, nx, per_x)
     for c in range(4):
         G[K, c] = 0.0
         U[K, c] = 0.0
@@ -290,15 +302,13 @@ def node_state(runs, NX, nx, per_x, solid, nodes, K):
 def scatter_runs(runs, NX, nx, per_x, N, solid, nodes, force):
     """Node force of the step into the dense (3, N) field on the runs: F = 2 rho (u - u0), the
     sum of all spread increments (u moved by F / (2 rho)); zero where no marker reached."""
-    run_row, run_x0, run_len, run_base = runs.row, runs.x0, runs.length, runs.base
-    G, U, g = nodes
-    hx, hy, hz = 0.5 * g[0], 0.5 * g[1], 0.5 * g[2]
-    for r in prange(run_row.size):
-        row = run_row[r]
-        px = run_x0[r]
-        k = run_base[r]
-        for i in range(run_len[r]):
-            n = row * NX + px
+    G, U, hx, hy, hz = _slot_arrays(nodes)
+    for r in prange(runs.row.size):
+        k = runs.base[r]
+        n0 = runs.row[r] * NX
+        px = runs.x0[r]
+        for i in range(runs.length[r]):
+            n = n0 + px
             if not solid[n]:
                 rho = G[k, 3]
                 inv = 1.0 / rho
@@ -307,25 +317,18 @@ def scatter_runs(runs, NX, nx, per_x, N, solid, nodes, force):
                 force[N + n] = f2 * (U[k, 1] - _velocity(G[k, 1], inv, hy))
                 force[2 * N + n] = f2 * (U[k, 2] - _velocity(G[k, 2], inv, hz))
             k += 1
-            px += 1
-            if per_x and px > nx:
-                px = 1
+            px = _next_x(px, nx, per_x)
 
 
 @jit.parallel
 def clear_runs(runs, NX, nx, per_x, N, force):
     """Zero the (3, N) force field on the runs."""
-    run_row, run_x0, run_len = runs.row, runs.x0, runs.length
-    for r in prange(run_row.size):
-        row = run_row[r]
-        px = run_x0[r]
-        for i in range(run_len[r]):
-            n = row * NX + px
+    for r in prange(runs.row.size):
+        n0 = runs.row[r] * NX
+        px = runs.x0[r]
+        for i in range(runs.length[r]):
+            n = n0 + px
             force[n] = 0.0
             force[N + n] = 0.0
             force[2 * N + n] = 0.0
-            px += 1
-            if per_x and px > nx:
-                px = 1
-
-
+            px = _next_x(px, nx, per_x)

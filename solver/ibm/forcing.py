@@ -35,8 +35,15 @@ import numpy as np
 
 from .. import jit
 from ..jit import prange, take_next, vfma, vspread
-from .bodies import apply_loads, assemble_body, push_body, solve_body
+from .bodies import add_inner_share, apply_loads, assemble_body, push_body, solve_body
 from .setup import cross_sphere, setup_sphere
+
+
+@jit.inline
+def _stencil_row(W, m, t0, B, S1, cc, bb):
+    """Row (cc, bb) of the stencil of marker m (box-local origin t0, width S1): the weight
+    w_z w_y and the box index of its first node."""
+    return W[m, 2 * S1 + cc] * W[m, S1 + bb], t0 + (cc * B + bb) * B
 
 
 @jit.inline
@@ -49,10 +56,9 @@ def _gather3(Uf, Tb, W, m, t0, B):
     a2 = z4
     u4 = np.uint64(4)
     for cc in range(3):
-        wz = W[m, 6 + cc]
         for bb in range(3):
-            wzy = wz * W[m, 3 + bb]
-            r = np.uint64(t0 + (cc * B + bb) * B)
+            wzy, r = _stencil_row(W, m, t0, B, 3, cc, bb)
+            r = np.uint64(r)
             a0 = vfma(a0, wzy, Uf, np.uint64(Tb[r]) * u4)
             a1 = vfma(a1, wzy, Uf, np.uint64(Tb[r + np.uint64(1)]) * u4)
             a2 = vfma(a2, wzy, Uf, np.uint64(Tb[r + np.uint64(2)]) * u4)
@@ -66,10 +72,8 @@ def _gather_any(Uf, Tb, W, m, t0, B, S1):
     """Any kernel: sum over the S1^3 stencil nodes of w * U (4-tuple)."""
     acc = (0.0, 0.0, 0.0, 0.0)
     for cc in range(S1):
-        wz = W[m, 2 * S1 + cc]
         for bb in range(S1):
-            wzy = wz * W[m, S1 + bb]
-            r = t0 + (cc * B + bb) * B
+            wzy, r = _stencil_row(W, m, t0, B, S1, cc, bb)
             for a in range(S1):
                 acc = vfma(acc, wzy * W[m, a], Uf, np.int64(Tb[r + a]) * 4)
     return acc
@@ -81,10 +85,9 @@ def _scatter3(Uf, Tb, W, m, t0, B, f4):
     wx0, wx1, wx2 = W[m, 0], W[m, 1], W[m, 2]
     u4 = np.uint64(4)
     for cc in range(3):
-        wz = W[m, 6 + cc]
         for bb in range(3):
-            wzy = wz * W[m, 3 + bb]
-            r = np.uint64(t0 + (cc * B + bb) * B)
+            wzy, r = _stencil_row(W, m, t0, B, 3, cc, bb)
+            r = np.uint64(r)
             vspread(Uf, np.uint64(Tb[r]) * u4, wzy * wx0, f4)
             vspread(Uf, np.uint64(Tb[r + np.uint64(1)]) * u4, wzy * wx1, f4)
             vspread(Uf, np.uint64(Tb[r + np.uint64(2)]) * u4, wzy * wx2, f4)
@@ -94,10 +97,8 @@ def _scatter3(Uf, Tb, W, m, t0, B, f4):
 def _scatter_any(Uf, Tb, W, m, t0, B, S1, f4):
     """Any kernel: U += w h f at the S1^3 stencil nodes."""
     for cc in range(S1):
-        wz = W[m, 2 * S1 + cc]
         for bb in range(S1):
-            wzy = wz * W[m, S1 + bb]
-            r = t0 + (cc * B + bb) * B
+            wzy, r = _stencil_row(W, m, t0, B, S1, cc, bb)
             for a in range(S1):
                 vspread(Uf, np.int64(Tb[r + a]) * 4, wzy * W[m, a], f4)
 
@@ -116,22 +117,8 @@ def interp_sphere(i, B, Tb, Uf, target, want_slip, first, prm, mk, ps):
     V0, V1, V2, W0, W1, W2 = target
     NL = offs.shape[0]
     S1 = 3 if kid == 0 else 4
-    e0 = 0.0
-    e1 = 0.0
-    e2 = 0.0
-    t0_ = 0.0
-    t1_ = 0.0
-    t2_ = 0.0
-    c0 = 0.0
-    c1 = 0.0
-    c2 = 0.0
-    c3 = 0.0
-    q0 = 0.0
-    q1 = 0.0
-    q2 = 0.0
-    q3 = 0.0
-    q4 = 0.0
-    q5 = 0.0
+    e0 = e1 = e2 = t0_ = t1_ = t2_ = 0.0  # right-hand side sums
+    c0 = c1 = c2 = c3 = q0 = q1 = q2 = q3 = q4 = q5 = 0.0  # matrix sums
     for j in range(NL):
         m = i * NL + j
         ox, oy, oz = offs[j, 0], offs[j, 1], offs[j, 2]
@@ -189,18 +176,8 @@ def spread_sphere(i, warm, B, Tb, Uf, X, arm, prm, mk, ps):
     ax, ay, az = arm
     NL = offs.shape[0]
     S1 = 3 if kid == 0 else 4
-    sf0 = 0.0
-    sf1 = 0.0
-    sf2 = 0.0
-    st0 = 0.0
-    st1 = 0.0
-    st2 = 0.0
-    gf0 = 0.0
-    gf1 = 0.0
-    gf2 = 0.0
-    gt0 = 0.0
-    gt1 = 0.0
-    gt2 = 0.0
+    sf0 = sf1 = sf2 = st0 = st1 = st2 = 0.0  # sum dF, sum off x dF
+    inner = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # sum gam dF, sum gam_vec x dF
     for j in range(NL):
         m = i * NL + j
         ox, oy, oz = offs[j, 0], offs[j, 1], offs[j, 2]
@@ -227,13 +204,7 @@ def spread_sphere(i, warm, B, Tb, Uf, X, arm, prm, mk, ps):
         st0 += oy * fz - oz * fy
         st1 += oz * fx - ox * fz
         st2 += ox * fy - oy * fx
-        g0, g1, g2, g3 = gam[m, 0], gam[m, 1], gam[m, 2], gam[m, 3]
-        gf0 += g0 * fx
-        gf1 += g0 * fy
-        gf2 += g0 * fz
-        gt0 += g2 * fz - g3 * fy
-        gt1 += g3 * fx - g1 * fz
-        gt2 += g1 * fy - g2 * fx
+        inner = add_inner_share(inner, gam[m], fx, fy, fz)
         f4 = (dV * fx, dV * fy, dV * fz, 0.0)
         if kid == 0:
             _scatter3(Uf, Tb, W, m, T0[m], B, f4)
@@ -241,8 +212,7 @@ def spread_sphere(i, warm, B, Tb, Uf, X, arm, prm, mk, ps):
             _scatter_any(Uf, Tb, W, m, T0[m], B, S1, f4)
     sums[i, 0], sums[i, 1], sums[i, 2] = sf0, sf1, sf2
     sums[i, 3], sums[i, 4], sums[i, 5] = st0, st1, st2
-    sums[i, 6], sums[i, 7], sums[i, 8] = gf0, gf1, gf2
-    sums[i, 9], sums[i, 10], sums[i, 11] = gt0, gt1, gt2
+    sums[i, 6], sums[i, 7], sums[i, 8], sums[i, 9], sums[i, 10], sums[i, 11] = inner
 
 
 @jit.kernel

@@ -23,6 +23,12 @@ from .delta import axis_weights, roma_weights
 from .settings import HALF_DIAG
 
 
+@jit.inline
+def _weight_rows(kid):
+    """The stencil width of kernel ``kid`` and three buffers for its 1-D weights along x, y, z."""
+    return (3 if kid == 0 else 4), np.empty(4), np.empty(4), np.empty(4)
+
+
 @jit.kernel
 def _corner_level_set(phi, c, o, B, R):
     """Level set |x - c| - R of the sphere at the cell corners (integer positions o + d - 1,
@@ -191,10 +197,7 @@ def _marker_stencils(i, c, o, B, prm, mk, box):
     offs = mk.offs
     kid, inner = prm.kid, prm.inner
     NL = offs.shape[0]
-    S1 = 3 if kid == 0 else 4
-    wx = np.empty(4)
-    wy = np.empty(4)
-    wz = np.empty(4)
+    S1, wx, wy, wz = _weight_rows(kid)
     cx, cy, cz = c[i, 0], c[i, 1], c[i, 2]
     ox, oy, oz = o[i, 0], o[i, 1], o[i, 2]
     for j in range(NL):
@@ -252,10 +255,7 @@ def cross_sphere(i, sph, fp, arow, prm, box, cross, offs):
     nb_first, nb_list, nb_shift, cand, x_first, x_m, x_g = cross
     B = fp.xa.shape[1]
     NL = offs.shape[0]
-    S1 = 3 if kid == 0 else 4
-    wx = np.empty(4)
-    wy = np.empty(4)
-    wz = np.empty(4)
+    S1, wx, wy, wz = _weight_rows(kid)
     ox, oy, oz = o[i, 0], o[i, 1], o[i, 2]
     base = nb_first[i] * NL
     for q in range(x_first[i], x_first[i + 1]):

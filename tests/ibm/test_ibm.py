@@ -146,6 +146,29 @@ def test_no_spheres_cost_nothing():
     ib.clear()
 
 
+def test_total_force_is_the_force_on_the_fluid():
+    """``total_force`` is minus the marker part of the loads summed over the spheres (the force
+    the markers exert on the fluid), and equals the sum of the node force field to round-off."""
+    fl = periodic_box(20, 0.5, g=(2e-5, 0.0, 0.0))
+    ib = IBM(fl, 2.5)
+    assert np.array_equal(ib.total_force, np.zeros(3))
+    c = np.array([[6.3, 7.1, 9.4], [13.2, 12.6, 9.9]])
+    zero = np.zeros((2, 3))
+    for _ in range(3):
+        fl.prepare()
+        ib.forces(c, zero, zero)
+        tot = ib.total_force
+        assert tot.shape == (3,)
+        assert np.array_equal(tot, -ib.F_ibm.sum(axis=0))
+        field = ib.force.reshape(3, -1).sum(axis=1)
+        assert_allclose(tot, field, rtol=1e-10, atol=1e-14)
+        assert abs(tot[0]) > 0.0
+        fl.step(ib.force, ib.forced_runs)
+        ib.clear()
+    ib.forces(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
+    assert np.array_equal(ib.total_force, np.zeros(3))
+
+
 def test_settings_are_checked():
     fl = periodic_box(8, 0.5)
     for kw in (dict(kernel="cubic"), dict(n_iter=0), dict(retraction=-0.1), dict(inner="rigid")):
