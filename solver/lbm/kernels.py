@@ -103,6 +103,21 @@ def _force_rows(buf, force, N, fnode, xs, lo, hi, line, mode):
             prefetch(force, so + n - np.uint64(1))
 
 
+@jit.inline
+def _collide_pair(ga, gb, cu, cf, w, st, k):
+    """TRT collision with Guo forcing of a pair of opposite directions (c, -c) with weight ``w``:
+    the new (g_c, g_-c) from the pre-collision deviations ``ga``, ``gb``, cu = c.u, cf = c.F,
+    ``st`` = (rho - 1, rho, 1.5 u^2, 3 u.F) of the node and ``k`` = (s+, s-, 1 - s+/2, 1 - s-/2,
+    1/2, 3, 4.5, 9). Even part: the deviation of (ga + gb)/2 from its equilibrium, relaxed with
+    s+, plus the even forcing term; odd part likewise with s-. One definition for the nine
+    pairs of D3Q19 (inlined: the kernel's loop vectorises as before)."""
+    rm1, rho, usq, uf = st
+    sp, sm, ap, am, half, three, c45, nine = k
+    dp = sp * (half * (ga + gb) - w * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w * (nine * cu * cf - uf)
+    dm = sm * (half * (ga - gb) - w * three * rho * cu) - am * w * three * cf
+    return ga - dp - dm, gb - dp + dm
+
+
 @jit.parallel_fma
 def stream_collide(f, force, frow_first, frun_x0, frun_len, nx_per, segs, NX, src_off, dst_off, cx, wrap, prm,
                    nblk, line):
@@ -202,61 +217,18 @@ def stream_collide(f, force, frow_first, frun_x0, frun_len, nx_per, segs, NX, sr
                     usq = c15 * (ux * ux + uy * uy + uz * uz)
                     uf = three * (ux * fx + uy * fy + uz * fz)
                     rm1 = rho - one
+                    st = (rm1, rho, usq, uf)
+                    trt = (sp, sm, ap, am, half, three, c45, nine)
                     buf[i + O0] = g0 - sp * (g0 - w0 * (rm1 - rho * usq)) - ap * w0 * uf
-                    cu = (ux)
-                    cf = (fx)
-                    dp = sp * (half * (g1 + g2) - w1 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w1 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g1 - g2) - w1 * three * rho * cu) - am * w1 * three * cf
-                    buf[i + O1] = g1 - dp - dm
-                    buf[i + O2] = g2 - dp + dm
-                    cu = (uy)
-                    cf = (fy)
-                    dp = sp * (half * (g3 + g4) - w1 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w1 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g3 - g4) - w1 * three * rho * cu) - am * w1 * three * cf
-                    buf[i + O3] = g3 - dp - dm
-                    buf[i + O4] = g4 - dp + dm
-                    cu = (uz)
-                    cf = (fz)
-                    dp = sp * (half * (g5 + g6) - w1 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w1 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g5 - g6) - w1 * three * rho * cu) - am * w1 * three * cf
-                    buf[i + O5] = g5 - dp - dm
-                    buf[i + O6] = g6 - dp + dm
-                    cu = (ux + uy)
-                    cf = (fx + fy)
-                    dp = sp * (half * (g7 + g8) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g7 - g8) - w2 * three * rho * cu) - am * w2 * three * cf
-                    buf[i + O7] = g7 - dp - dm
-                    buf[i + O8] = g8 - dp + dm
-                    cu = (ux - uy)
-                    cf = (fx - fy)
-                    dp = sp * (half * (g9 + g10) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g9 - g10) - w2 * three * rho * cu) - am * w2 * three * cf
-                    buf[i + O9] = g9 - dp - dm
-                    buf[i + O10] = g10 - dp + dm
-                    cu = (ux + uz)
-                    cf = (fx + fz)
-                    dp = sp * (half * (g11 + g12) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g11 - g12) - w2 * three * rho * cu) - am * w2 * three * cf
-                    buf[i + O11] = g11 - dp - dm
-                    buf[i + O12] = g12 - dp + dm
-                    cu = (ux - uz)
-                    cf = (fx - fz)
-                    dp = sp * (half * (g13 + g14) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g13 - g14) - w2 * three * rho * cu) - am * w2 * three * cf
-                    buf[i + O13] = g13 - dp - dm
-                    buf[i + O14] = g14 - dp + dm
-                    cu = (uy + uz)
-                    cf = (fy + fz)
-                    dp = sp * (half * (g15 + g16) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g15 - g16) - w2 * three * rho * cu) - am * w2 * three * cf
-                    buf[i + O15] = g15 - dp - dm
-                    buf[i + O16] = g16 - dp + dm
-                    cu = (uy - uz)
-                    cf = (fy - fz)
-                    dp = sp * (half * (g17 + g18) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g17 - g18) - w2 * three * rho * cu) - am * w2 * three * cf
-                    buf[i + O17] = g17 - dp - dm
-                    buf[i + O18] = g18 - dp + dm
+                    buf[i + O1], buf[i + O2] = _collide_pair(g1, g2, ux, fx, w1, st, trt)
+                    buf[i + O3], buf[i + O4] = _collide_pair(g3, g4, uy, fy, w1, st, trt)
+                    buf[i + O5], buf[i + O6] = _collide_pair(g5, g6, uz, fz, w1, st, trt)
+                    buf[i + O7], buf[i + O8] = _collide_pair(g7, g8, ux + uy, fx + fy, w2, st, trt)
+                    buf[i + O9], buf[i + O10] = _collide_pair(g9, g10, ux - uy, fx - fy, w2, st, trt)
+                    buf[i + O11], buf[i + O12] = _collide_pair(g11, g12, ux + uz, fx + fz, w2, st, trt)
+                    buf[i + O13], buf[i + O14] = _collide_pair(g13, g14, ux - uz, fx - fz, w2, st, trt)
+                    buf[i + O15], buf[i + O16] = _collide_pair(g15, g16, uy + uz, fy + fz, w2, st, trt)
+                    buf[i + O17], buf[i + O18] = _collide_pair(g17, g18, uy - uz, fy - fz, w2, st, trt)
 
                 for q in range(NQ):
                     do = np.uint64(dst_off[q] + node)
