@@ -71,17 +71,13 @@ def footprints(c, ext, r_m, hw, R_in, B, dims, periodic, NY, o, row_id, xa, xb):
 
 
 @jit.kernel
-def merge_runs(fp, nx, per_x, nrows, sph_cl, ncl, work, runs):
-    """Merge the footprint intervals of all spheres into x-runs of distinct nodes, row by row
-    (circularly when x is periodic). Returns (number of runs, number of slots K). Runs are
-    sorted by row; ``row_first`` (nrows + 1) indexes them per row. The slots are numbered
-    cluster by cluster (``sph_cl``: cluster of each sphere; a run belongs to the cluster of its
-    first interval), so that the data of a cluster is contiguous. ``fp``: the footprints
-    (:class:`state.Footprint`), ``work``: (cnt, ent_s, ent_l, ent_c) work arrays, ``runs``: the
-    :class:`state.Runs` (capacity nsph B^2) to fill."""
+def _bucket_intervals(fp, nx, per_x, nrows, sph_cl, work, fill):
+    """The footprint intervals of all spheres, bucketed by row: those of row r are entries
+    ``cnt[r]..cnt[r + 1] - 1`` of (ent_s, ent_l, ent_c) = (first padded x, length, cluster), with
+    ``work`` = (cnt, ent_s, ent_l, ent_c); wrapped into 1..nx when x is periodic, clipped to it
+    otherwise (length 0: beyond a wall). ``fill`` (nrows) is a work array."""
     row_id, xa, o = fp.row_id, fp.xa, fp.o
     cnt, ent_s, ent_l, ent_c = work
-    run_row, run_x0, run_len, run_base, run_cl, row_first = runs
     nsph, B = row_id.shape[0], row_id.shape[1]
     for r in range(nrows + 1):
         cnt[r] = 0
@@ -93,7 +89,6 @@ def merge_runs(fp, nx, per_x, nrows, sph_cl, ncl, work, runs):
                     cnt[r + 1] += 1
     for r in range(nrows):
         cnt[r + 1] += cnt[r]
-    fill = row_first  # used as a fill pointer, rebuilt below
     for r in range(nrows):
         fill[r] = cnt[r]
     for i in range(nsph):
@@ -119,73 +114,88 @@ def merge_runs(fp, nx, per_x, nrows, sph_cl, ncl, work, runs):
                 ent_l[p] = ln
                 ent_c[p] = sph_cl[i]
                 fill[r] = p + 1
-    nr = 0
-    K = 0
-    for r in range(nrows):
-        lo, hi = cnt[r], cnt[r + 1]
-        row_first[r] = nr
-        # drop empty entries (intervals entirely beyond a wall along x)
-        q = lo
-        for p in range(lo, hi):
-            if ent_l[p] > 0:
-                ent_s[q] = ent_s[p]
-                ent_l[q] = ent_l[p]
-                ent_c[q] = ent_c[p]
-                q += 1
-        hi = q
-        if hi == lo:
-            continue
-        # insertion sort of the row's intervals by start
-        for p in range(lo + 1, hi):
-            s, ln, cl = ent_s[p], ent_l[p], ent_c[p]
-            q = p - 1
-            while q >= lo and ent_s[q] > s:
-                ent_s[q + 1] = ent_s[q]
-                ent_l[q + 1] = ent_l[q]
-                ent_c[q + 1] = ent_c[q]
-                q -= 1
-            ent_s[q + 1] = s
-            ent_l[q + 1] = ln
-            ent_c[q + 1] = cl
-        first = nr
-        s0 = ent_s[lo]
-        e0 = s0 + ent_l[lo] - 1
-        c0 = ent_c[lo]
-        for p in range(lo + 1, hi):
-            s = ent_s[p]
-            e = s + ent_l[p] - 1
-            if s <= e0 + 1:
-                e0 = max(e0, e)
-            else:
-                run_row[nr] = r
-                run_x0[nr] = s0
-                run_len[nr] = e0 - s0 + 1
-                run_cl[nr] = c0
-                nr += 1
-                s0, e0, c0 = s, e, ent_c[p]
-        run_row[nr] = r
-        run_x0[nr] = s0
-        run_len[nr] = e0 - s0 + 1
-        run_cl[nr] = c0
-        nr += 1
-        if per_x:
-            # the last run may pass x = nx: fold the runs it reaches at the start of the row
-            last = nr - 1
-            while last > first and run_x0[last] + run_len[last] - 1 - nx >= run_x0[first] - 1:
-                e = max(run_x0[last] + run_len[last] - 1, run_x0[first] + run_len[first] - 1 + nx)
-                run_len[last] = e - run_x0[last] + 1
-                for q in range(first, last):
-                    run_row[q] = run_row[q + 1]
-                    run_x0[q] = run_x0[q + 1]
-                    run_len[q] = run_len[q + 1]
-                    run_cl[q] = run_cl[q + 1]
-                last -= 1
-                nr -= 1
-            if run_len[last] >= nx:  # the whole row
-                run_x0[last] = 1
-                run_len[last] = nx
-    row_first[nrows] = nr
-    # slot bases, cluster by cluster
+
+
+@jit.kernel
+def _sort_row(lo, hi, ent_s, ent_l, ent_c):
+    """Drop the empty entries lo..hi - 1 (intervals entirely beyond a wall along x) and sort the
+    rest by start (insertion sort); returns the new end."""
+    q = lo
+    for p in range(lo, hi):
+        if ent_l[p] > 0:
+            ent_s[q] = ent_s[p]
+            ent_l[q] = ent_l[p]
+            ent_c[q] = ent_c[p]
+            q += 1
+    hi = q
+    for p in range(lo + 1, hi):
+        s, ln, cl = ent_s[p], ent_l[p], ent_c[p]
+        q = p - 1
+        while q >= lo and ent_s[q] > s:
+            ent_s[q + 1] = ent_s[q]
+            ent_l[q + 1] = ent_l[q]
+            ent_c[q + 1] = ent_c[q]
+            q -= 1
+        ent_s[q + 1] = s
+        ent_l[q + 1] = ln
+        ent_c[q + 1] = cl
+    return hi
+
+
+@jit.kernel
+def _fold_periodic_row(first, nr, nx, runs):
+    """The runs first..nr - 1 of a periodic row: fold those that the last run reaches past
+    x = nx into it; returns the new number of runs."""
+    run_row, run_x0, run_len, run_cl = runs.row, runs.x0, runs.length, runs.cl
+    last = nr - 1
+    while last > first and run_x0[last] + run_len[last] - 1 - nx >= run_x0[first] - 1:
+        e = max(run_x0[last] + run_len[last] - 1, run_x0[first] + run_len[first] - 1 + nx)
+        run_len[last] = e - run_x0[last] + 1
+        for q in range(first, last):
+            run_row[q] = run_row[q + 1]
+            run_x0[q] = run_x0[q + 1]
+            run_len[q] = run_len[q + 1]
+            run_cl[q] = run_cl[q + 1]
+        last -= 1
+        nr -= 1
+    if run_len[last] >= nx:  # the whole row
+        run_x0[last] = 1
+        run_len[last] = nx
+    return nr
+
+
+@jit.kernel
+def _merge_row(r, lo, hi, work, nr, runs):
+    """Merge the sorted intervals lo..hi - 1 of row r into runs from run ``nr`` on; returns the
+    new number of runs."""
+    cnt, ent_s, ent_l, ent_c = work
+    run_row, run_x0, run_len, run_cl = runs.row, runs.x0, runs.length, runs.cl
+    s0 = ent_s[lo]
+    e0 = s0 + ent_l[lo] - 1
+    c0 = ent_c[lo]
+    for p in range(lo + 1, hi):
+        s = ent_s[p]
+        e = s + ent_l[p] - 1
+        if s <= e0 + 1:
+            e0 = max(e0, e)
+        else:
+            run_row[nr] = r
+            run_x0[nr] = s0
+            run_len[nr] = e0 - s0 + 1
+            run_cl[nr] = c0
+            nr += 1
+            s0, e0, c0 = s, e, ent_c[p]
+    run_row[nr] = r
+    run_x0[nr] = s0
+    run_len[nr] = e0 - s0 + 1
+    run_cl[nr] = c0
+    return nr + 1
+
+
+@jit.kernel
+def _number_slots(nr, ncl, runs):
+    """Slot bases of the runs 0..nr - 1, cluster by cluster; returns the number of slots K."""
+    run_len, run_base, run_cl = runs.length, runs.base, runs.cl
     start = np.zeros(ncl + 1, dtype=np.int64)
     for q in range(nr):
         start[run_cl[q] + 1] += run_len[q]
@@ -197,7 +207,34 @@ def merge_runs(fp, nx, per_x, nrows, sph_cl, ncl, work, runs):
     K = start[ncl] if ncl > 0 else 0
     for q in range(nr):
         K = max(K, run_base[q] + run_len[q])
-    return nr, K
+    return K
+
+
+@jit.kernel
+def merge_runs(fp, nx, per_x, nrows, sph_cl, ncl, work, runs):
+    """Merge the footprint intervals of all spheres into x-runs of distinct nodes, row by row
+    (circularly when x is periodic). Returns (number of runs, number of slots K). Runs are
+    sorted by row; ``row_first`` (nrows + 1) indexes them per row. The slots are numbered
+    cluster by cluster (``sph_cl``: cluster of each sphere; a run belongs to the cluster of its
+    first interval), so that the data of a cluster is contiguous. ``fp``: the footprints
+    (:class:`state.Footprint`), ``work``: (cnt, ent_s, ent_l, ent_c) work arrays, ``runs``: the
+    :class:`state.Runs` (capacity nsph B^2) to fill."""
+    cnt, ent_s, ent_l, ent_c = work
+    row_first = runs.row_first
+    _bucket_intervals(fp, nx, per_x, nrows, sph_cl, work, row_first)  # row_first: fill pointers
+    nr = 0
+    for r in range(nrows):
+        lo = cnt[r]
+        row_first[r] = nr
+        hi = _sort_row(lo, cnt[r + 1], ent_s, ent_l, ent_c)
+        if hi == lo:
+            continue
+        first = nr
+        nr = _merge_row(r, lo, hi, work, nr, runs)
+        if per_x:
+            nr = _fold_periodic_row(first, nr, nx, runs)
+    row_first[nrows] = nr
+    return nr, _number_slots(nr, ncl, runs)
 
 
 @jit.parallel
