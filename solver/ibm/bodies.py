@@ -22,9 +22,9 @@ from .. import jit
 
 
 @jit.inline
-def add_inner_share(acc, g, fx, fy, fz):
-    """``acc`` (6-tuple) plus the share of a marker force f on inner cells, ``g`` = (gam,
-    gam_vec): (gam f, gam_vec x f)."""
+def add_force_moment(acc, g, fx, fy, fz):
+    """``acc`` (6-tuple) plus (g0 f, r x f) for ``g`` = (g0, r): a force and its moment (g0 = 1,
+    r the arm), or the share of a marker force on inner cells (g = (gam, gam_vec))."""
     g0, g1, g2, g3 = g[0], g[1], g[2], g[3]
     return (acc[0] + g0 * fx, acc[1] + g0 * fy, acc[2] + g0 * fz,
             acc[3] + (g2 * fz - g3 * fy), acc[4] + (g3 * fx - g1 * fz), acc[5] + (g1 * fy - g2 * fx))
@@ -159,7 +159,7 @@ def apply_loads(i, prm, ps, cross, dFm, bd, loads):
     acc = (sums[i, 6], sums[i, 7], sums[i, 8], sums[i, 9], sums[i, 10], sums[i, 11])
     for q in range(x_first[i], x_first[i + 1]):
         m = x_m[q]
-        acc = add_inner_share(acc, x_g[q], dFm[m, 0], dFm[m, 1], dFm[m, 2])
+        acc = add_force_moment(acc, x_g[q], dFm[m, 0], dFm[m, 1], dFm[m, 2])
     gf0, gf1, gf2, gt0, gt1, gt2 = acc
     dfx = dV * (gf0 - sums[i, 0])
     dfy = dV * (gf1 - sums[i, 1])

@@ -35,7 +35,7 @@ import numpy as np
 
 from .. import jit
 from ..jit import prange, take_next, vfma, vspread
-from .bodies import add_inner_share, apply_loads, assemble_body, push_body, solve_body
+from .bodies import add_force_moment, apply_loads, assemble_body, push_body, solve_body
 from .setup import cross_sphere, setup_sphere
 
 
@@ -176,7 +176,7 @@ def spread_sphere(i, warm, B, Tb, Uf, X, arm, prm, mk, ps):
     ax, ay, az = arm
     NL = offs.shape[0]
     S1 = 3 if kid == 0 else 4
-    sf0 = sf1 = sf2 = st0 = st1 = st2 = 0.0  # sum dF, sum off x dF
+    own = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # sum dF, sum off x dF
     inner = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # sum gam dF, sum gam_vec x dF
     for j in range(NL):
         m = i * NL + j
@@ -198,20 +198,14 @@ def spread_sphere(i, warm, B, Tb, Uf, X, arm, prm, mk, ps):
         dFm[m, 0] = fx
         dFm[m, 1] = fy
         dFm[m, 2] = fz
-        sf0 += fx
-        sf1 += fy
-        sf2 += fz
-        st0 += oy * fz - oz * fy
-        st1 += oz * fx - ox * fz
-        st2 += ox * fy - oy * fx
-        inner = add_inner_share(inner, gam[m], fx, fy, fz)
+        own = add_force_moment(own, (1.0, ox, oy, oz), fx, fy, fz)
+        inner = add_force_moment(inner, gam[m], fx, fy, fz)
         f4 = (dV * fx, dV * fy, dV * fz, 0.0)
         if kid == 0:
             _scatter3(Uf, Tb, W, m, T0[m], B, f4)
         else:
             _scatter_any(Uf, Tb, W, m, T0[m], B, S1, f4)
-    sums[i, 0], sums[i, 1], sums[i, 2] = sf0, sf1, sf2
-    sums[i, 3], sums[i, 4], sums[i, 5] = st0, st1, st2
+    sums[i, 0], sums[i, 1], sums[i, 2], sums[i, 3], sums[i, 4], sums[i, 5] = own
     sums[i, 6], sums[i, 7], sums[i, 8], sums[i, 9], sums[i, 10], sums[i, 11] = inner
 
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from .. import jit
 from ..jit import vfma
+from .bodies import add_force_moment
 from .delta import axis_weights, roma_weights
 from .settings import HALF_DIAG
 
@@ -83,12 +84,7 @@ def _fill_box(i, sph, fp, nodes, prm, box, arow, inn):
     phi = box[8 * B * B * B:]
     Ro = R + HALF_DIAG
     Ri = R - HALF_DIAG
-    p0 = 0.0
-    p1 = 0.0
-    p2 = 0.0
-    l0 = 0.0
-    l1 = 0.0
-    l2 = 0.0
+    pl = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # sum alpha m, sum alpha (x - c_i) x m
     v = 0.0
     for dz in range(B):
         Dz = oz + dz - 0.5 - cz
@@ -114,15 +110,8 @@ def _fill_box(i, sph, fp, nodes, prm, box, arow, inn):
                     if a != 0.0:
                         alo = min(alo, dx)
                         ahi = dx
-                        mx = a * (G[k, 0] + g[0])
-                        my = a * (G[k, 1] + g[1])
-                        mz = a * (G[k, 2] + g[2])
-                        p0 += mx
-                        p1 += my
-                        p2 += mz
-                        l0 += Dy * mz - Dz * my
-                        l1 += Dz * mx - Dx * mz
-                        l2 += Dx * my - Dy * mx
+                        pl = add_force_moment(pl, (1.0, Dx, Dy, Dz), a * (G[k, 0] + g[0]), a * (G[k, 1] + g[1]),
+                                              a * (G[k, 2] + g[2]))
                         v += a
                 box[q + 2] = a
                 box[q + 4] = a * Dx
@@ -130,8 +119,7 @@ def _fill_box(i, sph, fp, nodes, prm, box, arow, inn):
                 box[q + 6] = a * Dz
             arow[2 * (dz * B + dy)] = alo
             arow[2 * (dz * B + dy) + 1] = ahi
-    inn.P0[i, 0], inn.P0[i, 1], inn.P0[i, 2] = p0, p1, p2
-    inn.L0[i, 0], inn.L0[i, 1], inn.L0[i, 2] = l0, l1, l2
+    inn.P0[i, 0], inn.P0[i, 1], inn.P0[i, 2], inn.L0[i, 0], inn.L0[i, 1], inn.L0[i, 2] = pl
     inn.vol[i] = v
 
 
