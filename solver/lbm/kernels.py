@@ -14,26 +14,33 @@ Indices are unsigned so that numba emits no negative-index wraparound in the inn
 constant reaches the kernel in the array dtype (``prm``), so float32 arithmetic stays float32.
 
 Collision: two-relaxation-time (TRT) with Guo's forcing split into even and odd parts, velocity
-u = (j + F/2)/rho from the pre-collision populations (see ``solver/collision.py``).
+u = (j + F/2)/rho from the pre-collision populations (see ``solver/lbm/collision.py``).
 """
 import numpy as np
-from llvmlite import ir
-from numba import prange, types
-from numba.core import cgutils
-from numba.extending import intrinsic
+from numba import prange
 
 from . import lattice
 from .. import jit
+from ..jit import prefetch
 
 #: chunk length along x (compile-time constant: buffer offsets and the collision loop's trip
 #: count are constants, which is what lets LLVM vectorise). 120 splits the paper's rows of 240
 #: into two chunks; a shorter last chunk is collided over all CH slots (wasted, harmless work).
 CH = 120
-NROW = 22  # 19 populations + 3 force components
-for _k in range(NROW):
-    globals()[f"O{_k}"] = np.uint64(_k * CH)
-CHU = np.uint64(CH)
 NQ = lattice.Q
+NROW = NQ + 3  # 19 populations + 3 force components
+
+
+def row_offsets(n_rows, chunk, first=0):
+    """Offsets ``k * chunk`` (unsigned, compile-time constants of the kernels) of the rows
+    ``first..n_rows - 1`` of a chunk buffer."""
+    return tuple(np.uint64(k * chunk) for k in range(first, n_rows))
+
+
+#: offset of row k (direction q = k < 19, force component k - 19) of the ``stream_collide`` buffer
+(O0, O1, O2, O3, O4, O5, O6, O7, O8, O9, O10, O11, O12, O13, O14, O15, O16, O17, O18,
+ O19, O20, O21) = row_offsets(NROW, CH)
+CHU = np.uint64(CH)
 _CX = lattice.c[:, 0].copy()
 
 #: order of the entries of the ``prm`` array
@@ -48,25 +55,6 @@ def params(s_plus, s_minus, body_force, dtype):
                 gx=gx, gy=gy, gz=gz, w0=lattice.w[0], w1=lattice.w[1], w2=lattice.w[7],
                 half=0.5, one=1.0, three=3.0, c45=4.5, c15=1.5, nine=9.0)
     return np.array([vals[k] for k in PRM_NAMES], dtype=dtype)
-
-
-@intrinsic
-def prefetch(typingctx, arr, idx):
-    """Software prefetch (llvm.prefetch, read, high locality) of ``arr[idx]``."""
-    sig = types.void(arr, idx)
-
-    def codegen(context, builder, signature, args):
-        aryty = signature.args[0]
-        ary = context.make_array(aryty)(context, builder, args[0])
-        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [args[1]], wraparound=False)
-        i8p = ir.IntType(8).as_pointer()
-        i32 = ir.IntType(32)
-        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
-        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
-        builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 2), ir.Constant(i32, 1)])
-        return context.get_dummy_value()
-
-    return sig, codegen
 
 
 #: what ``_force_rows`` does on the forced span of a chunk
@@ -113,6 +101,21 @@ def _force_rows(buf, force, N, fnode, xs, lo, hi, line, mode):
             for i in range(0, hi - lo, line):
                 prefetch(force, so + np.uint64(i))
             prefetch(force, so + n - np.uint64(1))
+
+
+@jit.inline
+def _collide_pair(ga, gb, cu, cf, w, st, k):
+    """TRT collision with Guo forcing of a pair of opposite directions (c, -c) with weight ``w``:
+    the new (g_c, g_-c) from the pre-collision deviations ``ga``, ``gb``, cu = c.u, cf = c.F,
+    ``st`` = (rho - 1, rho, 1.5 u^2, 3 u.F) of the node and ``k`` = (s+, s-, 1 - s+/2, 1 - s-/2,
+    1/2, 3, 4.5, 9). Even part: the deviation of (ga + gb)/2 from its equilibrium, relaxed with
+    s+, plus the even forcing term; odd part likewise with s-. One definition for the nine
+    pairs of D3Q19 (inlined: the kernel's loop vectorises as before)."""
+    rm1, rho, usq, uf = st
+    sp, sm, ap, am, half, three, c45, nine = k
+    dp = sp * (half * (ga + gb) - w * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w * (nine * cu * cf - uf)
+    dm = sm * (half * (ga - gb) - w * three * rho * cu) - am * w * three * cf
+    return ga - dp - dm, gb - dp + dm
 
 
 @jit.parallel_fma
@@ -214,61 +217,18 @@ def stream_collide(f, force, frow_first, frun_x0, frun_len, nx_per, segs, NX, sr
                     usq = c15 * (ux * ux + uy * uy + uz * uz)
                     uf = three * (ux * fx + uy * fy + uz * fz)
                     rm1 = rho - one
+                    st = (rm1, rho, usq, uf)
+                    trt = (sp, sm, ap, am, half, three, c45, nine)
                     buf[i + O0] = g0 - sp * (g0 - w0 * (rm1 - rho * usq)) - ap * w0 * uf
-                    cu = (ux)
-                    cf = (fx)
-                    dp = sp * (half * (g1 + g2) - w1 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w1 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g1 - g2) - w1 * three * rho * cu) - am * w1 * three * cf
-                    buf[i + O1] = g1 - dp - dm
-                    buf[i + O2] = g2 - dp + dm
-                    cu = (uy)
-                    cf = (fy)
-                    dp = sp * (half * (g3 + g4) - w1 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w1 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g3 - g4) - w1 * three * rho * cu) - am * w1 * three * cf
-                    buf[i + O3] = g3 - dp - dm
-                    buf[i + O4] = g4 - dp + dm
-                    cu = (uz)
-                    cf = (fz)
-                    dp = sp * (half * (g5 + g6) - w1 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w1 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g5 - g6) - w1 * three * rho * cu) - am * w1 * three * cf
-                    buf[i + O5] = g5 - dp - dm
-                    buf[i + O6] = g6 - dp + dm
-                    cu = (ux + uy)
-                    cf = (fx + fy)
-                    dp = sp * (half * (g7 + g8) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g7 - g8) - w2 * three * rho * cu) - am * w2 * three * cf
-                    buf[i + O7] = g7 - dp - dm
-                    buf[i + O8] = g8 - dp + dm
-                    cu = (ux - uy)
-                    cf = (fx - fy)
-                    dp = sp * (half * (g9 + g10) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g9 - g10) - w2 * three * rho * cu) - am * w2 * three * cf
-                    buf[i + O9] = g9 - dp - dm
-                    buf[i + O10] = g10 - dp + dm
-                    cu = (ux + uz)
-                    cf = (fx + fz)
-                    dp = sp * (half * (g11 + g12) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g11 - g12) - w2 * three * rho * cu) - am * w2 * three * cf
-                    buf[i + O11] = g11 - dp - dm
-                    buf[i + O12] = g12 - dp + dm
-                    cu = (ux - uz)
-                    cf = (fx - fz)
-                    dp = sp * (half * (g13 + g14) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g13 - g14) - w2 * three * rho * cu) - am * w2 * three * cf
-                    buf[i + O13] = g13 - dp - dm
-                    buf[i + O14] = g14 - dp + dm
-                    cu = (uy + uz)
-                    cf = (fy + fz)
-                    dp = sp * (half * (g15 + g16) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g15 - g16) - w2 * three * rho * cu) - am * w2 * three * cf
-                    buf[i + O15] = g15 - dp - dm
-                    buf[i + O16] = g16 - dp + dm
-                    cu = (uy - uz)
-                    cf = (fy - fz)
-                    dp = sp * (half * (g17 + g18) - w2 * (rm1 + rho * (c45 * cu * cu - usq))) - ap * w2 * (nine * cu * cf - uf)
-                    dm = sm * (half * (g17 - g18) - w2 * three * rho * cu) - am * w2 * three * cf
-                    buf[i + O17] = g17 - dp - dm
-                    buf[i + O18] = g18 - dp + dm
+                    buf[i + O1], buf[i + O2] = _collide_pair(g1, g2, ux, fx, w1, st, trt)
+                    buf[i + O3], buf[i + O4] = _collide_pair(g3, g4, uy, fy, w1, st, trt)
+                    buf[i + O5], buf[i + O6] = _collide_pair(g5, g6, uz, fz, w1, st, trt)
+                    buf[i + O7], buf[i + O8] = _collide_pair(g7, g8, ux + uy, fx + fy, w2, st, trt)
+                    buf[i + O9], buf[i + O10] = _collide_pair(g9, g10, ux - uy, fx - fy, w2, st, trt)
+                    buf[i + O11], buf[i + O12] = _collide_pair(g11, g12, ux + uz, fx + fz, w2, st, trt)
+                    buf[i + O13], buf[i + O14] = _collide_pair(g13, g14, ux - uz, fx - fz, w2, st, trt)
+                    buf[i + O15], buf[i + O16] = _collide_pair(g15, g16, uy + uz, fy + fz, w2, st, trt)
+                    buf[i + O17], buf[i + O18] = _collide_pair(g17, g18, uy - uz, fy - fz, w2, st, trt)
 
                 for q in range(NQ):
                     do = np.uint64(dst_off[q] + node)
@@ -401,8 +361,9 @@ def gather_populations(f, src_off, NX, wrap, nodes, out):
 
 #: chunk length of ``moments_runs`` (compile-time constant of its local buffer)
 CHM = 64
-for _k in range(1, NQ):
-    globals()[f"O{_k}C"] = np.uint64(_k * CHM)
+#: offset of the row of direction q = 1..18 of the ``moments_runs`` buffer
+(O1C, O2C, O3C, O4C, O5C, O6C, O7C, O8C, O9C, O10C, O11C, O12C, O13C, O14C, O15C, O16C, O17C,
+ O18C) = row_offsets(NQ, CHM, 1)
 
 
 @jit.parallel
