@@ -72,8 +72,12 @@ def validate(raw):
     if errors:
         raise CaseError("invalid case: " + "; ".join(_describe(e) for e in errors))
     check_scene(case)
-    if case["scene"] != "couette":  # couette derives its own scales (solver/scenes.py)
-        derive_units(case)  # cross-field checks
+    if case["scene"] != "couette":  # couette derives its own scales (solver/scenes/flow.py)
+        u = derive_units(case)  # cross-field checks
+        if case["agglomerate"] != "none" and case["scene"] != "granular_box":
+            from .scenes.flow import input_radius
+
+            input_radius(case, u.a, u.nu)  # the radius calibration covers this a and nu
     return case
 
 

@@ -288,7 +288,9 @@ def _offset_at_nu(rows, nu, a):
     off = np.array([r["offset"] for r in rows])
     o = np.argsort(nus)
     nus, off = nus[o], off[o]
-    eps = 1e-6
+    # a viscosity derived from a rounded Mach number or step count may miss the table's end by
+    # round-off (a = 3 at Mach 0.0464: nu = 0.806873 against 0.806885): accept it within 1e-4
+    eps = 1e-4
     if nu < nus[0] * (1 - eps) or nu > nus[-1] * (1 + eps):
         raise CalibrationError(
             f"nu = {nu:.6g} is outside the calibrated range [{nus[0]:.6g}, {nus[-1]:.6g}] at a = {a:g}; "
