@@ -85,17 +85,17 @@ def pair_list(c, cut, dims, periodic, all_images, pi, pj, ps):
             s2 = 0
             for k in range(3):
                 d = c[j, k] - c[i, k]
-                sk = 0
+                sk = 0.0
                 if periodic[k] != 0:
-                    sk = -int(dims[k]) * int(math.floor(d / dims[k] + 0.5))
+                    sk = -dims[k] * math.floor(d / dims[k] + 0.5)
                 d += sk
                 d2 += d * d
                 if k == 0:
-                    s0 = sk
+                    s0 = int(sk)
                 elif k == 1:
-                    s1 = sk
+                    s1 = int(sk)
                 else:
-                    s2 = sk
+                    s2 = int(sk)
             if d2 < cut2:
                 if cnt + 1 < cap:
                     pi[cnt] = i
@@ -115,3 +115,35 @@ def find_root(parent, a):
         parent[a] = parent[parent[a]]
         a = parent[a]
     return a
+
+
+@jit.kernel
+def unique_pairs(c, cut, dims, periodic):
+    """Pairs (i, j), i < j, of spheres whose nearest-image centre distance is below ``cut``, one row
+    per pair, sorted by (i, j): :func:`pair_list` (nearest image) without the mirrored rows and the
+    image shifts. Periodic lengths along ``periodic`` axes must exceed 2 cut. (npairs, 2) int64."""
+    n = c.shape[0]
+    cap = 8 * n + 16
+    while True:
+        pi = np.empty(cap, np.int64)
+        pj = np.empty(cap, np.int64)
+        ps = np.empty((cap, 3), np.int64)
+        cnt = pair_list(c, cut, dims, periodic, False, pi, pj, ps)
+        if cnt >= 0:
+            break
+        cap = -cnt
+    keys = np.empty(cnt, np.int64)
+    m = 0
+    for q in range(cnt):
+        if pi[q] < pj[q]:
+            keys[m] = pi[q] * n + pj[q]
+            m += 1
+    keys = np.sort(keys[:m])
+    out = np.empty((m, 2), np.int64)
+    u = 0
+    for q in range(m):
+        if q == 0 or keys[q] != keys[q - 1]:
+            out[u, 0] = keys[q] // n
+            out[u, 1] = keys[q] % n
+            u += 1
+    return out[:u]

@@ -1,0 +1,145 @@
+"""Parameters of the short-range laws in lattice units: radial lubrication (eqs A2/A3 of the seed,
+prefactor choice of physics sheet section 4d) and the soft-sphere spring (eq. A4), with the
+quantities derived from them (spring constant, cut-off gaps, contact durations, sub-steps)."""
+from dataclasses import dataclass
+import math
+
+#: prefactor C of the sphere-sphere lubrication law, eq. A3 (physics sheet section 4d)
+PREFACTORS = {"classical": 1.5 * math.pi, "seed": 3.0 * math.pi}
+#: prefactor of the sphere-wall lubrication law (leading term of Brenner's sphere-plane result)
+WALL_PREFACTOR = 6.0 * math.pi
+
+
+@dataclass(frozen=True)
+class InteractionParams:
+    """Parameters of the lubrication and soft-sphere laws, from lattice quantities.
+
+    ``a``: sphere radius, ``mu``: dynamic viscosity, ``u_tau``: wall-shear velocity, ``rho_s``:
+    solid density (all lattice units, fluid density 1). Switches turn each interaction off;
+    ``prefactor`` is ``"classical"`` (3 pi/2) or ``"seed"`` (3 pi). ``skin_over_a``: Verlet skin.
+    """
+
+    a: float
+    mu: float
+    u_tau: float
+    rho_s: float
+    prefactor: str = "classical"
+    lubrication: bool = True
+    lubrication_wall: bool = False
+    soft_sphere: bool = True
+    soft_sphere_wall: bool = True
+    s0_over_a: float = 0.2
+    delta_over_a: float = 2.0e-4
+    delta0_ss_over_a: float = 0.015
+    delta0_sw_over_a: float = 0.0075
+    stiffness_factor: float = 0.75
+    skin_over_a: float = 0.25
+
+    def __post_init__(self):
+        if self.prefactor not in PREFACTORS:
+            raise ValueError(f"prefactor = {self.prefactor!r} is outside the allowed set {tuple(PREFACTORS)}")
+        for name in ("a", "u_tau", "rho_s", "s0_over_a", "delta_over_a", "delta0_ss_over_a",
+                     "delta0_sw_over_a", "stiffness_factor"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} = {getattr(self, name)!r} is outside the allowed range (0, inf)")
+        if not self.mu >= 0:
+            raise ValueError(f"mu = {self.mu!r} is outside the allowed range [0, inf)")
+        if not 0 < self.delta_over_a < self.s0_over_a:
+            raise ValueError(f"delta_over_a = {self.delta_over_a!r} is outside the allowed range (0, s0_over_a)")
+        if not self.skin_over_a >= 0:
+            raise ValueError(f"skin_over_a = {self.skin_over_a!r} is outside the allowed range [0, inf)")
+
+    @classmethod
+    def from_units(cls, units, **switches):
+        """From a ``units.ChannelUnits`` (a, mu, u_tau, density_ratio with fluid density 1)."""
+        return cls(a=units.a, mu=units.mu, u_tau=units.u_tau, rho_s=units.density_ratio, **switches)
+
+    # derived quantities (lattice units)
+    @property
+    def m0(self):
+        """Mass of one sphere, rho_s (4 pi/3) a^3."""
+        return self.rho_s * 4.0 / 3.0 * math.pi * self.a ** 3
+
+    @property
+    def s0(self):
+        return self.s0_over_a * self.a
+
+    @property
+    def delta(self):
+        """Saturation gap of the lubrication law."""
+        return self.delta_over_a * self.a
+
+    @property
+    def c_lub(self):
+        """C mu a^2 of the sphere-sphere lubrication law."""
+        return PREFACTORS[self.prefactor] * self.mu * self.a ** 2
+
+    @property
+    def c_lub_wall(self):
+        """6 pi mu a^2 of the sphere-wall lubrication law."""
+        return WALL_PREFACTOR * self.mu * self.a ** 2
+
+    @property
+    def delta0_ss(self):
+        return self.delta0_ss_over_a * self.a
+
+    @property
+    def delta0_sw(self):
+        return self.delta0_sw_over_a * self.a
+
+    @property
+    def k(self):
+        """Spring constant of eq. A4, the same for sphere-sphere and sphere-wall contacts."""
+        return self.stiffness_factor * self.u_tau ** 2 / self.delta0_ss ** 2 * self.m0
+
+    @property
+    def skin(self):
+        return self.skin_over_a * self.a
+
+    @property
+    def pair_gap_cutoff(self):
+        """Largest gap at which any enabled sphere-sphere law acts (0 if none is enabled)."""
+        return max(self.delta0_ss if self.soft_sphere else 0.0, self.s0 if self.lubrication else 0.0)
+
+    @property
+    def wall_gap_cutoff(self):
+        """Largest gap at which any enabled sphere-wall law acts (0 if none is enabled)."""
+        return max(self.delta0_sw if self.soft_sphere_wall else 0.0, self.s0 if self.lubrication_wall else 0.0)
+
+    @property
+    def pair_enabled(self):
+        return self.soft_sphere or self.lubrication
+
+    @property
+    def wall_enabled(self):
+        return self.soft_sphere_wall or self.lubrication_wall
+
+    @property
+    def contact_half_period_ss(self):
+        """Duration pi sqrt(m_red/k) of a sphere-sphere spring contact, m_red = m0/2."""
+        return math.pi * math.sqrt(0.5 * self.m0 / self.k)
+
+    @property
+    def contact_half_period_sw(self):
+        """Duration pi sqrt(m0/k) of a sphere-wall spring contact."""
+        return math.pi * math.sqrt(self.m0 / self.k)
+
+    def substeps(self, dt=1.0, per_contact=20):
+        """Sub-steps per outer step ``dt`` that resolve the shortest spring contact (of single
+        spheres) with ``per_contact`` steps."""
+        t = min(self.contact_half_period_ss, self.contact_half_period_sw)
+        return max(1, int(math.ceil(per_contact * dt / t)))
+
+    def explicit_lubrication_critical_gap(self, dt=1.0, wall=False):
+        """Gap below which explicit Euler on the relative normal velocity of two single spheres (or
+        a sphere and a wall) is unstable at time step dt: zeta(s) dt W = 2."""
+        c = self.c_lub_wall if wall else self.c_lub
+        W = (1.0 if wall else 2.0) / self.m0
+        # c (1/s - 1/s0) = 2 / (dt W)
+        return 1.0 / (2.0 / (dt * W * c) + 1.0 / self.s0)
+
+    def as_dict(self):
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d.update(m0=self.m0, k=self.k, c_lub=self.c_lub, c_lub_wall=self.c_lub_wall, s0=self.s0,
+                 delta=self.delta, delta0_ss=self.delta0_ss, delta0_sw=self.delta0_sw)
+        return d
