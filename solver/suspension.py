@@ -2,13 +2,13 @@
 
 Per lattice step (dt = 1):
 
-1. ``fluid.prepare()``; the immersed boundaries (``solver/ibm.py``) compute the hydrodynamic load
+1. ``fluid.prepare()``; the immersed boundaries (``solver/ibm/ibm.py``) compute the hydrodynamic load
    of every sphere, implicitly coupled to the rigid-body motion over the step, with the spring
    forces at the start of the step as the other loads; ``fluid.step(ibm.force, ibm.forced_runs)``.
-2. The agglomerates move (eq. 2 of the seed, ``solver/rigid.py``) with the hydrodynamic load held
+2. The agglomerates move (eq. 2 of the seed, ``solver/particles/rigid.py``) with the hydrodynamic load held
    over the step. When no spring can engage within the step, that is one step; otherwise the step
    is split into sub-steps (velocity Verlet for the soft-sphere springs of eq. A4, implicit
-   lubrication of eq. A3 before each drift; ``solver/interactions.py``). The number of sub-steps
+   lubrication of eq. A3 before each drift; ``solver/particles/interactions.py``). The number of sub-steps
    resolves a sphere-sphere contact by ``steps_per_contact`` sub-steps.
 3. The interaction forces of the step (the spring force at its end, the lubrication impulse over
    it, which is the mean lubrication force) are kept for eqs 3-4; the spring force also enters
@@ -24,6 +24,7 @@ import numpy as np
 
 from .particles import contacts
 from .particles import rigid
+from .particles.neighbours import minimum_image
 
 
 class LostParticle(RuntimeError):
@@ -104,8 +105,8 @@ class Suspension:
             i, j = inter.pairs[:, 0], inter.pairs[:, 1]
             d = b.r[i] - b.r[j]
             g = inter.geometry
-            if g.periodic[0]:
-                d[:, 0] -= g.Lx * np.round(d[:, 0] / g.Lx)
+            for ax, L in enumerate((g.Lx, g.Ly, g.Lz)):
+                d[:, ax] = minimum_image(d[:, ax], L, g.periodic[ax])
             gap = np.sqrt((d * d).sum(axis=1)).min() - 2.0 * p.a
             if gap - reach < p.delta0_ss:
                 return self.n_sub_contact

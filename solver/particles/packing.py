@@ -2,15 +2,18 @@
 
 Random sequential addition: each agglomerate gets a uniformly random orientation and centre; it is
 kept when every sphere clears the walls and the ridge, and every sphere of the agglomerates placed
-before it, by at least ``clearance``. Sphere-sphere checks use a uniform grid of buckets (periodic
-in x), so one trial costs O(1).
+before it, by at least ``clearance``. Sphere-sphere checks use the one pair search
+(``neighbours.unique_pairs``, nearest image on periodic axes) over the placed spheres and the
+candidate, after a box cull of the placed spheres (those within reach of the candidate's centre along
+every axis, a vectorised O(N) mask); only pairs of a placed and a candidate sphere count.
 """
 import math
 
 import numpy as np
 
-from . import interactions
 from . import rigid
+from .neighbours import minimum_image, unique_pairs
+from .surfaces import N_SURF, wall_gaps
 
 
 class PackingError(ValueError):
@@ -28,7 +31,7 @@ def count_for_fraction(phi, kind, a, fluid_volume):
 
 def place(kind, n, a, geometry, rng, clearance=None, max_trials=None):
     """Centres (n, 3) and unit quaternions (n, 4) of ``n`` agglomerates of ``kind`` in the
-    ``interactions.ContactGeometry`` ``geometry``. Raises PackingError when they do not fit."""
+    ``surfaces.ContactGeometry`` ``geometry``. Raises PackingError when they do not fit."""
     offsets, _ = rigid.shape(kind, a)
     n_per = offsets.shape[0]
     clearance = 0.1 * a if clearance is None else clearance
@@ -39,13 +42,12 @@ def place(kind, n, a, geometry, rng, clearance=None, max_trials=None):
     lo = np.where(periodic, 0.0, a)
     hi = np.where(periodic, L, L - a)
     d_min = 2 * a + clearance
-    nc = np.maximum(1, (L // d_min).astype(int))
-    cell = L / nc  # >= d_min: neighbours lie in the 27 surrounding buckets
-    buckets = {}
+    per = periodic.astype(np.int64)
+    reach = np.sqrt((offsets ** 2).sum(axis=1)).max() + d_min + 1e-9 * a
     pos_all = np.zeros((n * n_per, 3))
     X = np.zeros((n, 3))
     Q = np.zeros((n, 4))
-    gaps = np.zeros((n_per, interactions.N_SURF))
+    gaps = np.zeros((n_per, N_SURF))
     placed = trials = 0
     while placed < n:
         if trials >= max_trials:
@@ -58,30 +60,15 @@ def place(kind, n, a, geometry, rng, clearance=None, max_trials=None):
         r = x + offsets @ rigid.quat_to_matrix(q).T
         if periodic[0]:
             r[:, 0] %= L[0]
-        interactions.wall_gaps(r, a, geom, gaps)
+        wall_gaps(r, a, geom, gaps)
         if gaps.min() < clearance:
             continue
-        cells = np.floor(r / cell).astype(int)
-        cells = np.where(periodic, cells % nc, np.clip(cells, 0, nc - 1))
-        ok = True
-        for i in range(n_per):
-            for key in _neighbours(cells[i], nc, periodic):
-                for j in buckets.get(key, ()):
-                    dv = pos_all[j] - r[i]
-                    dv = np.where(periodic, dv - L * np.round(dv / L), dv)
-                    if dv @ dv < d_min * d_min:
-                        ok = False
-                        break
-                if not ok:
-                    break
-            if not ok:
-                break
-        if not ok:
+        k = placed * n_per
+        near = pos_all[:k][_within_box(pos_all[:k], x, reach, L, periodic)]
+        close = unique_pairs(np.concatenate((near, r)), d_min, L, per)
+        if np.any((close[:, 0] < near.shape[0]) & (close[:, 1] >= near.shape[0])):
             continue
-        for i in range(n_per):
-            k = placed * n_per + i
-            pos_all[k] = r[i]
-            buckets.setdefault(tuple(cells[i]), []).append(k)
+        pos_all[k:k + n_per] = r
         X[placed], Q[placed] = x, q
         placed += 1
     if periodic[0]:
@@ -89,18 +76,10 @@ def place(kind, n, a, geometry, rng, clearance=None, max_trials=None):
     return X, Q
 
 
-def _neighbours(c, nc, periodic):
-    out = set()
-    for dz in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            for dx in (-1, 0, 1):
-                k = [c[0] + dx, c[1] + dy, c[2] + dz]
-                skip = False
-                for ax in range(3):
-                    if periodic[ax]:
-                        k[ax] %= nc[ax]
-                    elif not 0 <= k[ax] < nc[ax]:
-                        skip = True
-                if not skip:
-                    out.add(tuple(k))
-    return out
+def _within_box(pos, x, reach, L, periodic):
+    """Mask of the spheres of ``pos`` within ``reach`` of ``x`` along every axis (minimum image):
+    the only placed spheres that can lie within d_min of a sphere of the candidate centred at x."""
+    mask = np.ones(pos.shape[0], bool)
+    for ax in range(3):
+        mask &= np.abs(minimum_image(pos[:, ax] - x[ax], L[ax], bool(periodic[ax]))) < reach
+    return mask

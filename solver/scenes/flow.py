@@ -2,7 +2,7 @@
 initial flow and the agglomerates. The time loop (``solver/run.py``) is the same for all.
 
 - ``channel``: the seed's square channel (periodic x, four walls, optional ridge), flow driven by
-  the body force f0 of eq. 1, agglomerates placed at random (``solver/packing.py``).
+  the body force f0 of eq. 1, agglomerates placed at random (``solver/particles/packing.py``).
 - ``couette``: simple shear between walls z = 0 and z = Lz moving at -U and +U along x, periodic
   in x and y; shear rate gamma = 1/T (T = ``resolution.steps_per_shear_time``), viscosity from
   ``Re_p = gamma a^2 / nu``; one free agglomerate at the centre with body axis ``initial_axis``;

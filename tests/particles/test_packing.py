@@ -1,6 +1,5 @@
-"""Random initial packing: loading, no overlap with spheres, walls or the ridge, speed."""
-import time
-
+"""Random initial packing: loading, no overlap with spheres, walls or the ridge (its speed:
+scripts/bench_packing.py)."""
 import numpy as np
 import pytest
 
@@ -24,11 +23,7 @@ def test_packing_reaches_phi_without_overlap(kind, phi, h):
     cg = interactions.ContactGeometry.from_lattice(geo)
     n, achieved = packing.count_for_fraction(phi, kind, 6.0, geo.fluid_count)
     assert abs(achieved - phi) < 0.01 * phi + 4 * 4.19 * 216 / geo.fluid_count
-    t = time.perf_counter()
     X, Q = packing.place(kind, n, 6.0, cg, np.random.default_rng(5))
-    elapsed = time.perf_counter() - t
-    if kind == "quadruplet":
-        assert elapsed < 10.0
     r, agg = _spheres(kind, X, Q, 6.0)
     d = r[:, None, :] - r[None, :, :]
     d[..., 0] -= u.L * np.round(d[..., 0] / u.L)
