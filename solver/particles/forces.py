@@ -8,7 +8,7 @@ import math
 from .. import jit
 from .lubrication import explicit_force
 from .neighbours import minimum_image
-from .soft_sphere import engaged, record_contact, spring_energy, spring_force
+from .soft_sphere import engaged, spring_force, tally
 from .surfaces import GEOM_LX, GEOM_LY, GEOM_LZ, GEOM_PX, GEOM_PY, GEOM_PZ, N_SURF, surface_gap
 
 
@@ -57,11 +57,7 @@ def pair_forces(pos, vel, pairs, geom, a, spring, lub, f_soft, f_lub, contacts):
             fn = spring_force(s, spring)
             _add(f_soft, i, fn, nx, ny, nz)
             _sub(f_soft, j, fn, nx, ny, nz)
-            record_contact(contacts, ncon, i, j, s)
-            ncon += 1
-            energy += spring_energy(s, spring)
-            if -s / a > maxov:
-                maxov = -s / a
+            ncon, maxov, energy = tally(contacts, i, j, s, spring, a, ncon, maxov, energy)
         if lub.on and s < lub.s0:
             g = (vel[i, 0] - vel[j, 0]) * nx + (vel[i, 1] - vel[j, 1]) * ny + (vel[i, 2] - vel[j, 2]) * nz
             fl = explicit_force(s, g, lub)
@@ -88,11 +84,7 @@ def wall_forces(pos, vel, wall_list, geom, a, spring, lub, f_soft, f_lub, contac
                 continue
             if engaged(s, spring):
                 _add(f_soft, i, spring_force(s, spring), nx, ny, nz)
-                record_contact(contacts, ncon, i, q, s)
-                ncon += 1
-                energy += spring_energy(s, spring)
-                if -s / a > maxov:
-                    maxov = -s / a
+                ncon, maxov, energy = tally(contacts, i, q, s, spring, a, ncon, maxov, energy)
             if lub.on and s < lub.s0:
                 g = vel[i, 0] * nx + vel[i, 1] * ny + vel[i, 2] * nz
                 _add(f_lub, i, explicit_force(s, g, lub), nx, ny, nz)

@@ -241,20 +241,22 @@ class Interactions:
             raise ValueError("f_lub is needed for explicit lubrication")
         flub = f_lub if (lub_ss or lub_sw) else f_soft
         velf = _f64(vel) if (lub_ss or lub_sw) else pos
+        kernel_args = (self.geom, p.a)
         if self.pairs.shape[0] and (p.soft_sphere or lub_ss):
             self.n_kernel_calls += 1
-            ncon, mo, nl, en = pair_forces(
-                pos, velf, self.pairs, self.geom, p.a, SpringLaw(bool(p.soft_sphere), p.k, p.delta0_ss),
-                LubLaw(lub_ss, p.c_lub, p.s0, p.delta), f_soft, flub, ContactList(self._ci, self._cj, self._cs))
-            self._nc_ss = ncon
-            st.n_contacts_ss, st.max_overlap_ss, st.n_lub_ss, st.energy_ss = ncon, mo, nl, en
+            res = pair_forces(pos, velf, self.pairs, *kernel_args, SpringLaw(bool(p.soft_sphere), p.k, p.delta0_ss),
+                              LubLaw(lub_ss, p.c_lub, p.s0, p.delta), f_soft, flub,
+                              ContactList(self._ci, self._cj, self._cs))
+            self._nc_ss = res[0]
+            st.n_contacts_ss, st.max_overlap_ss, st.n_lub_ss, st.energy_ss = res
         if self.wall_list.shape[0] and (p.soft_sphere_wall or lub_sw):
             self.n_kernel_calls += 1
-            ncon, mo, nl, en = wall_forces(
-                pos, velf, self.wall_list, self.geom, p.a, SpringLaw(bool(p.soft_sphere_wall), p.k, p.delta0_sw),
-                LubLaw(lub_sw, p.c_lub_wall, p.s0, p.delta), f_soft, flub, ContactList(self._wi, self._wq, self._ws))
-            self._nc_sw = ncon
-            st.n_contacts_sw, st.max_overlap_sw, st.n_lub_sw, st.energy_sw = ncon, mo, nl, en
+            res = wall_forces(pos, velf, self.wall_list, *kernel_args,
+                              SpringLaw(bool(p.soft_sphere_wall), p.k, p.delta0_sw),
+                              LubLaw(lub_sw, p.c_lub_wall, p.s0, p.delta), f_soft, flub,
+                              ContactList(self._wi, self._wq, self._ws))
+            self._nc_sw = res[0]
+            st.n_contacts_sw, st.max_overlap_sw, st.n_lub_sw, st.energy_sw = res
         return st
 
     def implicit_lubrication(self, dt, pos, agg, arm, v_agg, w_agg, inv_mass, inv_inertia, impulse,

@@ -45,8 +45,10 @@ def spring_energy(s, law):
 
 
 @jit.kernel
-def record_contact(out, m, i, j, s):
-    """Write engaged spring number m (sphere i, partner j, gap s) into the ContactList ``out``."""
-    out.i[m] = i
-    out.j[m] = j
-    out.s[m] = s
+def tally(out, i, j, s, law, a, ncon, maxov, energy):
+    """Record an engaged spring (sphere i, partner j, gap s) as number ``ncon`` of the ContactList
+    ``out``; returns the updated count, largest overlap -s/a and elastic energy."""
+    out.i[ncon] = i
+    out.j[ncon] = j
+    out.s[ncon] = s
+    return ncon + 1, max(maxov, -s / a), energy + spring_energy(s, law)
