@@ -1,4 +1,5 @@
-"""Rigid agglomerates of equal touching spheres: shapes, inertia, orientation, Newton-Euler motion.
+"""Rigid agglomerates of equal touching spheres: shapes, inertia, Newton-Euler motion (eqs A1 and 2
+of the seed); the orientation algebra lives in ``quaternions`` (its names are re-exported here).
 
 Conventions
 -----------
@@ -54,13 +55,13 @@ order; :func:`advance` holds the loads over the step (first order in their varia
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from .. import jit
+from .quaternions import (BODY_AXIS, qmul_right, quat_exp, quat_from_axis, quat_integrate,  # noqa: F401
+                          quat_mul, quat_to_matrix, random_orientation, rotmat)
 
 KINDS = ("sphere", "doublet", "triplet", "quadruplet")
 NSPHERES = {"sphere": 1, "doublet": 2, "triplet": 3, "quadruplet": 4}
-#: body axis that :func:`quat_from_axis` aligns with a world vector (see module docstring)
-BODY_AXIS = np.array([0.0, 0.0, 1.0])
-
 
 # ---------------------------------------------------------------------------------------------
 # shapes and inertia
@@ -152,93 +153,6 @@ def principal_frame(offsets, m0, I0):
     return d @ vec, mom, vec
 
 
-# ---------------------------------------------------------------------------------------------
-# quaternions (numpy, vectorised over leading axes)
-# ---------------------------------------------------------------------------------------------
-def quat_to_matrix(q):
-    """Rotation matrix ``R(q)`` (body to world) of unit quaternions ``q`` (..., 4) -> (..., 3, 3)."""
-    q = np.asarray(q, dtype=np.float64)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    R = np.empty(q.shape[:-1] + (3, 3))
-    R[..., 0, 0] = 1.0 - 2.0 * (y * y + z * z)
-    R[..., 0, 1] = 2.0 * (x * y - w * z)
-    R[..., 0, 2] = 2.0 * (x * z + w * y)
-    R[..., 1, 0] = 2.0 * (x * y + w * z)
-    R[..., 1, 1] = 1.0 - 2.0 * (x * x + z * z)
-    R[..., 1, 2] = 2.0 * (y * z - w * x)
-    R[..., 2, 0] = 2.0 * (x * z - w * y)
-    R[..., 2, 1] = 2.0 * (y * z + w * x)
-    R[..., 2, 2] = 1.0 - 2.0 * (x * x + y * y)
-    return R
-
-
-def quat_mul(p, q):
-    """Hamilton product ``p q`` (..., 4); ``R(p q) = R(p) R(q)``."""
-    p = np.asarray(p, dtype=np.float64)
-    q = np.asarray(q, dtype=np.float64)
-    pw, pv = p[..., :1], p[..., 1:]
-    qw, qv = q[..., :1], q[..., 1:]
-    w = pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)
-    v = pw * qv + qw * pv + np.cross(pv, qv)
-    return np.concatenate([w, v], axis=-1)
-
-
-def quat_exp(phi):
-    """Unit quaternion of the rotation vector ``phi`` (..., 3): angle ``|phi|`` about ``phi``."""
-    phi = np.asarray(phi, dtype=np.float64)
-    ang = np.linalg.norm(phi, axis=-1, keepdims=True)
-    half = 0.5 * ang
-    # sin(|phi|/2)/|phi|, with its limit 1/2 at phi -> 0
-    s = np.where(ang > 1e-8, np.sin(half) / np.where(ang > 1e-8, ang, 1.0), 0.5 - ang**2 / 48.0)
-    return np.concatenate([np.cos(half), s * phi], axis=-1)
-
-
-def quat_integrate(q, omega, dt, frame="world"):
-    """Advance orientations by a constant angular velocity over ``dt`` (exact exponential map).
-
-    ``frame="world"``: ``omega`` in the world frame, ``q <- exp(omega dt / 2) q``.
-    ``frame="body"``: ``omega`` in the body frame, ``q <- q exp(omega dt / 2)``.
-    The result is renormalised.
-    """
-    dq = quat_exp(np.asarray(omega, dtype=np.float64) * dt)
-    out = quat_mul(dq, q) if frame == "world" else quat_mul(q, dq)
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
-
-
-def random_orientation(rng, n=None):
-    """Orientations uniformly distributed over SO(3) from a ``numpy.random.Generator``.
-
-    A normalised 4-d Gaussian is uniform on the unit 3-sphere, i.e. Haar-uniform rotations.
-    Returns ``(4,)`` when ``n`` is None, else ``(n, 4)``; ``w >= 0``.
-    """
-    g = rng.standard_normal(4 if n is None else (n, 4))
-    g /= np.linalg.norm(g, axis=-1, keepdims=True)
-    return np.where(g[..., :1] < 0.0, -g, g)
-
-
-def quat_from_axis(world_vec, body_axis=BODY_AXIS):
-    """Shortest-arc rotation that maps ``body_axis`` onto the direction of ``world_vec``.
-
-    ``world_vec`` (..., 3), need not be normalised. The rotation about the axis itself is left as
-    the identity (choose it separately, e.g. with a random spin about ``world_vec``, if needed).
-    """
-    u = np.asarray(body_axis, dtype=np.float64)
-    u = u / np.linalg.norm(u)
-    w = np.asarray(world_vec, dtype=np.float64)
-    w = w / np.linalg.norm(w, axis=-1, keepdims=True)
-    c = np.sum(u * w, axis=-1, keepdims=True)
-    ax = np.cross(u, w)
-    q = np.concatenate([1.0 + c, ax], axis=-1)
-    # antiparallel: half turn about any axis perpendicular to u
-    perp = np.cross(u, [1.0, 0.0, 0.0])
-    if np.linalg.norm(perp) < 1e-6:
-        perp = np.cross(u, [0.0, 1.0, 0.0])
-    perp = perp / np.linalg.norm(perp)
-    flip = (1.0 + c) < 1e-12
-    q = np.where(flip, np.concatenate([np.zeros_like(c), np.broadcast_to(perp, ax.shape)], -1), q)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
 def euler_angular_acceleration(I_world, omega, torque):
     """Angular acceleration of a rigid body with a turning inertia tensor (Euler, world frame).
 
@@ -256,19 +170,6 @@ def euler_angular_acceleration(I_world, omega, torque):
 # numba kernels (float64 arrays, int64 indices, scalars as float64)
 # ---------------------------------------------------------------------------------------------
 @jit.kernel
-def _rotmat(q0, q1, q2, q3, R):
-    R[0, 0] = 1.0 - 2.0 * (q2 * q2 + q3 * q3)
-    R[0, 1] = 2.0 * (q1 * q2 - q0 * q3)
-    R[0, 2] = 2.0 * (q1 * q3 + q0 * q2)
-    R[1, 0] = 2.0 * (q1 * q2 + q0 * q3)
-    R[1, 1] = 1.0 - 2.0 * (q1 * q1 + q3 * q3)
-    R[1, 2] = 2.0 * (q2 * q3 - q0 * q1)
-    R[2, 0] = 2.0 * (q1 * q3 - q0 * q2)
-    R[2, 1] = 2.0 * (q2 * q3 + q0 * q1)
-    R[2, 2] = 1.0 - 2.0 * (q1 * q1 + q2 * q2)
-
-
-@jit.kernel
 def kick(v, L, m, F, T, h):
     """``v += F h / m`` and ``L += T h`` (world frame) for all agglomerates, in place."""
     for a in range(v.shape[0]):
@@ -276,15 +177,6 @@ def kick(v, L, m, F, T, h):
         for k in range(3):
             v[a, k] += F[a, k] * im
             L[a, k] += T[a, k] * h
-
-
-@jit.kernel
-def _qmul_right(w0, w1, w2, w3, c, px, py, pz):
-    """Hamilton product (w0, w1, w2, w3) (c, px, py, pz) as a tuple."""
-    return (w0 * c - (w1 * px + w2 * py + w3 * pz),
-            w0 * px + c * w1 + (w2 * pz - w3 * py),
-            w0 * py + c * w2 + (w3 * px - w1 * pz),
-            w0 * pz + c * w3 + (w1 * py - w2 * px))
 
 
 @jit.kernel
@@ -311,7 +203,7 @@ def drift(x, v, q, L, Ib, h, Lx):
             if x[a, 0] >= Lx:  # x = -tiny wraps to Lx after rounding
                 x[a, 0] -= Lx
         w0, w1, w2, w3 = q[a, 0], q[a, 1], q[a, 2], q[a, 3]
-        _rotmat(w0, w1, w2, w3, R)
+        rotmat(w0, w1, w2, w3, R)
         for k in range(3):
             Lb[k] = R[0, k] * L[a, 0] + R[1, k] * L[a, 1] + R[2, k] * L[a, 2]
         r = 0
@@ -330,7 +222,7 @@ def drift(x, v, q, L, Ib, h, Lx):
             if th == 0.0:
                 continue
             sh = np.sin(0.5 * th)
-            w0, w1, w2, w3 = _qmul_right(w0, w1, w2, w3, np.cos(0.5 * th),
+            w0, w1, w2, w3 = qmul_right(w0, w1, w2, w3, np.cos(0.5 * th),
                                          sh if ax == 0 else 0.0, sh if ax == 1 else 0.0,
                                          sh if ax == 2 else 0.0)
             # body components of the fixed world L turn by -th about e_ax
@@ -347,7 +239,7 @@ def drift(x, v, q, L, Ib, h, Lx):
         if ln > 0.0:
             phi = ln * h * cr
             sh = np.sin(0.5 * phi) / ln
-            w0, w1, w2, w3 = _qmul_right(w0, w1, w2, w3, np.cos(0.5 * phi),
+            w0, w1, w2, w3 = qmul_right(w0, w1, w2, w3, np.cos(0.5 * phi),
                                          sh * Lb[0], sh * Lb[1], sh * Lb[2])
         nrm = 1.0 / np.sqrt(w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3)
         q[a, 0] = w0 * nrm
@@ -370,7 +262,7 @@ def accelerations(q, L, m, Ib, F, T, dvdt, dwdt, omega):
     wb = np.empty(3)
     ab = np.empty(3)
     for a in range(q.shape[0]):
-        _rotmat(q[a, 0], q[a, 1], q[a, 2], q[a, 3], R)
+        rotmat(q[a, 0], q[a, 1], q[a, 2], q[a, 3], R)
         for k in range(3):
             Lb[k] = R[0, k] * L[a, 0] + R[1, k] * L[a, 1] + R[2, k] * L[a, 2]
             Tb[k] = R[0, k] * T[a, 0] + R[1, k] * T[a, 1] + R[2, k] * T[a, 2]
@@ -414,7 +306,7 @@ def sphere_kinematics(x, v, q, L, Ib, body, agg, r, arm, vs, omega):
     R = np.empty((3, 3))
     wb = np.empty(3)
     for a in range(N):
-        _rotmat(q[a, 0], q[a, 1], q[a, 2], q[a, 3], R)
+        rotmat(q[a, 0], q[a, 1], q[a, 2], q[a, 3], R)
         for i in range(3):
             for j in range(3):
                 Rs[a, i, j] = R[i, j]
