@@ -180,7 +180,7 @@ def test_doublet_direct_equals_least_squares_for_consistent_loads():
 @pytest.mark.parametrize("kind,expect", [("triplet", 1 / np.sqrt(3)), ("quadruplet", 1 / np.sqrt(6))])
 def test_symmetric_radial_pull_equal_tension(kind, expect):
     rng = np.random.default_rng(26)
-    N, n = 5, NSPH[kind]
+    N = 5
     b = _bodies(kind, N, rng)
     P = 3.0
     Fi = P * b.arm / np.linalg.norm(b.arm, axis=1, keepdims=True)  # outward, in equilibrium

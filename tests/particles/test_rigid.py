@@ -5,7 +5,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from solver.particles import rigid
 from solver.particles.rigid import (
-    BODY_AXIS, KINDS, Agglomerates, accelerations, advance, assemble_loads, drift,
+    BODY_AXIS, KINDS, Agglomerates, accelerations, advance, drift,
     euler_angular_acceleration, inertia_tensor, kick, principal_frame, quat_from_axis, quat_integrate,
     quat_mul, quat_to_matrix, random_orientation, shape, sphere_inertia, sphere_mass,
 )
