@@ -7,9 +7,8 @@ import math
 
 from .. import jit
 from .lubrication import explicit_force
-from .neighbours import minimum_image
 from .soft_sphere import engaged, spring_force, tally
-from .surfaces import GEOM_LX, GEOM_LY, GEOM_LZ, GEOM_PX, GEOM_PY, GEOM_PZ, N_SURF, surface_gap
+from .surfaces import N_SURF, separation, surface_gap
 
 
 @jit.kernel
@@ -44,9 +43,7 @@ def pair_forces(pos, vel, pairs, geom, a, spring, lub, f_soft, f_lub, contacts):
     for p in range(pairs.shape[0]):
         i = pairs[p, 0]
         j = pairs[p, 1]
-        dx = minimum_image(pos[i, 0] - pos[j, 0], geom[GEOM_LX], geom[GEOM_PX] != 0.0)
-        dy = minimum_image(pos[i, 1] - pos[j, 1], geom[GEOM_LY], geom[GEOM_PY] != 0.0)
-        dz = minimum_image(pos[i, 2] - pos[j, 2], geom[GEOM_LZ], geom[GEOM_PZ] != 0.0)
+        dx, dy, dz = separation(pos, i, j, geom)
         r2 = dx * dx + dy * dy + dz * dz
         if r2 >= rcut2:
             continue

@@ -89,10 +89,12 @@ Neighbour search
 ----------------
 ``verlet.build_pair_list`` takes the pairs of different agglomerates within the list radius
 ``r_list = 2a + cutoff gap + skin`` from the one pair search (``neighbours.pair_list``, through
-``neighbours.unique_pairs``: nearest image on periodic axes, sorted by (i, j)); ``build_wall_list``
-keeps the spheres within ``a + wall cutoff gap + skin`` of a surface. ``Interactions`` rebuilds both when a sphere has moved
-more than half the skin since the last build (Verlet list), so that nothing in the cut-off is
-missed. When the lists are empty a call costs only that displacement check: no force kernel runs.
+``neighbours.unique_pairs``: nearest image on periodic axes), listed in the order of a cell-list
+sweep (``verlet._sweep_order``): the Gauss-Seidel sweep of the implicit lubrication visits the
+links in list order, so the order is part of the result. ``build_wall_list`` keeps the spheres
+within ``a + wall cutoff gap + skin`` of a surface. ``Interactions`` rebuilds both when a sphere
+has moved more than half the skin since the last build (Verlet list), so that nothing in the
+cut-off is missed. When the lists are empty a call costs only that displacement check: no force kernel runs.
 """
 from dataclasses import dataclass
 

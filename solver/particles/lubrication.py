@@ -20,8 +20,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import jit
-from .neighbours import minimum_image
-from .surfaces import GEOM_LX, GEOM_LY, GEOM_LZ, GEOM_PX, GEOM_PY, GEOM_PZ, N_SURF, surface_gap
+from .surfaces import N_SURF, separation, surface_gap
 
 #: implicit lubrication schemes (see :func:`implicit_lubrication`)
 IMPLICIT_SCHEMES = {"frozen-gap": 0, "gap-integral": 1}
@@ -146,9 +145,7 @@ def _compliance(b, d, n, bodies, c_out):
 @jit.kernel
 def _pair_normal(pos, i, j, geom, n):
     """Centre distance of spheres i, j (minimum image) and the unit normal from j to i into n."""
-    dx = minimum_image(pos[i, 0] - pos[j, 0], geom[GEOM_LX], geom[GEOM_PX] != 0.0)
-    dy = minimum_image(pos[i, 1] - pos[j, 1], geom[GEOM_LY], geom[GEOM_PY] != 0.0)
-    dz = minimum_image(pos[i, 2] - pos[j, 2], geom[GEOM_LZ], geom[GEOM_PZ] != 0.0)
+    dx, dy, dz = separation(pos, i, j, geom)
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
     n[0], n[1], n[2] = dx / dist, dy / dist, dz / dist
     return dist

@@ -98,6 +98,14 @@ class ContactGeometry:
 
 
 @jit.kernel
+def separation(pos, i, j, geom):
+    """Separation r_i - r_j of spheres i and j, minimum image on the periodic axes of ``geom``."""
+    return (minimum_image(pos[i, 0] - pos[j, 0], geom[GEOM_LX], geom[GEOM_PX] != 0.0),
+            minimum_image(pos[i, 1] - pos[j, 1], geom[GEOM_LY], geom[GEOM_PY] != 0.0),
+            minimum_image(pos[i, 2] - pos[j, 2], geom[GEOM_LZ], geom[GEOM_PZ] != 0.0))
+
+
+@jit.kernel
 def _ridge_gap(dx, zr, a, hw, h):
     """Gap and (x, z) outward normal of a sphere to a ridge block spanning all y, occupying
     |dx| <= hw and zr <= h (zr: height above the wall carrying the block)."""
