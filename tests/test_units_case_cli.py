@@ -101,7 +101,7 @@ BAD_CASES = {
     "no-solids-with-agglomerates": ({"agglomerate": "doublet", "phi": 0}, ["phi = 0", "allowed range (0, 0.3]"]),
     "viscosity-outside-calibration": ({"agglomerate": "doublet", "resolution": {"a": 3, "steps_per_shear_time": 1500}},
                                       ["nu = 0.35503", "outside the calibrated range [0.806885, 3.22754] at a = 3"]),
-    "too-dense-to-place": ({"agglomerate": "quadruplet", "phi": 0.29,
+    "too-dense-to-place": ({"agglomerate": "quadruplet", "phi": 0.29, "ibm": {"calibrated": False},
                             "resolution": {"a": 2, "steps_per_shear_time": 300}}, ["phi = 0.29", "lower phi"]),
     # several errors at once: all named
     "two-errors": ({"phi": 0.5, "agglomerat": "doublet"}, ["unknown key 'agglomerat'", "phi = 0.5", "<= 0.3"]),

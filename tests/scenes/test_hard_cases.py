@@ -2,6 +2,7 @@
 small (at a = 3, so that they run in seconds): a dense random suspension, an agglomerate driven into
 the corner between the ridge and the wall, a contact across the periodic boundary, a light solid."""
 import numpy as np
+import xarray as xr
 
 from solver import case as case_mod
 from solver import run as run_mod
@@ -24,7 +25,9 @@ def _run(tmp_path, spec, setup=None, steps=None):
 def _assert_sane(run, max_overlap=0.01):
     b = run.susp.bodies
     assert np.all(np.isfinite(b.x)) and np.all(np.isfinite(b.v))
-    ov = np.array(run.series.data["max_overlap_over_a"])
+    with xr.open_dataset(run.out) as ds:
+        assert ds.attrs["status"] == "complete"
+        ov = ds.max_overlap_over_a.values
     assert ov.max() < max_overlap, ov.max()
     gaps = run.susp.inter.wall_gaps(b.r)
     assert gaps.min() > -0.01 * b.a
