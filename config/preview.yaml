@@ -1,5 +1,5 @@
 # Preview of the default study: the default profile (a = 3, 660 steps per 1/gamma_w, from the
-# developed flow) with short durations (3 + 8 shear times) and two one-thread jobs at a time, to draw
+# developed flow) with short durations (2 + 4 shear times) and two one-thread jobs at a time, to draw
 # every figure and table in about an hour on 2 cores. Not the default: `snakemake --cores 2
 # --configfile config/preview.yaml`.
 # The default study: `snakemake --cores 2` runs one solver job per point of the axes below and
@@ -15,7 +15,7 @@ study:
 profile:
   resolution: {a: 3, steps_per_shear_time: 660}
   initial_flow: developed
-  time: {spinup: 3, stats: 8}
+  time: {spinup: 2, stats: 4}
   sampling: {every: 0.05}         # snapshot: end of the run unless sampling.snapshots is given
   precision: float32
   interactions: {prefactor: classical}

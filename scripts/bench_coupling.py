@@ -29,6 +29,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import statistics
 import sys
 import tempfile
@@ -69,7 +70,12 @@ def build(args):
     from solver import case as case_mod
     from solver import run as run_mod
 
-    raw = {"scene": "channel", "agglomerate": args.kind, "phi": args.phi, "resolution": {"a": args.a},
+    res = {"a": args.a}
+    if args.steps_per_shear_time:
+        res["steps_per_shear_time"] = args.steps_per_shear_time
+    elif args.mach:
+        res["mach"] = args.mach
+    raw = {"scene": "channel", "agglomerate": args.kind, "phi": args.phi, "resolution": res,
            "precision": args.precision, "initial_flow": "developed", "seed": args.seed}
     if getattr(args, "n_iter", None):
         raw["ibm"] = {"n_iter": args.n_iter}
@@ -85,6 +91,9 @@ def main(argv=None):
     ap.add_argument("--phi", type=float, default=0.093)
     ap.add_argument("--kind", default="quadruplet", choices=["sphere", "doublet", "triplet", "quadruplet"])
     ap.add_argument("--a", type=float, default=6.0, help="sphere radius in lattice units (sets H = a / a_over_H)")
+    ap.add_argument("--steps-per-shear-time", type=float, default=None,
+                    help="time steps per 1/gamma_w (default: the case default, 1320, or set by --mach)")
+    ap.add_argument("--mach", type=float, default=None, help="expected peak Mach number (sets the steps per 1/gamma_w)")
     ap.add_argument("--steps", type=int, default=20, help="timed steps of each kind per repeat")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--warmup", type=int, default=10, help="coupled steps before timing")
@@ -234,6 +243,10 @@ def main(argv=None):
         per_repeat_ms={k: [1e3 * v for v in per_rep[k]] for k in keys},
         ratio_to_fluid={k: med[k] / f for k in keys}, ibm_stages_mean_ms=stages,
         forced_step_interleaved_ratio=ab, substep_ms=sub_ms, n_sub_contact=int(getattr(sp, "n_sub_contact", 0)))
+    res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    res["populations_mb"] = cr.fluid.f.nbytes / 1e6
+    print(f"  peak resident memory {res['peak_rss_mb']:.0f} MB = {res['peak_rss_mb'] / res['populations_mb']:.2f} x "
+          f"the populations ({res['populations_mb']:.0f} MB)")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(res, fh, indent=2)

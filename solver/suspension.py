@@ -254,9 +254,9 @@ def gather_contacts(bodies, per_kind, n_contacts):
     Fn = np.zeros(n_contacts)
     Fv = np.zeros((n_contacts, 3))
     Tv = np.zeros((n_contacts, 3))
+    per_agg = {kind: len(rigid.shape(kind, bodies.a)[1]) for kind in set(bodies.kinds)}  # contacts of each shape
     start = np.zeros(bodies.n + 1, dtype=np.int64)
-    for a, kind in enumerate(bodies.kinds):
-        start[a + 1] = start[a] + len(rigid.shape(kind, bodies.a)[1])
+    start[1:] = np.cumsum([per_agg[kind] for kind in bodies.kinds])
     for kind, (sel, cl) in per_kind.items():
         nc = cl.normal.shape[1]
         idx = start[sel][:, None] + np.arange(nc)[None, :]
