@@ -21,7 +21,9 @@ profile:
 # Example: overrides: {phi: {0.031: {time: {stats: 60}}}}
 overrides: {}
 
-threads: 2                        # numba threads (and cpus_per_task) of each solver job
+threads: 1                        # numba threads (and cpus_per_task) of each solver job: on 2 cores two
+                                  # one-thread jobs at a time (the IBM gains only 1.4-1.5x from a second
+                                  # thread, docs/performance-coupling.md)
 
 # Extra single cases, files <case_dir>/<name>.yaml, run besides the study (single-phase ones get
 # results/tables/summary_single_phase.csv), e.g. cases: [single_phase_uniform, single_phase_h0.2]

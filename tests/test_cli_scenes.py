@@ -21,6 +21,11 @@ CASES = {
     "channel_doublet_ridge": dict(CHANNEL, agglomerate="doublet", phi=0.1, h_over_H=0.2),
     "channel_triplet": dict(CHANNEL, agglomerate="triplet", phi=0.12),
     "channel_quadruplet_float64": dict(CHANNEL, agglomerate="quadruplet", phi=0.15, precision="float64"),
+    # the other switches a case can reach: BGK, peskin4 kernel with one pass, seed prefactor, from rest
+    "channel_doublet_options": dict(CHANNEL, agglomerate="doublet", phi=0.1, initial_flow="rest",
+                                    collision={"model": "bgk"}, ibm={"calibrated": False, "kernel": "peskin4", "n_iter": 1},
+                                    interactions={"prefactor": "seed"},
+                                    sampling={"every": 0.05, "trace_agglomerates": 2, "trace_every": 2}),
     "couette_doublet": {"scene": "couette", "agglomerate": "doublet", "box_over_a": [4, 4, 4],
                         "resolution": {"a": 3, "steps_per_shear_time": 400}, "time": {"spinup": 0.0, "stats": 0.02},
                         "sampling": {"every": 0.01}, "precision": "float64"},
@@ -69,5 +74,8 @@ def test_scene_through_the_cli(name, tmp_path):
     if contacts and scene == "channel":
         steps = ds.attrs["stats_steps"]
         assert steps > 0 and int(ds.Fn_star_pooled_count) == steps * ds.sizes["contact"]
-        assert np.isfinite(ds.trace_Fn_star).all() and ds.sizes["trace_contact"] == contacts
+        sampling = yaml.safe_load(ds.attrs["case_yaml"])["sampling"]
+        n_traced = min(sampling["trace_agglomerates"], ds.sizes["agglomerate"])
+        assert np.isfinite(ds.trace_Fn_star).all() and ds.sizes["trace_contact"] == contacts * n_traced
+        assert ds.sizes["trace_time"] == int(ds.step[-1]) // sampling["trace_every"]
         assert float(ds.max_overlap_over_a.max()) < 0.05
