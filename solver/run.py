@@ -149,9 +149,9 @@ class CaseRun:
                    "fluid velocity on the centre plane y = ny/2 (lattice units)", np.float32)
         lay.record("snapshot_deformation_rate", ("snapshot", "z", "x"), L,
                    "deformation rate (2 d_ij d_ij)^(1/2) on the centre plane y = ny/2 (lattice units)", np.float32)
-        n_sph = self.susp.bodies.r.shape[0] if self.susp is not None else 0
-        lay.dim("sphere", n_sph)
-        lay.record("snapshot_sphere_position", ("snapshot", "sphere", "vec"), L, "sphere centres at the snapshot (lattice units)")
+        if self.susp is not None:
+            lay.record("snapshot_sphere_position", ("snapshot", "sphere", "vec"), L,
+                       "sphere centres at the snapshot (lattice units)")
         lay.time_coordinate("time", "t_star")
         lay.time_coordinate("snapshot", "snapshot_t_star")
         return lay
@@ -348,9 +348,9 @@ class CaseRun:
 
     def snapshot(self):
         U, G = diagnostics.plane_fields(self.fluid, self.geometry.ny // 2)
-        r = self.susp.bodies.r if self.susp is not None else np.zeros((0, 3))
+        spheres = {} if self.susp is None else {"snapshot_sphere_position": self.susp.bodies.r}
         self.writer.append("snapshot", snapshot_t_star=self.fluid.time / self.T, snapshot_velocity=U,
-                           snapshot_deformation_rate=G, snapshot_sphere_position=r)
+                           snapshot_deformation_rate=G, **spheres)
 
     # -- the loop -----------------------------------------------------------------------------
     def advance(self):
