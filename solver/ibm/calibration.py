@@ -93,7 +93,9 @@ def hydrodynamic_radius(F, U, mu, L):
     """The a_h with F / (6 pi mu a_h U) = K(phi(a_h)) in a periodic cube of side L (bisection)."""
     target = F / (6.0 * np.pi * mu * U)
     a_max = L * (3.0 * PHI_MAX_SERIES / (4.0 * np.pi)) ** (1.0 / 3.0)
-    f = lambda a: a * drag_coefficient_sc(solid_fraction(a, L)) - target
+    def f(a):
+        return a * drag_coefficient_sc(solid_fraction(a, L)) - target
+
     if not (target > 0.0 and math.isfinite(target)):
         raise CalibrationError(f"drag F/(6 pi mu U) = {target!r} must be positive and finite")
     if f(a_max) < 0.0:

@@ -221,7 +221,9 @@ class IBM:
 
     def set_state(self, state):
         """Restore :meth:`get_state` (a checkpoint)."""
-        cp = lambda x: None if x is None else np.array(x, dtype=np.float64)
+        def cp(x):
+            return None if x is None else np.array(x, dtype=np.float64)
+
         self._Fm_prev = cp(state.get("Fm_prev"))
         self.P_inner = cp(state.get("P_inner"))
         self.L_inner = cp(state.get("L_inner"))

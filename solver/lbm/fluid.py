@@ -91,7 +91,9 @@ class Fluid:
         """Row copies for periodic y and z: (pre-odd fills, post-odd folds) as kernel arguments.
         (Periodic x is wrapped inside the fluid kernel.)"""
         NZ, NY, NX = self.shape
-        cat = lambda lst: tuple(np.ascontiguousarray(np.concatenate([t[k] for t in lst]), dtype=np.int64) for k in range(3))
+        def cat(lst):
+            return tuple(np.ascontiguousarray(np.concatenate([t[k] for t in lst]), dtype=np.int64) for k in range(3))
+
         all_fills, all_folds = [], []  # one kernel call per axis, y before z (edges and corners)
         for axis in (1, 2):
             if not self.geometry.periodic[axis]:

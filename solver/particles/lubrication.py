@@ -234,12 +234,12 @@ def _gauss_seidel(dt, agg, arm, links, nl, pair, wall, bodies, n_sweeps, scheme,
     cj = np.empty(3)
     acc = np.zeros(nl)
     for sweep in range(n_sweeps):
-        for l in range(nl):
-            i = li[l]
-            j = lj[l]
+        for k in range(nl):
+            i = li[k]
+            j = lj[k]
             A = agg[i]
             for r in range(3):
-                n[r] = ln[l, r]
+                n[r] = ln[k, r]
             _arm(arm, i, di)
             W = _compliance(A, di, n, bodies, ci)
             g = _point_velocity_n(A, di, n, bodies)
@@ -250,10 +250,10 @@ def _gauss_seidel(dt, agg, arm, links, nl, pair, wall, bodies, n_sweeps, scheme,
                 W += _compliance(B, dj, n, bodies, cj)
                 g -= _point_velocity_n(B, dj, n, bodies)
             # new relative velocity x from  x = g + W (J(x) - acc)
-            b = g - W * acc[l]
-            J = link_impulse(b, ls[l], dt, W, pair if j >= 0 else wall, scheme)
-            dJ = J - acc[l]
-            acc[l] = J
+            b = g - W * acc[k]
+            J = link_impulse(b, ls[k], dt, W, pair if j >= 0 else wall, scheme)
+            dJ = J - acc[k]
+            acc[k] = J
             for r in range(3):
                 bodies.v[A, r] += dJ * n[r] * bodies.inv_mass[A]
                 bodies.w[A, r] += dJ * ci[r]
