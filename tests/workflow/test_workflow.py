@@ -94,7 +94,7 @@ def test_overrides_are_deep_merged_per_axis_value():
     assert low[0]["time"] == {"spinup": 10, "stats": 60} and low[1] == 4
     assert low[0]["sampling"]["snapshots"] == [70.0]  # end of the (longer) run
     other, threads = cases["doublet_phi0.062_h0.3"]
-    assert other["time"]["stats"] == 40 and other["seed"] == 7 and threads == 2
+    assert other["time"]["stats"] == 40 and other["seed"] == 7 and threads == config["threads"]
     assert other["resolution"] == {"a": 3, "steps_per_shear_time": 660}
 
 
