@@ -19,7 +19,7 @@ BASE_MB = 350.0
 
 
 def estimate(case, units):
-    """Cost of a validated channel case with its derived ``units`` (a dict of plain numbers)."""
+    """Cost of a validated channel case with its derived ``units`` (``units.ChannelUnits``)."""
     H, L, a = units.H, units.L, units.a
     nodes = H * H * L
     padded = (H + 2) * (H + 2) * (L + 2)
