@@ -8,7 +8,7 @@ the warm start of the forcing), then, in each repeat, times
 (a) ``fluid``: the fluid-only step ``fluid.step(None)`` on the same fluid,
 (b) ``ibm``: the immersed-boundary part of ``Suspension.step`` (``IBM.forces_for`` + ``IBM.clear``),
 (c) ``rest``: the rest of ``Suspension.step`` (rigid-body update, interactions, checks), of which
-    ``interactions``: everything that runs in ``solver/interactions.py`` (neighbour lists,
+    ``interactions``: everything that runs in ``solver/particles/`` interactions (neighbour lists,
     lubrication, soft-sphere forces, wall gaps),
 (d) ``coupled``: the whole ``Suspension.step``, of which ``fluid_forced``:
     ``fluid.step(force, runs)`` (the fluid step with the IBM force field read on the IBM's forced

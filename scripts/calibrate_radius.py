@@ -3,7 +3,7 @@
 
 For every radius a (the wanted hydrodynamic radius, lattice units) and viscosity nu, finds the
 input radius of the IBM sphere whose drag in a periodic simple cubic array (side L = 4a, body force
-on all nodes) matches the Sangani-Acrivos drag of a sphere of radius a; see solver/calibration.py.
+on all nodes) matches the Sangani-Acrivos drag of a sphere of radius a; see solver/ibm/calibration.py.
 
     python scripts/calibrate_radius.py --radii 3 4 6 8 12 --out solver/data/hydrodynamic_radius.json
 

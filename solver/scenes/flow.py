@@ -9,7 +9,7 @@ initial flow and the agglomerates. The time loop (``solver/run.py``) is the same
   the fluid starts as the linear shear profile.
 - ``periodic_box``: one sphere in a periodic cube of side ``box_over_a`` a, held fixed (or free),
   flow driven by a body force at particle Reynolds number 2aU/nu ~ 1e-3 (the Ladd calibration
-  set-up, ``solver/calibration.py``); measures drag, superficial velocity and K = F/(6 pi mu a U).
+  set-up, ``solver/ibm/calibration.py``); measures drag, superficial velocity and K = F/(6 pi mu a U).
 """
 from dataclasses import dataclass, field
 import math
@@ -187,5 +187,5 @@ BUILDERS = {"channel": channel, "couette": couette, "periodic_box": periodic_box
 
 
 def build(case):
-    """The Scene of a validated case (granular_box has no fluid: see solver/granular.py)."""
+    """The Scene of a validated case (granular_box has no fluid: see solver/scenes/granular.py)."""
     return BUILDERS[case["scene"]](case)

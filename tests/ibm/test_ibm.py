@@ -547,7 +547,7 @@ def write_golden(ibm_cls=IBM, path=GOLDEN_FILE):
     """Write the golden outputs of every configuration of ``GOLDEN_CASES`` (run with ``ibm_cls``).
     The shipped file was written with the implementation before the x-run rewrite (solver/ibm.py
     of commit 16d084d); rewrite it only for a deliberate change of the results:
-    ``python tests/test_ibm.py --write-golden``."""
+    ``python tests/ibm/test_ibm.py --write-golden``."""
     rng = np.random.default_rng(2026)
     rec = {}
     for c, kw in enumerate(GOLDEN_CASES):
@@ -666,8 +666,8 @@ if __name__ == "__main__":
         write_golden()
         print(f"wrote {GOLDEN_FILE}")
     elif sys.argv[1:2] == ["--accuracy"]:
-        # python tests/test_ibm.py --accuracy [a] [n_iter ...]
+        # python tests/ibm/test_ibm.py --accuracy [a] [n_iter ...]
         rest = [float(v) for v in sys.argv[2:]]
         accuracy_against_n_iter(tuple(int(v) for v in rest[1:]) or (1, 2, 3), rest[0] if rest else 3.0)
     else:
-        raise SystemExit("usage: python tests/test_ibm.py --write-golden | --accuracy [a] [n_iter ...]")
+        raise SystemExit("usage: python tests/ibm/test_ibm.py --write-golden | --accuracy [a] [n_iter ...]")
