@@ -199,7 +199,7 @@ class Suspension:
         return self.Fh + self.f_soft + self.f_lub, self.Th
 
     def contact_loads(self):
-        """Eqs 3-4 and the split per contact point: ``(Fc, Tc, per_kind)`` (``solver.contacts``)."""
+        """Eqs 3-4 and the split per contact point: ``(Fc, Tc, per_kind)`` (``solver.particles.contacts``)."""
         Fi, Ti = self.sphere_loads()
         return contacts.agglomerate_contacts(self.bodies, Fi, Ti)
 

@@ -8,13 +8,13 @@ A sphere of a rigid agglomerate moves with
 ``T_i`` (hydrodynamic + lubrication + soft-sphere, all contributions) to produce that motion
 (eq. 4): ``F_c,i = m0 dv_i/dt - F_i`` and ``T_c,i = I0 dw_a/dt - T_i``, the torque taken about the
 centre of sphere i. With the accelerations of Euler's equations
-(:func:`solver.rigid.accelerations`) the set ``{F_c,i, T_c,i}`` has zero net force and zero net
+(:func:`solver.particles.rigid.accelerations`) the set ``{F_c,i, T_c,i}`` has zero net force and zero net
 moment about the centre of mass, as internal loads must.
 
 Per contact point (Appendix of the seed)
 ----------------------------------------
 Sign convention: the load of contact ``(i, j)`` (a row of ``pairs`` from
-:func:`solver.rigid.shape`) is the force ``f_ij`` and couple ``t_ij`` that sphere j exerts on
+:func:`solver.particles.rigid.shape`) is the force ``f_ij`` and couple ``t_ij`` that sphere j exerts on
 sphere i at the contact point ``r_i + a n_ij``, ``n_ij`` the unit vector from i to j; sphere j
 receives ``-f_ij`` and ``-t_ij``. Hence
 

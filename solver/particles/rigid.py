@@ -360,7 +360,7 @@ class Agglomerates:
     Build with :meth:`create`. After any change of ``x``, ``v``, ``q`` or ``L`` call
     :meth:`update_spheres` before reading ``r``, ``arm``, ``vs`` (``advance`` does it).
     ``dvdt``, ``dwdt``: accelerations belonging to the loads of the last :meth:`advance` or
-    :meth:`accelerations` call (for eqs 3-4, see ``solver.contacts``).
+    :meth:`accelerations` call (for eqs 3-4, see ``solver.particles.contacts``).
     """
 
     a: float
