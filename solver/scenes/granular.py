@@ -3,7 +3,7 @@
 This is the seed's own check of its collision model (Appendix, "Soft-Sphere Interactions"): a
 granular gas with r.m.s. velocity u_tau, colliding through the soft-sphere springs of eq. A4 only
 (no fluid, hence no lubrication), must keep its kinetic energy (elastic, frictionless collisions)
-with overlaps of at most ~0.01 a. The physics lives in ``solver.interactions``; this module only
+with overlaps of at most ~0.01 a. The physics lives in ``solver.particles.interactions``; this module only
 sets the scene up, integrates it and records diagnostics.
 
 Integration: velocity Verlet (kick-drift-kick), symplectic, so the elastic energy of a linear spring
