@@ -14,6 +14,8 @@ profile:
   time: {spinup: 10, stats: 40}
   sampling: {every: 0.05}         # snapshot: end of the run unless sampling.snapshots is given
   precision: float32
+  mach_cap: 0.15                  # local peaks near moving spheres reach 0.098 at the seed's Mach number
+                                  # (expected 0.046 in the empty duct; docs/performance-coupling.md)
   interactions: {prefactor: classical}
   seed: 1
 

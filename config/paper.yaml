@@ -11,6 +11,8 @@ profile:
   time: {spinup: 50, stats: 150}
   sampling: {every: 0.05}
   precision: float32
+  mach_cap: 0.15                  # local peaks near moving spheres reach 0.098 at the seed's Mach number
+                                  # (expected 0.046 in the empty duct; docs/performance-coupling.md)
   interactions: {prefactor: classical}
   seed: 1
 threads: 2
