@@ -323,6 +323,8 @@ class CaseRun:
     def per_step(self):
         """What is recorded at every step: the pooled F_n* statistics after the spin-up and the trace."""
         fl = self.fluid
+        if fl.time == self.n_spinup:  # the window's collisions are counted from the end of this step
+            self.collisions_at_spinup = self.susp.collisions
         in_stats = fl.time > self.n_spinup
         traced = self.trace_contacts.size and fl.time % self.trace_every == 0
         if not (in_stats or traced):
@@ -330,8 +332,6 @@ class CaseRun:
         Fn = self.contact_forces()[0]
         t_star = fl.time / self.T
         if in_stats:
-            if fl.time == self.n_spinup + 1:
-                self.collisions_at_spinup = self.susp.collisions
             self.stats.add(Fn, t_star)
         if traced:
             self.trace_buf.append((t_star, Fn[self.trace_contacts].astype(np.float32)))
