@@ -77,13 +77,8 @@ def build(args):
         res["mach"] = args.mach
     raw = {"scene": "channel", "agglomerate": args.kind, "phi": args.phi, "resolution": res,
            "precision": args.precision, "initial_flow": "developed", "seed": args.seed}
-    ibm_opts = {}
     if getattr(args, "n_iter", None):
-        ibm_opts["n_iter"] = args.n_iter
-    if getattr(args, "refresh", None):
-        ibm_opts["refresh"] = args.refresh
-    if ibm_opts:
-        raw["ibm"] = ibm_opts
+        raw["ibm"] = {"n_iter": args.n_iter}
     case = case_mod.validate(raw)
     out = os.path.join(tempfile.mkdtemp(prefix="bench_coupling_"), "bench.nc")
     cr = run_mod.CaseRun(case, out)
@@ -106,8 +101,6 @@ def main(argv=None):
     ap.add_argument("--precision", default="float32", choices=["float32", "float64"])
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--n-iter", type=int, default=None, help="multi-direct forcing passes (case default: 3)")
-    ap.add_argument("--refresh", type=float, default=None,
-                    help="ibm.refresh: keep a sphere's stencils until it moved this far (lattice units)")
     ap.add_argument("--dense-force", action="store_true",
                     help="forced fluid step reads the whole (3, N) force field, not just the IBM's forced x-runs")
     ap.add_argument("--ab", type=int, default=0, metavar="N",
@@ -126,7 +119,7 @@ def main(argv=None):
     b, ib = sp.bodies, sp.ibm
     geo = cr.geometry
     print(f"channel {geo.nx}x{geo.ny}x{geo.nz} {args.precision}, {b.n} {args.kind}s = {b.r.shape[0]} spheres, "
-          f"{ib.n_markers} markers each, n_iter {ib.n_iter}, refresh {ib.refresh:g}, {args.threads} threads, "
+          f"{ib.n_markers} markers each, n_iter {ib.n_iter}, {args.threads} threads, "
           f"force read {'at every node' if args.dense_force else 'on the forced runs'} (built in {t_build:.1f} s)")
 
     if args.dense_force:  # the fluid step reads the force field at every node (as before the runs)
@@ -156,7 +149,6 @@ def main(argv=None):
     if has_stages:
         ib.timing = {}
     coupled_steps = 0
-    full_counts = []
     per_rep = {k: [] for k in keys}
     all_steps = {k: [] for k in keys}
     for rep in range(args.repeats):
@@ -173,7 +165,6 @@ def main(argv=None):
             sp.step()
             dt = time.perf_counter() - t
             parts = clock.take()
-            full_counts.append(getattr(ib, "n_full", b.r.shape[0]))
             steps["coupled"].append(dt)
             steps["ibm"].append(parts.get("ibm", 0.0))
             steps["fluid_forced"].append(parts.get("fluid_forced", 0.0))
@@ -243,14 +234,11 @@ def main(argv=None):
     if has_stages and ib.timing:
         stages = {k: 1e3 * v / coupled_steps for k, v in ib.timing.items()}
         print("  IBM stages (mean ms per step): " + "  ".join(f"{k} {v:.2f}" for k, v in stages.items()))
-    if ib.refresh > 0:
-        print(f"  spheres set up per step (refresh {ib.refresh:g}): mean "
-              f"{statistics.mean(full_counts):.1f} of {b.r.shape[0]}")
     res = dict(
         args=vars(args), machine=dict(node=platform.node(), processor=platform.processor(), cpus=os.cpu_count(),
                                       python=platform.python_version(), numba=numba.__version__),
         grid=[geo.nx, geo.ny, geo.nz], n_agglomerates=int(b.n), n_spheres=int(b.r.shape[0]),
-        markers_per_sphere=int(ib.n_markers), n_iter=int(ib.n_iter), refresh=float(ib.refresh), fluid_mlups=mlups,
+        markers_per_sphere=int(ib.n_markers), n_iter=int(ib.n_iter), fluid_mlups=mlups,
         median_ms={k: 1e3 * v for k, v in med.items()}, median_of_repeats_ms={k: 1e3 * v for k, v in med_rep.items()},
         per_repeat_ms={k: [1e3 * v for v in per_rep[k]] for k in keys},
         ratio_to_fluid={k: med[k] / f for k in keys}, ibm_stages_mean_ms=stages,

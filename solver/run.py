@@ -110,8 +110,7 @@ class CaseRun:
                                            Lx=float(geo.nx) if geo.periodic[0] else 0.0)
         a_in = scenes.input_radius(case, sc.a, sc.nu)
         s = case["ibm"]
-        ib = ibm.IBM(self.fluid, a_in, n_iter=s["n_iter"], kernel=s["kernel"], retraction=s["retraction"],
-                     refresh=s["refresh"])
+        ib = ibm.IBM(self.fluid, a_in, n_iter=s["n_iter"], kernel=s["kernel"], retraction=s["retraction"])
         sc.attrs.update(a_input=a_in, ibm_markers_per_sphere=ib.n_markers)
         sc.table += f"\n  IBM: input radius {a_in:.4f} for a = {sc.a:g}, {ib.n_markers} markers per sphere"
         inter = None

@@ -19,7 +19,7 @@ CASES = {
     "channel_single_phase_symmetric": dict(CHANNEL, agglomerate="none", h_over_H=0.2, contraction="symmetric"),
     "channel_sphere": dict(CHANNEL, agglomerate="sphere", phi=0.05),
     "channel_doublet_ridge": dict(CHANNEL, agglomerate="doublet", phi=0.1, h_over_H=0.2),
-    "channel_triplet_refresh": dict(CHANNEL, agglomerate="triplet", phi=0.12, ibm={"calibrated": False, "refresh": 0.25}),
+    "channel_triplet": dict(CHANNEL, agglomerate="triplet", phi=0.12),
     "channel_quadruplet_float64": dict(CHANNEL, agglomerate="quadruplet", phi=0.15, precision="float64"),
     # the other switches a case can reach: BGK, peskin4 kernel with one pass, seed prefactor, from rest
     "channel_doublet_options": dict(CHANNEL, agglomerate="doublet", phi=0.1, initial_flow="rest",

@@ -79,7 +79,6 @@ BAD_CASES = {
     "above-maximum": ({"phi": 0.5}, ["phi = 0.5", "allowed: >= 0, <= 0.3"]),
     "nested-below-minimum": ({"time": {"spinup": -1, "stats": 1.0}}, ["time.spinup = -1", "allowed: >= 0"]),
     "exclusive-minimum": ({"sampling": {"every": 0}}, ["sampling.every = 0", "allowed: > 0"]),
-    "refresh-over-half-a-spacing": ({"ibm": {"refresh": 0.8}}, ["ibm.refresh = 0.8", "allowed: >= 0, <= 0.5"]),
     "radius-zero": ({"resolution": {"a": 0, "steps_per_shear_time": 400}}, ["resolution.a = 0", "allowed: > 0"]),
     "length-zero": ({"L_over_H": 0}, ["L_over_H = 0", "allowed: > 0"]),
     "reynolds-zero": ({"Re_w": 0}, ["Re_w = 0", "allowed: > 0"]),

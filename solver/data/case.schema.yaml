@@ -252,15 +252,6 @@ properties:
         minimum: 0
         maximum: 1
         default: 0.3
-      refresh:
-        description: >-
-          keep a sphere's stencils until its agglomerate has moved this far (lattice units) from
-          where they were set up; the forcing then lags the sphere by at most this distance
-          (0: set up every step, exact)
-        type: number
-        minimum: 0
-        maximum: 0.5
-        default: 0.0
       calibrated:
         description: choose the input radius from the shipped hydrodynamic-radius calibration
         type: boolean

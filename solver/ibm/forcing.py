@@ -36,7 +36,7 @@ import numpy as np
 from .. import jit
 from ..jit import prange, take_next, vfma, vspread
 from .bodies import add_force_moment, apply_loads, assemble_body, push_body, solve_body
-from .setup import cross_sphere, reused_sphere, setup_sphere
+from .setup import cross_sphere, setup_sphere
 
 
 @jit.inline
@@ -210,34 +210,21 @@ def spread_sphere(i, warm, B, Tb, Uf, X, arm, prm, mk, ps):
 
 
 @jit.kernel
-def _setup_cluster(members, sph, fp, nodes, prm, box, arow, cross, mk, inn, ru):
+def _setup_cluster(members, sph, fp, nodes, prm, box, arow, cross, mk, inn):
     """Per-sphere setup of the spheres ``members`` of one cluster (``setup.setup_sphere``, and
     the cross entries with the inner fluid), then the cross entries normalised with their
-    markers' norms and subtracted from the markers' outside share ``beta``. With ``prm.reuse``,
-    the spheres with ``ru.full[i] == 0`` keep their stencils (``setup.reused_sphere``) and copy
-    their cross entries (already normalised) from the previous step."""
+    markers' norms and subtracted from the markers' outside share ``beta``."""
+    for i in members:
+        setup_sphere(i, sph, fp, nodes, prm, mk, box, arow, inn)
+        if prm.inner:
+            cross_sphere(i, sph, fp, arow, prm, box, cross, mk.offs)
     x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
     for i in members:
-        if not prm.reuse or ru.full[i] != 0:
-            setup_sphere(i, sph, fp, nodes, prm, mk, box, arow, inn, ru)
-            if prm.inner:
-                cross_sphere(i, sph, fp, arow, prm, box, cross, mk.offs)
-        else:
-            reused_sphere(i, fp, nodes, prm, mk, inn, ru)
-            q0 = ru.xf_prev[i]
-            for q in range(x_first[i], x_first[i + 1]):
-                x_m[q] = ru.xm_prev[q0]
-                for k in range(4):
-                    x_g[q, k] = ru.xg_prev[q0, k]
-                q0 += 1
-    for i in members:
-        fresh = not prm.reuse or ru.full[i] != 0
         for q in range(x_first[i], x_first[i + 1]):
             m = x_m[q]
-            if fresh:
-                nm = mk.mnorm[m]
-                for k in range(4):
-                    x_g[q, k] *= nm
+            nm = mk.mnorm[m]
+            for k in range(4):
+                x_g[q, k] *= nm
             mk.beta[m] -= x_g[q, 0]
 
 
@@ -341,12 +328,12 @@ def _passes(members, Uf, sph, fp, prm, mk, ps, cross, bd, loads):
 
 
 @jit.parallel
-def forcing(nwork, queue, sph, fp, nodes, prm, scratch, cross, mk, inn, bd, ps, loads, ru):
+def forcing(nwork, queue, sph, fp, nodes, prm, scratch, cross, mk, inn, bd, ps, loads):
     """The whole multi-direct forcing of one step, cluster by cluster (clusters share no stencil
     node, so each runs its setup and all its passes alone, on one thread, on data that stays in
     cache). ``nwork`` workers take the clusters in the order ``queue.order`` (largest first) from
     a shared queue (``queue.next[0]``, zero on entry), each as soon as it is free. The arguments
-    are the NamedTuples of ``state.py`` (``ru``: the stencils kept between steps, ``Reuse``)."""
+    are the NamedTuples of ``state.py``."""
     Uf = nodes.U.reshape(-1)
     order = queue.order
     for b in prange(nwork):
@@ -358,7 +345,7 @@ def forcing(nwork, queue, sph, fp, nodes, prm, scratch, cross, mk, inn, bd, ps, 
                 break
             cl = order[cq]
             members = queue.members[queue.first[cl]:queue.first[cl + 1]]
-            _setup_cluster(members, sph, fp, nodes, prm, box, arow, cross, mk, inn, ru)
+            _setup_cluster(members, sph, fp, nodes, prm, box, arow, cross, mk, inn)
             _start_loads(members, prm, inn, bd, loads)
             _start_forces(members, Uf, fp, prm, mk, ps, cross, bd, loads)
             _passes(members, Uf, sph, fp, prm, mk, ps, cross, bd, loads)

@@ -77,9 +77,9 @@ from .footprints import clear_runs, fill_boxes, footprints, merge_runs, node_sta
 from .forcing import forcing
 from .markers import fibonacci_sphere, marker_count, marker_volume
 from .settings import (HALF_DIAG, INNER, KERNEL_DEFAULT, KERNEL_WIDTH, KERNELS, N_ITER_DEFAULT,
-                       REFRESH_DEFAULT, REFRESH_MAX, RETRACTION_DEFAULT, IBMError, kernel_id)
+                       RETRACTION_DEFAULT, IBMError, kernel_id)
 from .state import (Bodies, ClusterQueue, Cross, Footprint, InnerFluid, Loads, MarkerSet, Nodes, Params,
-                    PassSums, Reuse, Runs, Scratch, Spheres)
+                    PassSums, Runs, Scratch, Spheres)
 
 __all__ = ["IBM", "IBMError", "KERNELS", "KERNEL_WIDTH", "KERNEL_DEFAULT", "INNER", "N_ITER_DEFAULT",
            "RETRACTION_DEFAULT", "HALF_DIAG", "marker_count", "fibonacci_sphere", "marker_volume", "delta_1d",
@@ -89,8 +89,6 @@ _E1 = np.zeros(1)
 _E2 = np.zeros((1, 3))
 _E3 = np.zeros((1, 3, 3))
 _EI = np.zeros(1, dtype=np.int64)
-_NO_REUSE = Reuse(np.zeros(1, dtype=np.int8), _EI, np.zeros((1, 1), dtype=np.int32), np.zeros((1, 1, 4)), _EI, _EI,
-                  np.zeros((1, 4)))
 
 
 class IBM:
@@ -102,13 +100,7 @@ class IBM:
     ``inner``: 'lattice' | 'none', ``warm_start``: start each step's forcing from the previous
     step's marker forces (see forcing.py), ``measure_slip``: one more interpolation
     per step for the marker slip after the last pass (otherwise ``slip`` is the slip the last pass
-    corrected, an upper bound), ``refresh`` (lattice units, 0 <= refresh <= 0.5): with
-    refresh > 0 a sphere keeps its stencils, inner cells and cross entries (its footprint) from
-    the step it last set them up on, its *reference position*, until it (or, for
-    :meth:`forces_for`, any sphere of its agglomerate) has moved more than ``refresh`` from it;
-    the forcing then acts on the sphere at its reference position (a lag of at most ``refresh``;
-    the target velocities are those of the bodies). refresh = 0 (default): every step, exactly.
-    With no spheres nothing is computed and ``force`` is None.
+    corrected, an upper bound). With no spheres nothing is computed and ``force`` is None.
 
     After :meth:`forces` / :meth:`forces_for`: ``force`` (the (3, N) field to pass to
     ``Fluid.step``, or None when no node is forced), the parts of the loads per sphere
@@ -126,8 +118,7 @@ class IBM:
     """
 
     def __init__(self, fluid, a_input, n_iter=N_ITER_DEFAULT, kernel=KERNEL_DEFAULT,
-                 retraction=RETRACTION_DEFAULT, inner="lattice", warm_start=True, measure_slip=False,
-                 refresh=REFRESH_DEFAULT):
+                 retraction=RETRACTION_DEFAULT, inner="lattice", warm_start=True, measure_slip=False):
         self.fluid = fluid
         self.measure_slip = bool(measure_slip)
         self._buf = {}
@@ -142,13 +133,6 @@ class IBM:
             raise IBMError(f"ibm.retraction = {retraction!r} is outside the allowed range [0, a_input)")
         if inner not in INNER:
             raise IBMError(f"ibm.inner = {inner!r} is outside the allowed set: {' | '.join(INNER)}")
-        if not (0.0 <= refresh <= REFRESH_MAX):
-            raise IBMError(f"ibm.refresh = {refresh!r} is outside the allowed range [0, {REFRESH_MAX}]")
-        self.refresh = float(refresh)
-        self._c_ref = None  # reference positions of the spheres (refresh > 0)
-        self._kept = False  # the kept stencils belong to _c_ref (refresh > 0)
-        self._x_prev = None  # the previous step's cross entries (refresh > 0)
-        self.n_full = 0  # spheres that ran the whole setup in the last call
         self.kernel = kernel
         self.S1 = KERNEL_WIDTH[kernel]
         self.a_input = float(a_input)
@@ -226,18 +210,14 @@ class IBM:
         return self.markers(self._centres)
 
     def reset(self):
-        """Forget the last step (inner-fluid momenta, warm-start marker forces, reference
-        positions): for a restart or a new scene."""
+        """Forget the last step (inner-fluid momenta, warm-start marker forces): for a restart or a
+        new scene."""
         self.P_inner = self.L_inner = None
         self._Fm_prev = None
-        self._c_ref = None
-        self._kept = False
 
     def get_state(self):
-        """What the next step needs from this one (for checkpoints): a dict of arrays or None.
-        With refresh > 0 the reference positions are part of it (the kept stencils are set up
-        again from them on the first step after a restart, to the same values)."""
-        return dict(Fm_prev=self._Fm_prev, P_inner=self.P_inner, L_inner=self.L_inner, c_ref=self._c_ref)
+        """What the next step needs from this one (for checkpoints): a dict of arrays or None."""
+        return dict(Fm_prev=self._Fm_prev, P_inner=self.P_inner, L_inner=self.L_inner)
 
     def set_state(self, state):
         """Restore :meth:`get_state` (a checkpoint)."""
@@ -247,8 +227,6 @@ class IBM:
         self._Fm_prev = cp(state.get("Fm_prev"))
         self.P_inner = cp(state.get("P_inner"))
         self.L_inner = cp(state.get("L_inner"))
-        self._c_ref = cp(state.get("c_ref")) if self.refresh > 0 else None
-        self._kept = False
 
     def _work(self, name, n, tail=(), dtype=np.float64):
         """A work array of n rows kept between steps (a view of a buffer that only grows;
@@ -337,9 +315,6 @@ class IBM:
         if self._runs is not None:
             self.clear()
         nsph = c.shape[0]
-        reuse = self.refresh > 0.0
-        if reuse and nsph:
-            c, fresh = self._reference_positions(c, rig)
         self._centres = c
         if nsph == 0:
             return self._no_spheres(rig)
@@ -361,66 +336,20 @@ class IBM:
         t0 = self._tick("moments", t0)
         # 4. the forcing, cluster by cluster
         mk, warm = self._marker_set(nsph * self.n_markers)
-        cross = self._cross(c, nb, reuse)
-        ru = self._reuse(fresh, nb, cross) if reuse else _NO_REUSE
+        cross = self._cross(c, nb)
         inn, have_prev = self._inner_fluid(nsph)
         loads = Loads(*(np.zeros((nsph, 3)) for _ in range(6)))
         ps = PassSums(np.zeros((nsph, 6)), np.zeros((nsph, 10)), np.zeros((nsph, 12)))
         prm = Params(self.kid, self.a_input, self.inner == "lattice", self.dV, self.n_iter, warm, implicit,
-                     have_prev, self.measure_slip, reuse)
+                     have_prev, self.measure_slip)
         t0 = self._tick("setup", t0)
         forcing(max(1, numba.get_num_threads()), queue, Spheres(c, v, w), fp, nodes, prm,
-                Scratch(self._scratch8, self._scratch_rows), cross, mk, inn, bodies, ps, loads, ru)
-        if reuse:
-            self._kept = True
-            self._x_prev = (cross.x_first, cross.x_m, cross.x_g)
+                Scratch(self._scratch8, self._scratch_rows), cross, mk, inn, bodies, ps, loads)
         t0 = self._tick("forcing", t0)
         # 5. the node force, loads and inner momenta after forcing (for the next step)
         self._finish(runs, nodes, mk, inn, bodies, loads, implicit, queue.first.size - 1)
         self._tick("finish", t0)
         return loads.F, loads.T
-
-    def _reference_positions(self, c, rig):
-        """The positions the forcing acts on with refresh > 0 (a copy of the reference positions,
-        moved to ``c`` for the spheres, or the agglomerates, that moved more than ``refresh``)
-        and which spheres moved (bool (nsph,))."""
-        n = c.shape[0]
-        if self._c_ref is None or self._c_ref.shape != c.shape:
-            self._c_ref = c.copy()
-            self._kept = False
-            return self._c_ref.copy(), np.ones(n, dtype=bool)
-        moved = np.einsum("ij,ij->i", c - self._c_ref, c - self._c_ref) > self.refresh ** 2
-        if rig is not None:  # an agglomerate moves its spheres' references together
-            sph_agg = rig[0]
-            m_agg = np.zeros(rig[2].size, dtype=bool)
-            np.logical_or.at(m_agg, sph_agg, moved)
-            moved = m_agg[sph_agg]
-        self._c_ref[moved] = c[moved]
-        return self._c_ref.copy(), moved
-
-    def _reuse(self, fresh, nb, cross):
-        """Which spheres run the whole setup this step (``Reuse.full``): the ones that moved, their
-        neighbours (whose cross entries hold their markers, and whose markers reach their cells),
-        any sphere whose count of cross entries changed, and all of them when nothing is kept.
-        The cell buffers are kept between steps."""
-        n = fresh.size
-        full = fresh.copy()
-        xf_prev, xm_prev, xg_prev = self._x_prev if self._x_prev is not None else (None, _EI, _E2)
-        if not self._kept or xf_prev is None or xf_prev.size != n + 1:
-            full[:] = True
-            xf_prev = np.zeros(n + 1, dtype=np.int64)
-        else:
-            nb_first, nb_list = nb[0], nb[1]
-            owner = np.repeat(np.arange(n), np.diff(nb_first[:n + 1]))
-            np.logical_or.at(full, owner, fresh[nb_list[:nb_first[n]]])
-            full |= np.diff(cross.x_first) != np.diff(xf_prev)
-        self.n_full = int(full.sum())
-        B = self._B
-        Ro = self.a_input + 2.0 * HALF_DIAG  # cells with alpha != 0 lie in this ball
-        kc = min(B ** 3, int(4.0 / 3.0 * math.pi * Ro ** 3) + 1)
-        return Reuse(full.astype(np.int8), self._work("cell_n", n, (), np.int64),
-                     self._work("cell_t", n, (kc,), np.int32), self._work("cell_w", n, (kc, 4)),
-                     xf_prev, xm_prev, xg_prev)
 
     def _no_spheres(self, rig):
         """The outputs of a step without spheres."""
@@ -518,10 +447,9 @@ class IBM:
                        self._work("dFm", M, (3,)))
         return mk, warm
 
-    def _cross(self, c, nb, reuse=False):
+    def _cross(self, c, nb):
         """The candidate cross entries (markers of the neighbours that may reach each sphere's
-        inner cells) and the arrays of the entries (with ``reuse``, two sets of buffers, this
-        step's and the last one's)."""
+        inner cells) and the arrays of the entries."""
         nsph = c.shape[0]
         NL = self.n_markers
         nb_first, nb_list, nb_shift = nb
@@ -532,9 +460,8 @@ class IBM:
             count_cross(c, self.offsets, nb_first, nb_list, nb_shift, self._hw, self._R_in + 1e-6, x_first, cand)
             np.cumsum(x_first, out=x_first)
         n = int(x_first[-1])
-        tag = "_b" if reuse and self._fm_flip else ""
-        return Cross(nb_first, nb_list, nb_shift, cand, x_first, self._work("x_m" + tag, max(n, 1), (), np.int64),
-                     self._work("x_g" + tag, max(n, 1), (4,)))
+        return Cross(nb_first, nb_list, nb_shift, cand, x_first, self._work("x_m", max(n, 1), (), np.int64),
+                     self._work("x_g", max(n, 1), (4,)))
 
     def _inner_fluid(self, nsph):
         """The inner-fluid momenta of this step (filled by the forcing) and the previous one's,

@@ -8,9 +8,6 @@ INNER = ("lattice", "none")
 N_ITER_DEFAULT = 3
 RETRACTION_DEFAULT = 0.3
 KERNEL_DEFAULT = "roma3"
-#: reuse a sphere's stencils while it has moved less than this (lattice units); 0: every step
-REFRESH_DEFAULT = 0.0
-REFRESH_MAX = 0.5
 HALF_DIAG = 0.5 * math.sqrt(3.0)  # half the diagonal of a lattice cell
 
 

@@ -70,13 +70,11 @@ def _volume_fraction(phi, B, dx, dy, dz):
 
 
 @jit.kernel
-def _fill_box(i, sph, fp, nodes, prm, box, arow, inn, ru):
+def _fill_box(i, sph, fp, nodes, prm, box, arow, inn):
     """Sphere i's footprint into ``box`` (rho, fluid mask, alpha, alpha (x - c_i)), per box row
     (dz, dy) the x-range of its nodes with alpha != 0 (``arow[2 (dz B + dy)]``, ``+ 1``; empty:
     B, -1), and the inner-fluid momentum before forcing ``inn.P0``, ``inn.L0`` (sum alpha (j + g),
-    about the centre) and inner volume ``inn.vol``. With ``prm.reuse`` the cells with alpha != 0
-    are kept in ``ru`` (in the order they are summed, so that :func:`reused_sphere` adds them up
-    the same way)."""
+    about the centre) and inner volume ``inn.vol``."""
     c, o, Tbox, xa, xb = sph.c, fp.o, fp.Tbox, fp.xa, fp.xb
     G, g = nodes.G, nodes.g
     R, inner = prm.R, prm.inner
@@ -88,7 +86,6 @@ def _fill_box(i, sph, fp, nodes, prm, box, arow, inn, ru):
     Ri = R - HALF_DIAG
     pl = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # sum alpha m, sum alpha (x - c_i) x m
     v = 0.0
-    nc = 0
     for dz in range(B):
         Dz = oz + dz - 0.5 - cz
         for dy in range(B):
@@ -113,11 +110,6 @@ def _fill_box(i, sph, fp, nodes, prm, box, arow, inn, ru):
                     if a != 0.0:
                         alo = min(alo, dx)
                         ahi = dx
-                        if prm.reuse:
-                            ru.cell_t[i, nc] = t + dx
-                            ru.cell_w[i, nc, 0], ru.cell_w[i, nc, 1] = a, Dx
-                            ru.cell_w[i, nc, 2], ru.cell_w[i, nc, 3] = Dy, Dz
-                            nc += 1
                         pl = add_force_moment(pl, (1.0, Dx, Dy, Dz), a * (G[k, 0] + g[0]), a * (G[k, 1] + g[1]),
                                               a * (G[k, 2] + g[2]))
                         v += a
@@ -129,8 +121,6 @@ def _fill_box(i, sph, fp, nodes, prm, box, arow, inn, ru):
             arow[2 * (dz * B + dy) + 1] = ahi
     inn.P0[i, 0], inn.P0[i, 1], inn.P0[i, 2], inn.L0[i, 0], inn.L0[i, 1], inn.L0[i, 2] = pl
     inn.vol[i] = v
-    if prm.reuse:
-        ru.cell_n[i] = nc
 
 
 @jit.inline
@@ -231,68 +221,14 @@ def _marker_stencils(i, c, o, B, prm, mk, box):
 
 
 @jit.kernel
-def setup_sphere(i, sph, fp, nodes, prm, mk, box, arow, inn, ru):
+def setup_sphere(i, sph, fp, nodes, prm, mk, box, arow, inn):
     """Sphere i, once per step: its box (:func:`_fill_box`, after the corner level set when the
-    inner fluid is on), then its markers' stencils and sums (:func:`_marker_stencils`); with
-    ``prm.reuse`` the marker density from the slots (:func:`marker_density`)."""
+    inner fluid is on), then its markers' stencils and sums (:func:`_marker_stencils`)."""
     B = fp.xa.shape[1]
     if prm.inner:
         _corner_level_set(box[8 * B * B * B:], sph.c[i], fp.o[i], B, prm.R)
-    _fill_box(i, sph, fp, nodes, prm, box, arow, inn, ru)
+    _fill_box(i, sph, fp, nodes, prm, box, arow, inn)
     _marker_stencils(i, sph.c, fp.o, B, prm, mk, box)
-    if prm.reuse:
-        marker_density(i, B, fp.Tbox[i], nodes.G, prm, mk)
-
-
-@jit.kernel
-def marker_density(i, B, Tb, G, prm, mk):
-    """The density interpolated at the markers of sphere i from the slots, ``rm = sum W rho``
-    with the stencils of :func:`_marker_stencils` (the norm is in the z-weights; solid nodes map
-    to slots of zero density): the same quantity as the box sums, from this step's slots."""
-    NL = mk.offs.shape[0]
-    S1 = 3 if prm.kid == 0 else 4
-    W, T0 = mk.W, mk.T0
-    for j in range(NL):
-        m = i * NL + j
-        t0 = T0[m]
-        r = 0.0
-        for cc in range(S1):
-            for bb in range(S1):
-                wzy = W[m, 2 * S1 + cc] * W[m, S1 + bb]
-                row = t0 + (cc * B + bb) * B
-                s = 0.0
-                for a in range(S1):
-                    s += W[m, a] * G[Tb[row + a], 3]
-                r += wzy * s
-        mk.rm[m] = r
-
-
-@jit.kernel
-def reused_sphere(i, fp, nodes, prm, mk, inn, ru):
-    """Sphere i, on a step where it keeps the stencils, inner cells and cross entries of the step
-    it last ran :func:`setup_sphere` on (its reference position is unchanged): the marker
-    density (:func:`marker_density`), the outside share ``beta = 1 - gam`` (the neighbours' cells
-    are subtracted later) and the inner-fluid momentum before forcing from the kept cells, summed
-    in the order of :func:`_fill_box`."""
-    B = fp.xa.shape[1]
-    Tb = fp.Tbox[i]
-    marker_density(i, B, Tb, nodes.G, prm, mk)
-    NL = mk.offs.shape[0]
-    for j in range(NL):
-        m = i * NL + j
-        mk.beta[m] = 1.0 - mk.gam[m, 0]
-    if prm.inner:
-        G, g = nodes.G, nodes.g
-        pl = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        v = 0.0
-        for n in range(ru.cell_n[i]):
-            k = Tb[ru.cell_t[i, n]]
-            a, Dx, Dy, Dz = ru.cell_w[i, n, 0], ru.cell_w[i, n, 1], ru.cell_w[i, n, 2], ru.cell_w[i, n, 3]
-            pl = add_force_moment(pl, (1.0, Dx, Dy, Dz), a * (G[k, 0] + g[0]), a * (G[k, 1] + g[1]),
-                                  a * (G[k, 2] + g[2]))
-            v += a
-        inn.P0[i, 0], inn.P0[i, 1], inn.P0[i, 2], inn.L0[i, 0], inn.L0[i, 1], inn.L0[i, 2] = pl
-        inn.vol[i] = v
 
 
 @jit.kernel

@@ -52,8 +52,7 @@ class Nodes(NamedTuple):
 class Params(NamedTuple):
     """The scalars of one step: kernel id, input radius ``R``, lattice inner fluid, marker volume,
     passes, warm start, implicit coupling, previous inner momenta known, one more interpolation
-    for the final slip, stencils reused between steps (``Reuse``; the marker density is then
-    always interpolated from the slots, :func:`setup.marker_density`)."""
+    for the final slip."""
     kid: int
     R: float
     inner: bool
@@ -63,22 +62,6 @@ class Params(NamedTuple):
     implicit: bool
     have_prev: bool
     final_slip: bool
-    reuse: bool
-
-
-class Reuse(NamedTuple):
-    """What a sphere keeps between steps while it reuses its stencils (``IBM(refresh > 0)``):
-    ``full[i]`` 1 if sphere i runs the whole setup this step (0: it reuses its stencils, inner
-    cells and cross entries); per sphere the inner cells with alpha != 0, ``cell_n`` of them,
-    box index ``cell_t`` and (alpha, alpha (x - c_i)) ``cell_w`` (4,); the previous step's
-    cross entries ``xf_prev``, ``xm_prev``, ``xg_prev`` (normalised). Dummies without reuse."""
-    full: np.ndarray
-    cell_n: np.ndarray
-    cell_t: np.ndarray
-    cell_w: np.ndarray
-    xf_prev: np.ndarray
-    xm_prev: np.ndarray
-    xg_prev: np.ndarray
 
 
 class ClusterQueue(NamedTuple):
