@@ -9,13 +9,14 @@ study:
 
 # Every case of the study: resolution, durations and output. The one place for these numbers.
 profile:
-  resolution: {a: 3, steps_per_shear_time: 660}
+  resolution: {a: 3, steps_per_shear_time: 500}   # speed against error: docs/speed-vs-error.md
   initial_flow: developed
   time: {spinup: 10, stats: 40}
   sampling: {every: 0.05}         # snapshot: end of the run unless sampling.snapshots is given
   precision: float32
-  mach_cap: 0.15                  # local peaks near moving spheres reach 0.098 at the seed's Mach number
-                                  # (expected 0.046 in the empty duct; docs/performance-coupling.md)
+  mach_cap: 0.15                  # local peaks near moving spheres: 0.098 at 660 steps (preview), ~0.13 expected
+                                  # at 500 (0.061 in the empty duct; docs/performance-coupling.md)
+  ibm: {n_iter: 1}               # one multi-direct pass with warm start (docs/speed-vs-error.md)
   interactions: {prefactor: classical}
   seed: 1
 

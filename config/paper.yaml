@@ -13,6 +13,7 @@ profile:
   precision: float32
   mach_cap: 0.15                  # local peaks near moving spheres reach 0.098 at the seed's Mach number
                                   # (expected 0.046 in the empty duct; docs/performance-coupling.md)
+  ibm: {n_iter: 1}               # one pass with warm start: drag, spin errors <= 0.6% at a = 6 (docs/performance-coupling.md)
   interactions: {prefactor: classical}
   seed: 1
 threads: 2

@@ -1,4 +1,4 @@
-# Preview of the default study: the default profile (a = 3, 660 steps per 1/gamma_w, from the
+# Preview of the default study: the default profile (a = 3, 500 steps per 1/gamma_w, one forcing pass, from the
 # developed flow) with short durations (2 + 4 shear times) and two one-thread jobs at a time, to draw
 # every figure and table in about an hour on 2 cores. Not the default: `snakemake --cores 2
 # --configfile config/preview.yaml`.
@@ -13,11 +13,12 @@ study:
 
 # Every case of the study: resolution, durations and output. The one place for these numbers.
 profile:
-  resolution: {a: 3, steps_per_shear_time: 660}
+  resolution: {a: 3, steps_per_shear_time: 500}   # speed against error: docs/speed-vs-error.md
   initial_flow: developed
   time: {spinup: 2, stats: 4}
   sampling: {every: 0.05}         # snapshot: end of the run unless sampling.snapshots is given
   precision: float32
+  ibm: {n_iter: 1}               # one multi-direct pass with warm start (docs/speed-vs-error.md)
   interactions: {prefactor: classical}
   seed: 1
 

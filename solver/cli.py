@@ -112,6 +112,39 @@ def cmd_bench(args):
     return 0
 
 
+def _knob(text):
+    """KEY=VALUE with VALUE read as YAML (numbers, strings, null)."""
+    import yaml
+
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"--set {text!r}: expected KEY=VALUE")
+    return key, yaml.safe_load(value)
+
+
+def cmd_validate(args):
+    import json
+
+    from .validation import runner
+
+    knobs = dict(args.set or [])
+    try:
+        runner.knobs_for(args.problem, knobs)
+    except runner.ProblemError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if args.threads:
+        _set_threads(args.threads)
+    rows = runner.run_problem(args.problem, knobs)
+    for r in rows:
+        print(f"{r['problem']}: {r['quantity']} = {r['measured']:.6g} (reference {r['reference']:.6g}, "
+              f"error {r['error']:+.3%}), {r['wall_s']:.1f} s, {r['mlups']:.1f} MLUPS, {r['peak_rss_mb']:.0f} MB")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rows, f, indent=1)
+    return 0
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m solver", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -139,6 +172,12 @@ def main(argv=None):
     b.add_argument("--repeats", type=int, default=5)
     b.add_argument("--json", help="write the records as JSON")
     b.set_defaults(fn=cmd_bench)
+    v = sub.add_parser("validate", help="run one reference problem of the speed-against-error study")
+    v.add_argument("problem", help="duct | ridge | sc_drag | doublet_shear | approach | multiphase")
+    v.add_argument("--set", action="append", type=_knob, metavar="KEY=VALUE", help="a knob (repeatable)")
+    v.add_argument("--threads", type=_threads, default=None, help="numba threads (default: all)")
+    v.add_argument("--json", help="write the records as JSON")
+    v.set_defaults(fn=cmd_validate)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s", stream=sys.stderr)
     return args.fn(args)

@@ -61,6 +61,23 @@ def _accumulate(fn, contact_agg, t_star, edges, counts, moments, prev, threshold
         prev[c] = v
 
 
+def histogram_percentiles(edges, counts, qs):
+    """Percentiles (0..100) of a histogram, linear within a bin (NaN for an empty histogram)."""
+    total = counts.sum()
+    if total <= 0:
+        return [float("nan")] * len(qs)
+    cdf = np.concatenate([[0.0], np.cumsum(counts)]) / total
+    out = []
+    for q in qs:
+        target = q / 100.0
+        i = int(np.searchsorted(cdf, target, side="left"))
+        i = min(max(i, 1), len(edges) - 1)
+        lo, hi = cdf[i - 1], cdf[i]
+        frac = 0.0 if hi <= lo else (target - lo) / (hi - lo)
+        out.append(float(edges[i - 1] + frac * (edges[i] - edges[i - 1])))
+    return out
+
+
 class ContactStatistics:
     """Running F_n* statistics of one run (see the module docstring); checkpointable."""
 

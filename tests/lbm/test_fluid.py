@@ -9,7 +9,8 @@ from solver.lbm import fluid
 from solver.lbm import geometry
 from solver.lbm import lattice
 from solver import units
-from solver.analytic import duct_profile
+from solver.validation import ridge
+from solver.validation.duct import duct_flow
 
 import reference_lbm
 
@@ -109,25 +110,8 @@ def test_force_read_on_runs_only_matches_dense_field(dtype, periodic, ridge):
 
 # -- square duct ---------------------------------------------------------------------------------
 def duct_error(H, nu, model="trt", dtype=np.float64, tol=1e-10):
-    """Steady duct flow (x-invariant, short periodic box): relative L2 error against the series."""
-    f0 = 1e-6 * 24 ** 2 / H ** 2 * nu / 0.2
-    fl = make(2, H, H, nu=nu, force=(f0, 0, 0), dtype=dtype, model=model)
-    u_a = duct_profile(H, f0, nu)
-    nodes = fl.fluid_nodes
-    rho = np.ones(nodes.size)
-    U = np.zeros((3, nodes.size))
-    U[0] = np.repeat(u_a.ravel(), 2)
-    fl.set_populations(nodes, lattice.equilibrium(rho, U))
-    prev = None
-    for _ in range(400):
-        fl.run(int(0.02 * H * H / nu) + 2)
-        _, u = fl.velocity_at(nodes)
-        ub = u[0].mean()
-        if prev is not None and abs(ub - prev) < tol * abs(ub):
-            break
-        prev = ub
-    ux = u[0].reshape(H, H, 2)[:, :, 0]
-    return np.linalg.norm(ux - u_a) / np.linalg.norm(u_a), ux, u_a, f0
+    """Steady duct flow: relative L2 error against the series (``solver.validation.duct``)."""
+    return duct_flow(H, nu, model=model, dtype=dtype, tol=tol)[:4]
 
 
 def test_duct_profile_accuracy_and_coefficients():
@@ -161,17 +145,8 @@ def test_float32_bulk_velocity_matches_float64():
 
 # -- channel: force balance, mass ---------------------------------------------------------------
 def steady_channel(h_over_H, contraction="one-sided", a=1.2, T=400):
-    u = units.channel_units(a=a, h_over_H=h_over_H, contraction=contraction, steps_per_shear_time=T)
-    geo = geometry.channel(u)
-    fl = fluid.Fluid(geo, collision.rates(u.nu), (u.f0, 0, 0), np.float64)
-    prev = None
-    for _ in range(100):
-        fl.run(200)
-        F = diagnostics.wall_force(fl)
-        if prev is not None and np.abs(F - prev).max() < 1e-7 * abs(F[0]):
-            break
-        prev = F
-    return u, geo, fl, F
+    """The channel at steady state from rest (``solver.validation.ridge``): units, geometry, fluid, wall force."""
+    return ridge.steady_channel(h_over_H, contraction, a=a, T=T)[:4]
 
 
 @pytest.mark.parametrize("h,kind", [(0.0, "one-sided"), (0.2, "one-sided"), (0.3, "one-sided"), (0.2, "symmetric")])

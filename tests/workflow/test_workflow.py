@@ -22,7 +22,8 @@ def snakemake(workdir, config, *args, timeout=600):
         yaml.safe_dump(config, fh)
     cmd = [sys.executable, "-m", "snakemake", "-s", os.path.join(ROOT, "Snakefile"), "--directory", str(workdir),
            "--configfile", path, *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (ROOT, os.environ.get("PYTHONPATH")) if p))
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
 
 
 def default_config():
@@ -95,7 +96,7 @@ def test_overrides_are_deep_merged_per_axis_value():
     assert low[0]["sampling"]["snapshots"] == [70.0]  # end of the (longer) run
     other, threads = cases["doublet_phi0.062_h0.3"]
     assert other["time"]["stats"] == 40 and other["seed"] == 7 and threads == config["threads"]
-    assert other["resolution"] == {"a": 3, "steps_per_shear_time": 660}
+    assert other["resolution"] == config["profile"]["resolution"]  # untouched by the overrides
 
 
 def _bad(tmp_path, edit):

@@ -95,4 +95,12 @@ properties:
     type: [integer, "null"]
     minimum: 1
     default: null
+  speed_vs_error_variant:
+    description: which variant of config/speed_vs_error.yaml the speed_vs_error target runs (default there)
+    enum: [quick, full, null]
+    default: null
+  speed_vs_error_file:
+    description: the speed-against-error configuration (default config/speed_vs_error.yaml)
+    type: [string, "null"]
+    default: null
 required: [study]

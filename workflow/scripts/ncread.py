@@ -5,6 +5,7 @@ import os
 import numpy as np
 import xarray as xr
 import yaml
+from solver.statistics import histogram_percentiles as percentiles  # noqa: F401  (used by the scripts)
 
 
 def name_of(path):
@@ -54,23 +55,6 @@ def pdf(ds):
     total = counts.sum()
     dens = counts / (total * np.diff(edges)) if total > 0 else np.zeros_like(counts)
     return centres, dens
-
-
-def percentiles(edges, counts, qs):
-    """Percentiles (0..100) of a histogram, linear within a bin (NaN for an empty histogram)."""
-    total = counts.sum()
-    if total <= 0:
-        return [float("nan")] * len(qs)
-    cdf = np.concatenate([[0.0], np.cumsum(counts)]) / total
-    out = []
-    for q in qs:
-        target = q / 100.0
-        i = int(np.searchsorted(cdf, target, side="left"))
-        i = min(max(i, 1), len(edges) - 1)
-        lo, hi = cdf[i - 1], cdf[i]
-        frac = 0.0 if hi <= lo else (target - lo) / (hi - lo)
-        out.append(float(edges[i - 1] + frac * (edges[i] - edges[i - 1])))
-    return out
 
 
 def pooled_moments(ds):
