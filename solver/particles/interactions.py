@@ -247,7 +247,7 @@ class Interactions:
         if self.pairs.shape[0] and (p.soft_sphere or lub_ss):
             self.n_kernel_calls += 1
             res = pair_forces(pos, velf, self.pairs, *kernel_args, SpringLaw(bool(p.soft_sphere), p.k, p.delta0_ss),
-                              LubLaw(lub_ss, p.c_lub, p.s0, p.delta), f_soft, flub,
+                              p.pair_lub_law(lub_ss), f_soft, flub,
                               ContactList(self._ci, self._cj, self._cs))
             self._nc_ss = res[0]
             st.n_contacts_ss, st.max_overlap_ss, st.n_lub_ss, st.energy_ss = res
@@ -255,7 +255,7 @@ class Interactions:
             self.n_kernel_calls += 1
             res = wall_forces(pos, velf, self.wall_list, *kernel_args,
                               SpringLaw(bool(p.soft_sphere_wall), p.k, p.delta0_sw),
-                              LubLaw(lub_sw, p.c_lub_wall, p.s0, p.delta), f_soft, flub,
+                              p.wall_lub_law(lub_sw), f_soft, flub,
                               ContactList(self._wi, self._wq, self._ws))
             self._nc_sw = res[0]
             st.n_contacts_sw, st.max_overlap_sw, st.n_lub_sw, st.energy_sw = res
@@ -279,8 +279,8 @@ class Interactions:
         self.n_kernel_calls += 1
         return implicit_lubrication(
             float(dt), (pos, np.ascontiguousarray(agg, dtype=np.int64), _f64(arm)), (self.pairs, self.wall_list),
-            self.geom, p.a, LubLaw(bool(p.lubrication), p.c_lub, p.s0, p.delta),
-            LubLaw(bool(p.lubrication_wall), p.c_lub_wall, p.s0, p.delta),
+            self.geom, p.a, p.pair_lub_law(p.lubrication),
+            p.wall_lub_law(p.lubrication_wall),
             RigidBodies(v_agg, w_agg, _f64(inv_mass), _f64(inv_inertia)), int(n_sweeps),
             IMPLICIT_SCHEMES[scheme], impulse)
 

@@ -13,6 +13,14 @@ force is linear in the normal relative velocity ``g = u12 . n``: ``F_1 = -zeta(s
   (the damping averaged over the gap swept in the step; exact for an isolated pair whatever dt).
   Links are visited in order on the updated velocities (Gauss-Seidel); further sweeps converge the
   accumulated impulses towards the coupled solution. See the ``interactions`` module docstring.
+
+Calibrated law (``prefactor: calibrated``): a LubLaw with a table ``dl`` replaces eq. A3 by
+zeta(s) = c Phi'(s), c = 3 pi mu a, Phi'(s) = lambda_exact(s/a) - lambda_IBM(s/a) tabulated on
+nodes uniform in log s from the saturation gap delta to s0 (the last node, where it is 0) and
+interpolated linearly in log s (``squeeze.calibrated_table``); constant below delta, 0 above s0.
+Phi' is negative where the immersed boundaries over-resolve the squeeze flow. In the implicit
+step a link's negative damping is limited so that 1 + W zeta dt >= ``STABILITY_MARGIN`` (see
+:func:`link_impulse`); the explicit force is not limited.
 """
 import math
 from typing import NamedTuple
@@ -24,16 +32,26 @@ from .surfaces import N_SURF, separation, surface_gap
 
 #: implicit lubrication schemes (see :func:`implicit_lubrication`)
 IMPLICIT_SCHEMES = {"frozen-gap": 0, "gap-integral": 1}
+#: smallest 1 + W zeta dt allowed for a negative (calibrated) damping in the implicit step
+STABILITY_MARGIN = 0.5
+#: no table: eq. A3
+NO_TABLE = np.zeros(0)
+#: 3-point Gauss-Legendre abscissa
+_GL3 = math.sqrt(0.6)
 
 
 class LubLaw(NamedTuple):
     """Eq. A3 for one kind of link (sphere-sphere or sphere-wall): switch, C mu a^2, cut-off gap
-    s0, saturation gap delta."""
+    s0, saturation gap delta. With a non-empty table ``dl`` the calibrated law instead: c = 3 pi mu a,
+    Phi' tabulated at s_k = exp(u0 + k du), k = 0 .. len(dl) - 1 (s_0 = delta, s_last = s0)."""
 
     on: bool
     c: float
     s0: float
     delta: float
+    u0: float = 0.0
+    du: float = 1.0
+    dl: np.ndarray = NO_TABLE
 
 
 class RigidBodies(NamedTuple):
@@ -48,7 +66,10 @@ class RigidBodies(NamedTuple):
 
 @jit.kernel
 def explicit_force(s, g, law):
-    """Eq. A3: the force along n on sphere 1, -C mu a^2 (1/s_e - 1/s0) g (caller checks s < s0)."""
+    """Eq. A3: the force along n on sphere 1, -C mu a^2 (1/s_e - 1/s0) g (caller checks s < s0);
+    the calibrated law: -c Phi'(s) g."""
+    if law.dl.shape[0] > 0:
+        return -law.c * _table_slope(s, law, -math.inf) * g
     return -law.c * (1.0 / max(s, law.delta) - 1.0 / law.s0) * g
 
 
@@ -93,23 +114,104 @@ def lubrication_increment(s, ds, s0, delta):
 
 
 @jit.kernel
-def _solve_gap_integral(b, s, dt, wc, s0, delta):
-    """Root x of x + wc (Phi(s + x dt) - Phi(s)) = b (increasing in x, root between 0 and b):
-    safeguarded Newton iteration, the iterate kept inside the bracket, so sign(x) = sign(b)."""
+def _table_slope(s, law, floor):
+    """Phi'(s) of the calibrated law at s_e = max(s, delta): linear in log s between the table's
+    nodes, 0 from s0 on, not below ``floor``."""
+    if s >= law.s0:
+        return 0.0
+    x = (math.log(max(s, law.delta)) - law.u0) / law.du
+    k = min(max(int(x), 0), law.dl.shape[0] - 2)
+    f = x - k
+    return max(law.dl[k] + f * (law.dl[k + 1] - law.dl[k]), floor)
+
+
+@jit.kernel
+def _table_piece(p, hw, law, floor):
+    """Integral of Phi' over [p, p + 2 hw] inside one table cell (3-point Gauss-Legendre)."""
+    m = p + hw
+    return hw * (5.0 / 9.0 * (_table_slope(m - _GL3 * hw, law, floor) + _table_slope(m + _GL3 * hw, law, floor))
+                 + 8.0 / 9.0 * _table_slope(m, law, floor))
+
+
+@jit.kernel
+def table_increment(s, ds, law, floor):
+    """Phi(s + ds) - Phi(s) of the calibrated law (Phi' not below ``floor``): the integral of the
+    tabulated Phi' cell by cell, from the step itself when it stays in one cell (no cancellation
+    for |ds| << s)."""
+    if ds == 0.0:
+        return 0.0
+    length = abs(ds)
+    lo = s if ds > 0.0 else s + ds
+    hi = lo + length
+    tot = 0.0
+    if lo < law.delta:                    # saturated part, constant Phi'
+        tot += _table_slope(law.delta, law, floor) * (length if hi <= law.delta else law.delta - lo)
+    b0 = max(lo, law.delta)
+    b1 = min(hi, law.s0)
+    whole = lo >= law.delta and hi <= law.s0
+    while b1 > b0:
+        k = int((math.log(b0) - law.u0) / law.du)
+        edge = math.exp(law.u0 + (k + 1) * law.du)
+        if edge <= b0:
+            edge = math.exp(law.u0 + (k + 2) * law.du)
+        if edge >= b1:
+            tot += _table_piece(b0, 0.5 * (length if whole else b1 - b0), law, floor)
+            break
+        tot += _table_piece(b0, 0.5 * (edge - b0), law, floor)
+        whole = False
+        b0 = edge
+    return tot if ds > 0.0 else -tot
+
+
+@jit.kernel
+def _phi_slope(s, law, floor):
+    """Phi'(s) of eq. A3 or of the calibrated law (``floor``: see :func:`table_increment`)."""
+    if law.dl.shape[0] > 0:
+        return _table_slope(s, law, floor)
+    return _lubrication_slope(s, law.s0, law.delta)
+
+
+@jit.kernel
+def _phi_increment(s, ds, law, floor):
+    """Phi(s + ds) - Phi(s) of eq. A3 or of the calibrated law."""
+    if law.dl.shape[0] > 0:
+        return table_increment(s, ds, law, floor)
+    return lubrication_increment(s, ds, law.s0, law.delta)
+
+
+@jit.kernel
+def law_potential(s, law):
+    """Phi(s) of a LubLaw: :func:`lubrication_potential` for eq. A3; for the calibrated law
+    -int_s^s0 Phi' (0 from s0 on), so that zeta = c Phi' and the impulse of an approach from s1 to
+    s2 is -c (Phi(s2) - Phi(s1)). Continuous; decreasing where Phi' < 0."""
+    if law.dl.shape[0] == 0:
+        return lubrication_potential(s, law.s0, law.delta)
+    if s >= law.s0:
+        return 0.0
+    return -table_increment(s, law.s0 - s, law, -math.inf)
+
+
+@jit.kernel
+def _solve_gap_integral(b, s, dt, wc, law, floor):
+    """Root x of x + wc (Phi(s + x dt) - Phi(s)) = b, increasing in x: safeguarded Newton
+    iteration, the iterate kept inside the bracket, so sign(x) = sign(b). The root lies between 0
+    and b for eq. A3 (Phi' >= 0), and between 0 and b/STABILITY_MARGIN for the calibrated law
+    (its slope 1 + wc dt Phi' >= STABILITY_MARGIN, ``floor``)."""
     if b == 0.0:
         return 0.0
-    lo = min(b, 0.0)
-    hi = max(b, 0.0)
-    x = b / (1.0 + wc * dt * _lubrication_slope(s, s0, delta))
+    reach = 1.0 / STABILITY_MARGIN if law.dl.shape[0] > 0 else 1.0
+    lo = min(b * reach, 0.0)
+    hi = max(b * reach, 0.0)
+    x = b / (1.0 + wc * dt * _phi_slope(s, law, floor))
     for _ in range(100):
-        F = x + wc * lubrication_increment(s, x * dt, s0, delta) - b
+        F = x + wc * _phi_increment(s, x * dt, law, floor) - b
         if F == 0.0:
             return x
         if F > 0.0:
             hi = x
         else:
             lo = x
-        xn = x - F / (1.0 + wc * dt * _lubrication_slope(s + x * dt, s0, delta))
+        xn = x - F / (1.0 + wc * dt * _phi_slope(s + x * dt, law, floor))
         if not (lo < xn < hi):
             xn = 0.5 * (lo + hi)
         if abs(xn - x) <= 1e-15 * abs(b) or hi - lo <= 1e-15 * abs(b):
@@ -213,13 +315,18 @@ def _collect_links(dt, spheres, lists, geom, a, pair, wall, bodies, scheme, link
 def link_impulse(b, s, dt, W, law, scheme):
     """Impulse J on sphere 1 of a link at gap s whose new relative normal velocity x solves
     x = b + W J(x) (b: the velocity without this link's impulse): scheme 0, J = -zeta(s) dt x
-    (frozen gap); scheme 1, J = -C mu a^2 (Phi(s + x dt) - Phi(s)) (gap integral of eq. A3)."""
+    (frozen gap); scheme 1, J = -C mu a^2 (Phi(s + x dt) - Phi(s)) (gap integral of eq. A3).
+    For the calibrated law, Phi' is kept >= -(1 - STABILITY_MARGIN)/(c W dt), i.e. the link's
+    1 + W zeta dt >= STABILITY_MARGIN: no reversal of g, and a bounded amplification of it."""
+    floor = -math.inf
+    if law.dl.shape[0] > 0 and W * dt * law.c > 0.0:
+        floor = -(1.0 - STABILITY_MARGIN) / (W * dt * law.c)
     if scheme == 0:
-        zdt = law.c * _lubrication_slope(s, law.s0, law.delta) * dt
+        zdt = law.c * _phi_slope(s, law, floor) * dt
         x = b / (1.0 + zdt * W)
         return -zdt * x
-    x = _solve_gap_integral(b, s, dt, W * law.c, law.s0, law.delta)
-    return -law.c * lubrication_increment(s, x * dt, law.s0, law.delta)
+    x = _solve_gap_integral(b, s, dt, W * law.c, law, floor)
+    return -law.c * _phi_increment(s, x * dt, law, floor)
 
 
 @jit.kernel
