@@ -18,9 +18,12 @@ Calibrated law (``prefactor: calibrated``): a LubLaw with a table ``dl`` replace
 zeta(s) = c Phi'(s), c = 3 pi mu a, Phi'(s) = lambda_exact(s/a) - lambda_IBM(s/a) tabulated on
 nodes uniform in log s from the saturation gap delta to s0 (the last node, where it is 0) and
 interpolated linearly in log s (``squeeze.calibrated_table``); constant below delta, 0 above s0.
-Phi' is negative where the immersed boundaries over-resolve the squeeze flow. In the implicit
-step a link's negative damping is limited so that 1 + W zeta dt >= ``STABILITY_MARGIN`` (see
-:func:`link_impulse`); the explicit force is not limited.
+Phi' is negative where the immersed boundaries over-resolve the squeeze flow. A negative damping
+added to the resolved one is unstable when it acts faster than the resolved resistance builds up
+(over a few lattice steps): an approach then runs away into contact (measured, docs/validation.md).
+In the implicit step a link's negative damping is therefore limited to W |zeta| <=
+``NEGATIVE_RATE_LIMIT`` per lattice time unit (see :func:`link_impulse`), whatever the sub-step;
+the explicit force is not limited.
 """
 import math
 from typing import NamedTuple
@@ -32,8 +35,9 @@ from .surfaces import N_SURF, separation, surface_gap
 
 #: implicit lubrication schemes (see :func:`implicit_lubrication`)
 IMPLICIT_SCHEMES = {"frozen-gap": 0, "gap-integral": 1}
-#: smallest 1 + W zeta dt allowed for a negative (calibrated) damping in the implicit step
-STABILITY_MARGIN = 0.5
+#: largest rate W |zeta| (per lattice time unit) of a negative (calibrated) damping in the implicit
+#: step: W the link's inverse effective mass (see :func:`link_impulse`)
+NEGATIVE_RATE_LIMIT = 0.1
 #: no table: eq. A3
 NO_TABLE = np.zeros(0)
 #: 3-point Gauss-Legendre abscissa
@@ -195,11 +199,11 @@ def law_potential(s, law):
 def _solve_gap_integral(b, s, dt, wc, law, floor):
     """Root x of x + wc (Phi(s + x dt) - Phi(s)) = b, increasing in x: safeguarded Newton
     iteration, the iterate kept inside the bracket, so sign(x) = sign(b). The root lies between 0
-    and b for eq. A3 (Phi' >= 0), and between 0 and b/STABILITY_MARGIN for the calibrated law
-    (its slope 1 + wc dt Phi' >= STABILITY_MARGIN, ``floor``)."""
+    and b for eq. A3 (Phi' >= 0), and between 0 and b/(1 - NEGATIVE_RATE_LIMIT) for the calibrated
+    law (its slope 1 + wc dt Phi' >= 1 - NEGATIVE_RATE_LIMIT dt, ``floor``, dt <= 1)."""
     if b == 0.0:
         return 0.0
-    reach = 1.0 / STABILITY_MARGIN if law.dl.shape[0] > 0 else 1.0
+    reach = 1.0 / (1.0 - NEGATIVE_RATE_LIMIT * min(dt, 1.0)) if law.dl.shape[0] > 0 else 1.0
     lo = min(b * reach, 0.0)
     hi = max(b * reach, 0.0)
     x = b / (1.0 + wc * dt * _phi_slope(s, law, floor))
@@ -316,11 +320,11 @@ def link_impulse(b, s, dt, W, law, scheme):
     """Impulse J on sphere 1 of a link at gap s whose new relative normal velocity x solves
     x = b + W J(x) (b: the velocity without this link's impulse): scheme 0, J = -zeta(s) dt x
     (frozen gap); scheme 1, J = -C mu a^2 (Phi(s + x dt) - Phi(s)) (gap integral of eq. A3).
-    For the calibrated law, Phi' is kept >= -(1 - STABILITY_MARGIN)/(c W dt), i.e. the link's
-    1 + W zeta dt >= STABILITY_MARGIN: no reversal of g, and a bounded amplification of it."""
+    For the calibrated law, Phi' is kept >= -NEGATIVE_RATE_LIMIT/(c W), i.e. W |zeta| <=
+    NEGATIVE_RATE_LIMIT per unit time where zeta < 0 (so 1 + W zeta dt > 0: no reversal of g)."""
     floor = -math.inf
-    if law.dl.shape[0] > 0 and W * dt * law.c > 0.0:
-        floor = -(1.0 - STABILITY_MARGIN) / (W * dt * law.c)
+    if law.dl.shape[0] > 0 and W * law.c > 0.0:
+        floor = -NEGATIVE_RATE_LIMIT / (W * law.c)
     if scheme == 0:
         zdt = law.c * _phi_slope(s, law, floor) * dt
         x = b / (1.0 + zdt * W)

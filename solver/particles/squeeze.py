@@ -90,7 +90,7 @@ def calibrated_table(a, delta_over_a, path=TABLE_PATH):
     """Nodes of the calibrated correction for the lubrication kernels: (u0, du, dl, s0) with
     dl[k] = lambda_exact(s_k/a) - lambda_IBM(s_k/a) at s_k = exp(u0 + k du) (lattice units),
     s_0 = delta, s_last = s0 = the table's largest s/a times a, where dl is set to 0 (the taper:
-    linear in log s over the last cell of the table's grid). Read-only array."""
+    linear in log s over the last cell of the table's grid). Cached: do not modify dl."""
     radii, grid, _ = read_table(path)
     lam_top = grid[-1]
     u0 = math.log(delta_over_a * a)
@@ -103,5 +103,4 @@ def calibrated_table(a, delta_over_a, path=TABLE_PATH):
     w = np.clip((math.log(lam_top) - np.log(s_over_a)) / (math.log(lam_top) - math.log(grid[-2])), 0.0, 1.0)
     dl = dl * w
     dl[-1] = 0.0
-    dl.setflags(write=False)
     return u0, du, dl, math.exp(u0 + du * (n - 1))
