@@ -26,6 +26,9 @@ CASES = {
                                     collision={"model": "bgk"}, ibm={"calibrated": False, "kernel": "peskin4", "n_iter": 1},
                                     interactions={"prefactor": "seed"},
                                     sampling={"every": 0.05, "trace_agglomerates": 2, "trace_every": 2}),
+    # the calibrated lubrication law (tabulated correction, a = 3)
+    "channel_quadruplet_calibrated": dict(CHANNEL, agglomerate="quadruplet", phi=0.15,
+                                          interactions={"prefactor": "calibrated"}),
     "couette_doublet": {"scene": "couette", "agglomerate": "doublet", "box_over_a": [4, 4, 4],
                         "resolution": {"a": 3, "steps_per_shear_time": 400}, "time": {"spinup": 0.0, "stats": 0.02},
                         "sampling": {"every": 0.01}, "precision": "float64"},

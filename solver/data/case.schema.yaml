@@ -271,8 +271,13 @@ properties:
         type: boolean
         default: false
       prefactor:
-        description: lubrication prefactor, classical 3 pi / 2 or the seed's printed 3 pi
-        enum: [classical, seed]
+        description: >-
+          sphere-sphere lubrication law: eq. A3 with the classical prefactor 3 pi / 2 or the seed's
+          printed 3 pi, or calibrated (3 pi mu a (lambda_exact - lambda_IBM) for s < 0.5 a, the exact
+          two-sphere law minus the resolved resistance of the immersed boundaries, tabulated in
+          solver/particles/data/lubrication_calibration.csv for radii 3 to 6 lattice units; s0_over_a
+          does not apply to it)
+        enum: [classical, seed, calibrated]
         default: classical
       s0_over_a:
         description: lubrication cut-off gap over a

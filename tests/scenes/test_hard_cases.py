@@ -1,6 +1,7 @@
 """Hard cases of the coupled solver that must stay finite, lose no particle and keep overlaps
 small (at a = 3, so that they run in seconds): a dense random suspension, an agglomerate driven into
-the corner between the ridge and the wall, a contact across the periodic boundary, a light solid."""
+the corner between the ridge and the wall, a contact across the periodic boundary, a light solid,
+and dense quadruplets in the ridge corner with the calibrated lubrication law."""
 import numpy as np
 import xarray as xr
 
@@ -83,3 +84,40 @@ def test_light_solids_density_ratio_1p5(tmp_path):
     run = _run(tmp_path, {"agglomerate": "quadruplet", "phi": 0.031, "density_ratio": 1.5})
     ov = _assert_sane(run)
     print(f"\n[rho_s/rho = 1.5] collisions {run.susp.collisions}, max overlap {ov:.4f} a")
+
+
+def test_calibrated_lubrication_quadruplets_in_ridge_corner(tmp_path):
+    """phi = 0.15 quadruplets in the ridge channel (h/H = 0.3) with ``prefactor: calibrated``
+    (its negative part, where the immersed boundaries over-resolve, limited in the implicit step),
+    four of them packed into the corner between the ridge and the z = 0 wall and driven into it."""
+    moved = []
+
+    def setup(run):
+        b = run.susp.bodies
+        ridge = run.geometry.ridge
+        L = float(run.geometry.nx)
+        # up to four agglomerates moved just upstream of the ridge, near the z = 0 wall (apex up),
+        # moving into the corner; each the one nearest to its target, and only where it fits
+        for k in range(4):
+            target = np.array([ridge.x0 - 3.0 - 3.46 - 0.1, (k + 0.5) * run.geometry.ny / 4, 3.0 + 1.22 + 0.1])
+            m = int(np.argmin(((b.x - target) ** 2).sum(axis=1)))
+            old = b.x[m].copy(), b.q[m].copy()
+            b.x[m], b.q[m] = target, [1.0, 0.0, 0.0, 0.0]
+            b.update_spheres()
+            mine = b.agg == m
+            d = b.r[mine][:, None, :] - b.r[~mine][None, :, :]
+            d[..., 0] -= L * np.round(d[..., 0] / L)
+            if np.sqrt((d * d).sum(axis=2)).min() > 2.1 * b.a:
+                b.v[m], b.L[m] = [0.03, 0.0, -0.015], 0.0
+                moved.append(m)
+            else:
+                b.x[m], b.q[m] = old
+            b.update_spheres()
+        run.susp.inter.build(b.r, b.agg)
+    spec = {"agglomerate": "quadruplet", "phi": 0.15, "h_over_H": 0.3, "interactions": {"prefactor": "calibrated"}}
+    run = _run(tmp_path, spec, setup, steps=300)
+    assert run.susp.inter.params.prefactor == "calibrated" and len(moved) >= 2
+    ov = _assert_sane(run, max_overlap=0.015)   # the soft-sphere bound, delta0_ss = 0.015 a
+    assert np.all(np.isfinite(run.susp.f_lub)) and np.all(np.isfinite(run.susp.bodies.omega))
+    print(f"\n[calibrated, ridge corner, phi 0.15] {run.susp.bodies.n} agglomerates, collisions "
+          f"{run.susp.collisions}, max overlap {ov:.4f} a, sub-steps {run.susp.sub_steps_taken}")
