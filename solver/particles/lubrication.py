@@ -21,9 +21,9 @@ interpolated linearly in log s (``squeeze.calibrated_table``); constant below de
 Phi' is negative where the immersed boundaries over-resolve the squeeze flow. A negative damping
 added to the resolved one is unstable when it acts faster than the resolved resistance builds up
 (over a few lattice steps): an approach then runs away into contact (measured, docs/validation.md).
-In the implicit step a link's negative damping is therefore limited to W |zeta| <=
-``NEGATIVE_RATE_LIMIT`` per lattice time unit (see :func:`link_impulse`), whatever the sub-step;
-the explicit force is not limited.
+In the implicit step a link's negative damping is therefore limited to W |zeta| <= ``LubLaw.neg_rate``
+= ``NEGATIVE_RATE_LIMIT`` nu/a^2 (see :func:`link_impulse`), whatever the sub-step; the explicit
+force is not limited.
 """
 import math
 from typing import NamedTuple
@@ -35,9 +35,9 @@ from .surfaces import N_SURF, separation, surface_gap
 
 #: implicit lubrication schemes (see :func:`implicit_lubrication`)
 IMPLICIT_SCHEMES = {"frozen-gap": 0, "gap-integral": 1}
-#: largest rate W |zeta| (per lattice time unit) of a negative (calibrated) damping in the implicit
-#: step: W the link's inverse effective mass (see :func:`link_impulse`)
-NEGATIVE_RATE_LIMIT = 0.1
+#: largest rate W |zeta| of a negative (calibrated) damping in the implicit step, in units of the
+#: viscous rate nu/a^2 of a sphere (W: the link's inverse effective mass; see :func:`link_impulse`)
+NEGATIVE_RATE_LIMIT = 1.0
 #: no table: eq. A3
 NO_TABLE = np.zeros(0)
 #: 3-point Gauss-Legendre abscissa
@@ -47,7 +47,8 @@ _GL3 = math.sqrt(0.6)
 class LubLaw(NamedTuple):
     """Eq. A3 for one kind of link (sphere-sphere or sphere-wall): switch, C mu a^2, cut-off gap
     s0, saturation gap delta. With a non-empty table ``dl`` the calibrated law instead: c = 3 pi mu a,
-    Phi' tabulated at s_k = exp(u0 + k du), k = 0 .. len(dl) - 1 (s_0 = delta, s_last = s0)."""
+    Phi' tabulated at s_k = exp(u0 + k du), k = 0 .. len(dl) - 1 (s_0 = delta, s_last = s0),
+    and the largest rate W |zeta| of its negative part ``neg_rate`` (< 1 per lattice time unit)."""
 
     on: bool
     c: float
@@ -56,6 +57,7 @@ class LubLaw(NamedTuple):
     u0: float = 0.0
     du: float = 1.0
     dl: np.ndarray = NO_TABLE
+    neg_rate: float = 0.0
 
 
 class RigidBodies(NamedTuple):
@@ -199,11 +201,11 @@ def law_potential(s, law):
 def _solve_gap_integral(b, s, dt, wc, law, floor):
     """Root x of x + wc (Phi(s + x dt) - Phi(s)) = b, increasing in x: safeguarded Newton
     iteration, the iterate kept inside the bracket, so sign(x) = sign(b). The root lies between 0
-    and b for eq. A3 (Phi' >= 0), and between 0 and b/(1 - NEGATIVE_RATE_LIMIT) for the calibrated
-    law (its slope 1 + wc dt Phi' >= 1 - NEGATIVE_RATE_LIMIT dt, ``floor``, dt <= 1)."""
+    and b for eq. A3 (Phi' >= 0), and between 0 and b/(1 - neg_rate dt) for the calibrated law (its
+    slope 1 + wc dt Phi' >= 1 - neg_rate dt > 0, ``floor``, dt <= 1)."""
     if b == 0.0:
         return 0.0
-    reach = 1.0 / (1.0 - NEGATIVE_RATE_LIMIT * min(dt, 1.0)) if law.dl.shape[0] > 0 else 1.0
+    reach = 1.0 / (1.0 - law.neg_rate * dt) if law.dl.shape[0] > 0 else 1.0
     lo = min(b * reach, 0.0)
     hi = max(b * reach, 0.0)
     x = b / (1.0 + wc * dt * _phi_slope(s, law, floor))
@@ -320,11 +322,11 @@ def link_impulse(b, s, dt, W, law, scheme):
     """Impulse J on sphere 1 of a link at gap s whose new relative normal velocity x solves
     x = b + W J(x) (b: the velocity without this link's impulse): scheme 0, J = -zeta(s) dt x
     (frozen gap); scheme 1, J = -C mu a^2 (Phi(s + x dt) - Phi(s)) (gap integral of eq. A3).
-    For the calibrated law, Phi' is kept >= -NEGATIVE_RATE_LIMIT/(c W), i.e. W |zeta| <=
-    NEGATIVE_RATE_LIMIT per unit time where zeta < 0 (so 1 + W zeta dt > 0: no reversal of g)."""
+    For the calibrated law, Phi' is kept >= -neg_rate/(c W), i.e. W |zeta| <= neg_rate where
+    zeta < 0 (so 1 + W zeta dt >= 1 - neg_rate dt > 0: no reversal of g)."""
     floor = -math.inf
     if law.dl.shape[0] > 0 and W * law.c > 0.0:
-        floor = -NEGATIVE_RATE_LIMIT / (W * law.c)
+        floor = -law.neg_rate / (W * law.c)
     if scheme == 0:
         zdt = law.c * _phi_slope(s, law, floor) * dt
         x = b / (1.0 + zdt * W)

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import math
 
 from . import squeeze
-from .lubrication import LubLaw
+from .lubrication import NEGATIVE_RATE_LIMIT, LubLaw
 
 #: prefactor C of the sphere-sphere lubrication law, eq. A3 (physics sheet section 4d)
 PREFACTORS = {"classical": 1.5 * math.pi, "seed": 3.0 * math.pi}
@@ -103,7 +103,8 @@ class InteractionParams:
         """The sphere-sphere LubLaw for the kernels (switch ``on``)."""
         if self.calibrated:
             u0, du, dl, s_top = squeeze.calibrated_table(float(self.a), float(self.delta_over_a))
-            return LubLaw(bool(on), self.c_lub, s_top, self.delta, u0, du, dl)
+            rate = min(NEGATIVE_RATE_LIMIT * self.mu / self.a ** 2, 0.5)   # fluid density 1: nu = mu
+            return LubLaw(bool(on), self.c_lub, s_top, self.delta, u0, du, dl, rate)
         return LubLaw(bool(on), self.c_lub, self.s0, self.delta)
 
     def wall_lub_law(self, on):

@@ -33,6 +33,7 @@ def law():
 
 def test_table_interpolates_the_difference_and_tapers_to_zero(law):
     assert law.s0 == pytest.approx(0.5 * A) and law.c == pytest.approx(3 * math.pi * MU * A)
+    assert law.neg_rate == pytest.approx(lub.NEGATIVE_RATE_LIMIT * MU / A ** 2)
     for sa in (0.012, 0.03, 0.1, 0.3):
         want = lambda_exact(sa) - squeeze.lambda_ibm(sa, A)
         assert lub._table_slope(sa * A, law, -math.inf) == pytest.approx(want, rel=2e-3, abs=2e-3)
@@ -67,11 +68,11 @@ def test_implicit_impulse_keeps_the_sign_and_limits_the_negative_part(law, schem
             assert np.isfinite(J) and np.sign(x) == np.sign(b)
             zeta = law.c * lub._table_slope(s, law, -math.inf)
             if zeta < 0:              # anti-damping: |x| grows, by at most 1/(1 - limit)
-                assert abs(b) <= abs(x) <= abs(b) / (1 - lub.NEGATIVE_RATE_LIMIT * dt) * (1 + 1e-12)
+                assert abs(b) <= abs(x) <= abs(b) / (1 - law.neg_rate * dt) * (1 + 1e-12)
             else:
                 assert abs(x) <= abs(b)
             if scheme == 0:           # frozen gap: x = b/(1 + W max(zeta, -limit/W) dt)
-                assert x == pytest.approx(b / (1 + max(W * zeta, -lub.NEGATIVE_RATE_LIMIT) * dt), rel=1e-12)
+                assert x == pytest.approx(b / (1 + max(W * zeta, -law.neg_rate) * dt), rel=1e-12)
 
 
 def test_eq_a3_laws_have_no_table_and_the_range_is_checked():
