@@ -8,7 +8,11 @@ lambda from the closing rate averaged in log-bins around a log-spaced s/a grid.
 
     PYTHONPATH=$PWD python scripts/calibrate_lubrication.py --radii 3 4 6 [--runs DIR]
 
-``--runs DIR`` keeps each run's per-step arrays (``approach_a{a}.npz``) and reuses them.
+``--runs DIR`` keeps each run's per-step arrays (``approach_a{a}[_{prefactor}].npz``) and reuses
+them. ``--compare`` runs the other prefactors too (classical, seed, calibrated; the calibrated one
+uses the shipped table) and prints the markdown table of docs/validation.md instead of writing the CSV:
+
+    PYTHONPATH=$PWD python scripts/calibrate_lubrication.py --radii 3 4 6 --runs DIR --compare
 """
 import argparse
 import datetime
@@ -24,15 +28,16 @@ BOX = (12, 9, 9)
 GAP0 = 0.6
 
 
-def run(a, runs):
-    f = runs / f"approach_a{a:g}.npz" if runs else None
+def run(a, runs, prefactor="none"):
+    tag = "" if prefactor == "none" else f"_{prefactor}"
+    f = runs / f"approach_a{a:g}{tag}.npz" if runs else None
     if f is not None and f.exists():
         return dict(np.load(f))
-    res = approach_run(a, "none", box_over_a=BOX, gap0_over_a=GAP0)
+    res = approach_run(a, prefactor, box_over_a=BOX, gap0_over_a=GAP0)
     if f is not None:
         f.parent.mkdir(parents=True, exist_ok=True)
         np.savez(f, **res)
-    print(f"a = {a:g}: {res['steps']} steps, {res['wall_s']:.0f} s, {res['nodes']} nodes, "
+    print(f"a = {a:g}, {prefactor}: {res['steps']} steps, {res['wall_s']:.0f} s, {res['nodes']} nodes, "
           f"peak RSS {res['peak_rss_mb']:.0f} MB", flush=True)
     return res
 
@@ -42,8 +47,11 @@ def main(argv=None):
     ap.add_argument("--radii", type=float, nargs="+", default=[3.0, 4.0, 6.0])
     ap.add_argument("--runs", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=TABLE_PATH)
+    ap.add_argument("--compare", action="store_true")
     args = ap.parse_args(argv)
     exact = lambda_exact(GRID)
+    if args.compare:
+        return compare(args.radii, args.runs, exact)
     lines = []
     for a in args.radii:
         lam = binned(run(a, args.runs), GRID)
@@ -61,6 +69,17 @@ def main(argv=None):
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(head + lines) + "\n")
     print(f"wrote {args.out}")
+
+
+def compare(radii, runs, exact, prefactors=("none", "calibrated", "classical", "seed")):
+    """Markdown table: per radius and s/a, lambda_exact and lambda of each prefactor (and / exact)."""
+    print("| a | s/a | lambda_exact | " + " | ".join(f"{p} (/exact)" for p in prefactors) + " |")
+    print("|---|---|---|" + "---|" * len(prefactors))
+    for a in radii:
+        lam = [binned(run(a, runs, p), GRID) for p in prefactors]
+        for k, sa in enumerate(GRID):
+            cells = " | ".join(f"{v[k]:.2f} ({v[k] / exact[k]:.2f})" for v in lam)
+            print(f"| {a:g} | {sa:.4f} | {exact[k]:.3f} | {cells} |")
 
 
 if __name__ == "__main__":

@@ -100,14 +100,20 @@ def _lubrication_slope(s, s0, delta):
 
 
 @jit.kernel
+def _span(s, ds):
+    """|ds| and the ends lo < hi of the gap interval swept by a step ds from s."""
+    length = abs(ds)
+    lo = s if ds > 0.0 else s + ds
+    return length, lo, lo + length
+
+
+@jit.kernel
 def lubrication_increment(s, ds, s0, delta):
     """Phi(s + ds) - Phi(s) (see :func:`lubrication_potential`), integrated piecewise from the
     step ds itself, so that it stays accurate for |ds| << s (no cancellation)."""
     if ds == 0.0:
         return 0.0
-    length = abs(ds)
-    lo = s if ds > 0.0 else s + ds
-    hi = lo + length
+    length, lo, hi = _span(s, ds)
     tot = 0.0
     if lo < delta:                        # saturated part, u < delta
         tot += (1.0 / delta - 1.0 / s0) * (length if hi <= delta else delta - lo)
@@ -146,9 +152,7 @@ def table_increment(s, ds, law, floor):
     for |ds| << s)."""
     if ds == 0.0:
         return 0.0
-    length = abs(ds)
-    lo = s if ds > 0.0 else s + ds
-    hi = lo + length
+    length, lo, hi = _span(s, ds)
     tot = 0.0
     if lo < law.delta:                    # saturated part, constant Phi'
         tot += _table_slope(law.delta, law, floor) * (length if hi <= law.delta else law.delta - lo)
