@@ -18,7 +18,9 @@ periodic directions), relative centre velocity ``u12 = u1 - u2``.
 
   ``s_e = max(s, delta)`` with the saturation gap ``delta = 2e-4 a``. ``C = 3 pi / 2`` (the classical
   leading term for two equal spheres, option ``"classical"``, default) or ``C = 3 pi`` (the
-  prefactor printed in the seed's eq. A2, option ``"seed"``); physics sheet section 4d.
+  prefactor printed in the seed's eq. A2, option ``"seed"``); physics sheet section 4d. Option
+  ``"calibrated"``: ``zeta = 3 pi mu a (lambda_exact - lambda_IBM)`` for s < 0.5a instead, the exact
+  two-sphere law minus the tabulated resolved resistance (``squeeze``, ``lubrication`` docstrings).
   Sphere-wall lubrication (optional, off by default): same form with ``C = 6 pi`` and ``u12`` the
   sphere velocity (walls at rest), ``n`` the outward wall normal.
   Pairs of spheres of one agglomerate never interact (rigid bodies).
