@@ -23,7 +23,7 @@ Bands, from the physics and the validation study rather than from one run:
   the limit removes at most (2/9)(rho_s/rho) = 0.56 from lambda at any radius). Bands over
   0.01 <= s/a <= 0.5: lambda >= 0.85 lambda_exact, lambda <= max(1.3 lambda_exact, 1.05
   lambda_IBM) (never worse than the resolved part alone), within 15% of exact for s/a >= 0.25,
-  within 30% for s/a <= 0.02, and below the tabulated resolved resistance wherever the
+  within 30% where the correction is positive, and below the tabulated resolved resistance wherever the
   correction is negative by more than 5%.
 """
 import numpy as np
@@ -65,8 +65,8 @@ def test_two_spheres_approach_under_constant_force(prefactor):
         assert low <= lam[sa] / lam_exact <= HIGH, (sa, lam[sa] / lam_exact)
 
 
-def _check_calibrated(a):
-    res = _run(a, "calibrated")
+def _check_calibrated(a, res=None):
+    res = _run(a, "calibrated") if res is None else res
     lam = binned(res, GRID)
     exact = lambda_exact(GRID)
     ibm = squeeze.lambda_ibm(GRID, a)
@@ -77,7 +77,7 @@ def _check_calibrated(a):
     assert np.all(np.isfinite(lam))
     assert np.all(0.85 <= r) and np.all(lam <= np.maximum(1.3 * exact, 1.05 * ibm)), r
     assert np.all(np.abs(r[GRID >= 0.25] - 1) <= 0.15), r
-    assert np.all(np.abs(r[GRID <= 0.02] - 1) <= 0.30), r
+    assert np.all(np.abs(r[exact > ibm] - 1) <= 0.30), r
     negative = exact < 0.95 * ibm
     assert np.all(lam[negative] < ibm[negative]), (lam, ibm)
 
