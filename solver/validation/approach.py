@@ -8,8 +8,9 @@ pushed together by F = 6 pi mu a 1e-3 each, with the study's IBM settings (produ
 and no soft-sphere spring. The measured resistance is lambda = F/(6 pi mu a U), U = half the
 closing rate (physics sheet section 4d), compared with the exact law :func:`lambda_exact`.
 
-Box: 12a x 9a x 9a by default. Its own effect on lambda, measured at a = 3 against a 16a x 12a x
-12a box (prefactor "none"): see docs/validation.md (below 5% for 0.01 <= s/a <= 0.5).
+Box: 12a x 9a x 9a by default (periodic images 12a apart along the line of centres, 9a across).
+Its own effect on lambda, measured at a = 3 against a 16a x 12a x 12a box (prefactor "none", same
+start): at most 2.4% over 0.01 <= s/a <= 0.5 (2.1% at s/a = 0.5, 1.9% at 0.1; docs/validation.md).
 """
 import resource
 import time
