@@ -98,6 +98,8 @@ def run_problem(problem, given=None):
     """Run one problem with the knobs ``given`` (the rest default); returns its records."""
     knobs = knobs_for(problem, given or {})
     a, dtype = float(knobs["a"]), _dtype(knobs["precision"])
+    from . import approach, channel, drag, duct, ridge, shear  # noqa: F401  (imported before the clock starts)
+
     t0 = time.perf_counter()
     if problem == "duct":
         from ..ibm.calibration import nu_production

@@ -4,19 +4,36 @@ orbit with Bretherton constant B = 0.592 (half-turn period 7.80/gamma) and carri
 F_n = 19.2 mu gamma a^2 sin(2 phi) (physics sheet section 4c). Fast versions at a = 3; the a = 6
 versions are marked slow (``pytest -m slow``).
 
-Tolerances on the half-turn period and the peak |F_n*| come from the resolution study of
-docs/validation.md (errors at a = 3, 4, 6, 8: period +4.8, +3.8, +2.6, +2.6%; peak -1.8, -1.0,
-+0.3, +0.9%) and do not widen with resolution: a = 3 and 4 within 5% (period) and 5% (peak);
-a = 6 and 8 within 3% and 5%. The default profile's time step and single forcing pass (500 steps
-per 1/gamma, n_iter 1) are held to the same a = 3 tolerances: the speed-against-error study
-(docs/speed-vs-error.md) measured +4.5% and -1.0% for them, inside the resolution error. What is left at a = 6 and 8 (+2.6% on the period) is the setup
-(walls 6a away, finite Re_p), not the resolution."""
+Tolerances on the half-turn period and the peak |F_n*| come from the resolution study
+(docs/validation.md; errors at a = 3, 4, 6, 8: period +4.8, +3.8, +2.6, +2.6%; peak -1.8, -1.0,
++0.3, +0.9%), not from the runs they check. The period converges to +2.6% (a = 6 and 8 agree):
+that part is the setup (walls 6a away, finite Re_p), the rest, +2.2% at a = 3 and +1.2% at a = 4,
+is the resolution. A tolerance is the setup part plus twice the resolution part at that a
+(2.6 + 2 x 2.2 = 7.0% at a = 3, 5.0% at a = 4, and 3% at a = 6 and 8 where the resolution part
+is gone); for the peak, whose converged error is within +-1%, 1% plus twice its resolution part
+|e(a) - e(6)| (5.2% at a = 3), at least 5%. The knobs of the speed-against-error study move these errors by less than the
+resolution part (docs/speed-vs-error.md: 500 and 400 steps per 1/gamma, n_iter 1 and 2, float32:
+period within 0.4%, peak within 0.6% of the base run), so the default profile's time step and
+single pass (500 steps, n_iter 1) are held to the same a = 3 tolerances.
+"""
 import pytest
 
 from solver.validation.shear import B_REF, FN_REF, HALF_PERIOD, doublet_analysis, shear_run, spin_rate
 
-#: relative tolerances (half-turn period, peak |F_n*|) by sphere radius, from the resolution study
-TOLERANCE = {3: (0.05, 0.05), 4: (0.05, 0.05), 6: (0.03, 0.05), 8: (0.03, 0.05)}
+#: errors of the resolution study (period, peak |F_n*|) by sphere radius (docs/validation.md)
+STUDY_ERRORS = {3: (0.048, -0.018), 4: (0.038, -0.010), 6: (0.026, 0.003), 8: (0.026, 0.009)}
+#: their converged part (the setup), taken at a = 6
+SETUP = STUDY_ERRORS[6]
+
+
+def _tolerance(a):
+    """Setup part + twice the resolution part |e(a) - e(6)| (at least 3% / 5%; module docstring)."""
+    (ep, ek), (sp, sk) = STUDY_ERRORS[a], SETUP
+    return max(abs(sp) + 2 * abs(ep - sp), 0.03), max(0.01 + 2 * abs(ek - sk), 0.05)
+
+
+#: relative tolerances (half-turn period, peak |F_n*|) by sphere radius
+TOLERANCE = {a: _tolerance(a) for a in STUDY_ERRORS}
 
 
 @pytest.mark.parametrize("kind", ["sphere", "quadruplet"])

@@ -126,6 +126,7 @@ def test_target_end_to_end_on_tiny_problems(tmp_path):
     r = snakemake(tmp_path, config, "--cores", "2", "speed_vs_error")
     assert r.returncode == 0, r.stderr[-3000:]
     t = pd.read_csv(tmp_path / "results" / "speed_vs_error" / "table.csv")
+    assert t.equals(pd.read_csv(tmp_path / "docs" / "data" / "speed-vs-error.csv"))
     assert sorted(set(t["run"])) == ["a-1.25", "a-1.5", "base", "precision-float32"]
     assert t[t.problem == "duct"]["error"].between(0, 0.05).all()
     for p in ("duct", "ridge"):

@@ -1,7 +1,7 @@
 # The speed-against-error study: `snakemake --cores 2 speed_vs_error` (quick variant) or
 # `... --config speed_vs_error_variant=full`. Each run is one `python -m solver validate` job
-# (one thread, two at a time); the report rule gathers their records into the table, one figure
-# per problem and docs/speed-vs-error.md. Runs and knobs: config/speed_vs_error.yaml (its own file,
+# (one thread, two at a time); the report rule gathers their records into the table (and a copy
+# under docs/data/ to commit), one figure per problem and docs/speed-vs-error.md. Runs and knobs: config/speed_vs_error.yaml (its own file,
 # so that every --configfile of the study shares it; validated against its schema).
 import yaml  # noqa: E402
 
@@ -35,6 +35,7 @@ rule speed_vs_error:
         [f"results/speed_vs_error/runs/{p}/{t}.json" for p, t in SVE_RUNS],
     output:
         table="results/speed_vs_error/table.csv",
+        table_copy="docs/data/speed-vs-error.csv",
         doc="docs/speed-vs-error.md",
         figures=[f"docs/figures/speed-vs-error/{p}.png" for p in SVE_PROBLEMS],
     params:
