@@ -150,7 +150,7 @@ def profile_section(df, runs, profiles):
         p = _profile(path)
         steps = p["steps_per_shear_time"]
         steps3 = None if steps is None or p["a"] is None else round(float(steps) * 3.0 / float(p["a"]))
-        out.append(f"### {name} (`{path}`): a = {p['a']}, {steps} steps per 1/gamma_w "
+        out.append(f"### {name} (`config/{os.path.basename(path)}`): a = {p['a']}, {steps} steps per 1/gamma_w "
                    f"({steps3} at a = 3), {p['precision']}, n_iter {p['n_iter']}, lubrication prefactor "
                    f"{p['prefactor']}\n")
         want = dict(a=p["a"], steps_per_shear_time=steps3, precision=p["precision"], n_iter=p["n_iter"],
@@ -207,7 +207,8 @@ def main(inputs, table, doc, figures, variant, profiles, table_copy=None):
              f"the multiphase statistics' are differences from the base run in units of its standard deviation "
              f"of F_n* (the second seed of the base shows what a window this short can resolve). Wall "
              f"times include the start of the process (numba caches warm) and are taken while the other "
-             f"job of the pair runs.\n"]
+             f"job of the pair runs, which shares the memory bandwidth: compare them to the base within a "
+             f"problem, and read small differences as noise.\n"]
     for problem in sorted(set(df["problem"])):
         fig = f"figures/speed-vs-error/{problem}.png"
         parts.append(f"## {TITLES.get(problem, problem)}\n\n{problem_table(df, problem)}\n![{problem}]({fig})\n")
