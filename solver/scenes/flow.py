@@ -52,6 +52,13 @@ class Scene:
     extras: list = field(default_factory=list)  # names of scene measurements
 
 
+def developed_velocity(u, geo):
+    """The developed empty-duct flow (Fourier series, ``duct_profile``) on the fluid nodes of the
+    channel ``geo`` of units ``u``: velocity (3, n_fluid), streamwise only."""
+    prof = np.broadcast_to(duct_profile(u.H, u.f0, u.mu)[:, :, None], (u.H, u.H, u.L))
+    return _streamwise(prof[geo.fluid_mask])
+
+
 def _streamwise(ux):
     """Velocity (3, n) with streamwise component ``ux`` (n,) and no cross-flow."""
     u = np.zeros((3, ux.size))
@@ -101,8 +108,7 @@ def channel(case):
     sc = Scene("channel", geo, u.nu, (u.f0, 0.0, 0.0), u.steps_per_shear_time, u.force_unit, u.a,
                u.mach_cap, dict(u.as_dict()), u.table())
     if case["initial_flow"] == "developed":
-        prof = np.broadcast_to(duct_profile(u.H, u.f0, u.mu)[:, :, None], (u.H, u.H, u.L))
-        sc.initial_velocity = lambda fl: _streamwise(prof[geo.fluid_mask])
+        sc.initial_velocity = lambda fl: developed_velocity(u, geo)
     kind = case["agglomerate"]
     if kind != "none":
         cg = interactions.ContactGeometry.from_lattice(geo)

@@ -4,8 +4,8 @@ finest run."""
 import numpy as np
 
 from .. import units
-from ..analytic import duct_profile
 from ..lbm import collision, diagnostics, fluid, geometry
+from ..scenes.flow import developed_velocity
 
 
 
@@ -20,11 +20,8 @@ def steady_channel(h_over_H, contraction="one-sided", a=1.2, T=400, dtype=np.flo
     geo = geometry.channel(u)
     fl = fluid.Fluid(geo, collision.rates(u.nu), (u.f0, 0, 0), dtype)
     if start == "duct":
-        prof = np.broadcast_to(duct_profile(u.H, u.f0, u.mu)[:, :, None], (u.H, u.H, u.L))
-        ux = prof[geo.fluid_mask]
-        U = np.zeros((3, ux.size))
-        U[0] = ux
-        fl.initialise(np.ones(ux.size), U)
+        U = developed_velocity(u, geo)
+        fl.initialise(np.ones(U.shape[1]), U)
     prev = None
     steps = 0
     for _ in range(max_chunks):

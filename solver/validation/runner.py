@@ -32,6 +32,14 @@ import time
 
 import numpy as np
 
+from ..ibm.calibration import nu_production
+from .approach import approach_run, lambda_exact
+from .channel import channel_stats
+from .drag import sc_drag
+from .duct import duct_flow
+from .ridge import flow_rate
+from .shear import FN_REF, HALF_PERIOD, doublet_analysis, shear_run
+
 #: problem -> default knobs
 PROBLEMS = {
     "duct": dict(a=3.0, precision="float64"),
@@ -98,41 +106,28 @@ def run_problem(problem, given=None):
     """Run one problem with the knobs ``given`` (the rest default); returns its records."""
     knobs = knobs_for(problem, given or {})
     a, dtype = float(knobs["a"]), _dtype(knobs["precision"])
-    from . import approach, channel, drag, duct, ridge, shear  # noqa: F401  (imported before the clock starts)
-
     t0 = time.perf_counter()
     if problem == "duct":
-        from ..ibm.calibration import nu_production
-        from .duct import duct_flow
-
         H = int(round(a / 0.05))
         err, ux, _, _, steps = duct_flow(H, nu_production(a), dtype=dtype, tol=1e-9 if dtype == np.float64 else 1e-7)
         return _rows(problem, knobs, [("u_x, relative L2 error", err, 0.0, err)], time.perf_counter() - t0,
                      2 * H * H, steps)
     if problem == "ridge":
-        from .ridge import flow_rate
-
         T = float(knobs["steps_per_shear_time"]) * a / 3.0 if knobs["steps_per_shear_time"] else _production_steps(a)
         q, steps, nodes = flow_rate(a, float(knobs["h_over_H"]), T, dtype=dtype)
         return _rows(problem, knobs, [("flow rate / empty duct", q, float("nan"))], time.perf_counter() - t0, nodes, steps)
     if problem == "sc_drag":
-        from .drag import sc_drag
-
         err, r = sc_drag(a, n_iter=int(knobs["n_iter"]), dtype=dtype)
         return _rows(problem, knobs, [("drag K / K_SC", 1.0 + err, 1.0, err)], time.perf_counter() - t0, r.L ** 3,
                      r.steps)
     if problem == "doublet_shear":
-        from .shear import FN_REF, HALF_PERIOD, doublet_analysis, shear_run
-
         T = float(knobs["steps_per_shear_time"]) * a / 3.0
-        ds, wall = shear_run("doublet", a, T, 8.8, precision=knobs["precision"], n_iter=int(knobs["n_iter"]))
+        ds, _ = shear_run("doublet", a, T, 8.8, precision=knobs["precision"], n_iter=int(knobs["n_iter"]))
         _, _, t_half, peak = doublet_analysis(ds)
-        nodes, steps = int(ds.attrs.get("fluid_nodes", 0)) or int(round(12 * a)) ** 3, int(round(8.8 * T))
+        nodes, steps = int(ds.attrs["fluid_nodes"]), int(round(8.8 * T))
         return _rows(problem, knobs, [("half-turn period", t_half, HALF_PERIOD), ("peak |F_n*|", peak, FN_REF)],
                      time.perf_counter() - t0, nodes, steps)
     if problem == "approach":
-        from .approach import approach_run, lambda_exact
-
         r = approach_run(a, knobs["prefactor"], precision=knobs["precision"], n_iter=int(knobs["n_iter"]))
         s, lam = np.asarray(r["s_over_a"]), np.asarray(r["lam"])
         items = []
@@ -142,8 +137,6 @@ def run_problem(problem, given=None):
             items.append((f"lambda at s/a = {sa:g}", float(lam[k]) if ok else float("nan"), float(lambda_exact(sa))))
         return _rows(problem, knobs, items, time.perf_counter() - t0, r["nodes"], r["steps"])
     if problem == "multiphase":
-        from .channel import channel_stats
-
         r = channel_stats(a=a, steps_per_shear_time=float(knobs["steps_per_shear_time"]) * a / 3.0,
                           n_iter=int(knobs["n_iter"]), precision=knobs["precision"], prefactor=knobs["prefactor"],
                           seed=int(knobs["seed"]), spinup=float(knobs["spinup"]), stats=float(knobs["stats"]))

@@ -18,6 +18,7 @@ from solver.lbm import geometry
 from solver.ibm import ibm
 from solver.particles import rigid
 from solver.ibm.ibm import IBM
+from solver.validation.drag import sc_drag
 
 NU3 = cal.nu_production(3.0)  # 0.807: production viscosity at a = 3
 NU6 = cal.nu_production(6.0)  # 1.614: the seed's
@@ -219,14 +220,13 @@ def test_sangani_acrivos_series():
 # ---------------------------------------------------------------------------------------------
 # a sphere held fixed in a periodic box (Ladd)
 # ---------------------------------------------------------------------------------------------
-def ladd_drag_error(a, L, nu, **kw):
-    """Relative error of the drag of a calibrated sphere against the simple-cubic-array value."""
-    r = cal.ladd_run(cal.input_radius(a, nu), L, nu, **kw)
-    assert r.converged
-    K_ref = cal.drag_coefficient_sc(cal.solid_fraction(a, L))
-    K = r.F / (6 * np.pi * nu * a * r.U)
+def ladd_drag_error(a, L, nu, n_iter=cal.CALIBRATION_N_ITER, **kw):
+    """Relative error of the drag of a calibrated sphere against the simple-cubic-array value
+    (``solver.validation.drag.sc_drag``)."""
+    err, r = sc_drag(a, nu=nu, L_over_a=L / a, n_iter=n_iter, **kw)
+    assert r.converged and r.L == L
     assert r.F_ibm == pytest.approx(r.F, rel=1e-4)  # -sum F_IBM = rho g L^3 at steady state
-    return K / K_ref - 1.0, r
+    return err, r
 
 
 @pytest.mark.parametrize("L", [12, 22])  # phi = 0.065 (the calibration box) and 0.011

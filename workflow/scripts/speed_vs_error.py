@@ -140,7 +140,7 @@ def _same(x, v):
         return str(x) == str(v)
 
 
-def profile_section(df, runs, profiles):
+def profile_section(df, profiles):
     """What each profile's settings imply: for every knob where it differs from a problem's base, the
     matching run's errors and its wall time against the base's."""
     out = ["## The study's profiles against these runs\n"]
@@ -212,7 +212,7 @@ def main(inputs, table, doc, figures, variant, profiles, table_copy=None):
     for problem in sorted(set(df["problem"])):
         fig = f"figures/speed-vs-error/{problem}.png"
         parts.append(f"## {TITLES.get(problem, problem)}\n\n{problem_table(df, problem)}\n![{problem}]({fig})\n")
-    parts.append(profile_section(df, runs, profiles))
+    parts.append(profile_section(df, profiles))
     with open(doc, "w") as fh:
         fh.write("\n".join(parts))
 
