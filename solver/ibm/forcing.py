@@ -24,7 +24,10 @@ spreading work on the 4-wide (x, y, z, h) slots with explicit vector instruction
 Each cluster (``clusters.py``) runs its whole step (per-sphere setup, warm start, all passes, the
 per-agglomerate 6x6 solves) alone, on one thread, on data that stays in cache; the slots are
 numbered cluster by cluster. Threads take the clusters, largest first, from a shared work queue
-(an atomic counter), each as soon as it is free. Results do not depend on the thread count or on
+(an atomic counter), each as soon as it is free. A cluster too large to share out (at a = 3 the
+spheres' reach joins most of a dense suspension into one) has its per-sphere setup done first by
+all threads, a few spheres at a time from a second queue; that setup writes only its own sphere's
+entries, so nothing changes but who computes them. Results do not depend on the thread count or on
 which thread takes which cluster (tested). Spreading needs no atomics: no two threads touch the
 same node (but the dummy slot of the nodes outside the fluid, which only ever receives zeros).
 """
@@ -209,15 +212,31 @@ def spread_sphere(i, warm, B, Tb, Uf, X, arm, prm, mk, ps):
     sums[i, 6], sums[i, 7], sums[i, 8], sums[i, 9], sums[i, 10], sums[i, 11] = inner
 
 
+@jit.inline
+def _setup_one(i, sph, fp, nodes, prm, box, arow, cross, mk, inn):
+    """Sphere i's setup (``setup.setup_sphere``) and, with the inner fluid, its cross entries
+    (``setup.cross_sphere``, on the box just filled). Writes only sphere i's entries."""
+    setup_sphere(i, sph, fp, nodes, prm, mk, box, arow, inn)
+    if prm.inner:
+        cross_sphere(i, sph, fp, arow, prm, box, cross, mk.offs)
+
+
 @jit.kernel
-def _setup_cluster(members, sph, fp, nodes, prm, box, arow, cross, mk, inn):
-    """Per-sphere setup of the spheres ``members`` of one cluster (``setup.setup_sphere``, and
-    the cross entries with the inner fluid), then the cross entries normalised with their
-    markers' norms and subtracted from the markers' outside share ``beta``."""
+def _setup_cluster(members, done, Uf, sph, fp, nodes, prm, box, arow, cross, mk, inn, ps):
+    """Per-sphere setup of the spheres ``members`` of one cluster (:func:`_setup_one`; skipped
+    when ``done``: set up already, sphere by sphere, by :func:`forcing`), each followed, with
+    warm start, by the spreading of its previous marker forces while its stencils are in cache
+    (the setup reads the moments, never the velocities the spreading changes, so this is the
+    order of :func:`_start_forces`); then the cross entries normalised with their markers' norms
+    and subtracted from the markers' outside share ``beta`` (in member order)."""
+    B = fp.xa.shape[1]
+    z3 = (0.0, 0.0, 0.0)
+    z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for i in members:
-        setup_sphere(i, sph, fp, nodes, prm, mk, box, arow, inn)
-        if prm.inner:
-            cross_sphere(i, sph, fp, arow, prm, box, cross, mk.offs)
+        if not done:
+            _setup_one(i, sph, fp, nodes, prm, box, arow, cross, mk, inn)
+        if prm.warm:
+            spread_sphere(i, True, B, fp.Tbox[i], Uf, z6, z3, prm, mk, ps)
     x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
     for i in members:
         for q in range(x_first[i], x_first[i + 1]):
@@ -247,15 +266,10 @@ def _start_loads(members, prm, inn, bd, loads):
 
 
 @jit.kernel
-def _start_forces(members, Uf, fp, prm, mk, ps, cross, bd, loads):
-    """The marker forces of a cluster before the passes: with warm start the previous step's,
-    spread and applied as a first increment; else zero."""
-    B = fp.xa.shape[1]
-    z3 = (0.0, 0.0, 0.0)
-    z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+def _start_forces(members, prm, mk, ps, cross, bd, loads):
+    """The marker forces of a cluster before the passes: with warm start the previous step's
+    (spread by :func:`_setup_cluster`), applied as a first increment; else zero."""
     if prm.warm:
-        for i in members:
-            spread_sphere(i, True, B, fp.Tbox[i], Uf, z6, z3, prm, mk, ps)
         for i in members:
             apply_loads(i, prm, ps, cross, mk.dFm, bd, loads)
     else:
@@ -327,15 +341,37 @@ def _passes(members, Uf, sph, fp, prm, mk, ps, cross, bd, loads):
             break
 
 
+#: spheres per item of the work queue of the per-sphere setup of split clusters
+SETUP_CHUNK = 4
+
+
 @jit.parallel
-def forcing(nwork, queue, sph, fp, nodes, prm, scratch, cross, mk, inn, bd, ps, loads):
+def forcing(nwork, queue, split, sph, fp, nodes, prm, scratch, cross, mk, inn, bd, ps, loads):
     """The whole multi-direct forcing of one step, cluster by cluster (clusters share no stencil
     node, so each runs its setup and all its passes alone, on one thread, on data that stays in
     cache). ``nwork`` workers take the clusters in the order ``queue.order`` (largest first) from
     a shared queue (``queue.next[0]``, zero on entry), each as soon as it is free. The arguments
-    are the NamedTuples of ``state.py``."""
+    are the NamedTuples of ``state.py``.
+
+    ``split = (flag, spheres, next)``: clusters too large to share out (``flag[k] != 0``) have
+    their per-sphere setup done first by all workers, ``SETUP_CHUNK`` spheres of ``spheres`` at a
+    time from the shared counter ``next`` (zero on entry): that setup writes only the sphere's
+    own entries, so the results are bitwise those of the cluster-by-cluster setup, whichever
+    worker does it."""
     Uf = nodes.U.reshape(-1)
     order = queue.order
+    flag, pre, pnext = split
+    nchunk = (pre.size + SETUP_CHUNK - 1) // SETUP_CHUNK
+    if nchunk > 0:
+        for b in prange(nwork):
+            box = scratch.box[numba.get_thread_id()]
+            arow = scratch.rows[numba.get_thread_id()]
+            for _ in range(nchunk):
+                q = take_next(pnext)
+                if q >= nchunk:
+                    break
+                for t in range(q * SETUP_CHUNK, min(pre.size, (q + 1) * SETUP_CHUNK)):
+                    _setup_one(pre[t], sph, fp, nodes, prm, box, arow, cross, mk, inn)
     for b in prange(nwork):
         box = scratch.box[numba.get_thread_id()]
         arow = scratch.rows[numba.get_thread_id()]
@@ -345,7 +381,7 @@ def forcing(nwork, queue, sph, fp, nodes, prm, scratch, cross, mk, inn, bd, ps, 
                 break
             cl = order[cq]
             members = queue.members[queue.first[cl]:queue.first[cl + 1]]
-            _setup_cluster(members, sph, fp, nodes, prm, box, arow, cross, mk, inn)
+            _setup_cluster(members, flag[cl] != 0, Uf, sph, fp, nodes, prm, box, arow, cross, mk, inn, ps)
             _start_loads(members, prm, inn, bd, loads)
-            _start_forces(members, Uf, fp, prm, mk, ps, cross, bd, loads)
+            _start_forces(members, prm, mk, ps, cross, bd, loads)
             _passes(members, Uf, sph, fp, prm, mk, ps, cross, bd, loads)

@@ -343,7 +343,8 @@ class IBM:
         prm = Params(self.kid, self.a_input, self.inner == "lattice", self.dV, self.n_iter, warm, implicit,
                      have_prev, self.measure_slip)
         t0 = self._tick("setup", t0)
-        forcing(max(1, numba.get_num_threads()), queue, Spheres(c, v, w), fp, nodes, prm,
+        nwork = max(1, numba.get_num_threads())
+        forcing(nwork, queue, self._split(queue, nwork, nsph), Spheres(c, v, w), fp, nodes, prm,
                 Scratch(self._scratch8, self._scratch_rows), cross, mk, inn, bodies, ps, loads)
         t0 = self._tick("forcing", t0)
         # 5. the node force, loads and inner momenta after forcing (for the next step)
@@ -398,6 +399,25 @@ class IBM:
         cl_order = np.argsort(-np.diff(cl_first[:ncl + 1]), kind="stable")
         queue = ClusterQueue(cl_order, np.zeros(1, dtype=np.int64), cl_first[:ncl + 1], cl_sph)
         return queue, nb, cl_of
+
+    #: with more than one worker, clusters of more than SPLIT_SHARE * nsph / nworkers spheres
+    #: have their per-sphere setup shared out among the workers
+    SPLIT_SHARE = 0.5
+
+    def _split(self, queue, nwork, nsph):
+        """The clusters whose per-sphere setup all workers share (``forcing.forcing``): with more
+        than one worker, those larger than ``SPLIT_SHARE * nsph / nwork``, which would otherwise
+        keep one worker busy while the others wait (at a = 3 the spheres' reach joins most of a
+        dense suspension into one cluster). Returns (flag per cluster, their spheres, the
+        counter)."""
+        sizes = np.diff(queue.first)
+        flag = np.zeros(sizes.size, dtype=np.uint8)
+        if nwork > 1:
+            flag[sizes > self.SPLIT_SHARE * nsph / nwork] = 1
+        big = np.flatnonzero(flag)
+        pre = (np.concatenate([queue.members[queue.first[k]:queue.first[k + 1]] for k in big]) if big.size
+               else np.zeros(0, dtype=np.int64))
+        return flag, np.ascontiguousarray(pre, dtype=np.int64), np.zeros(1, dtype=np.int64)
 
     def _footprints(self, c, cl_of, ncl):
         """The footprints of the spheres at ``c``, their x-runs and the number of slots K."""

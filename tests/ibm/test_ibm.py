@@ -610,6 +610,39 @@ def test_result_does_not_depend_on_the_thread_count():
         assert np.array_equal(F1, F2) and np.array_equal(T1, T2) and np.array_equal(f1, f2)
 
 
+def test_shared_setup_of_large_clusters_changes_no_bit():
+    """The per-sphere setup of a large cluster shared out among the threads (``IBM.SPLIT_SHARE``)
+    gives bitwise the results of the cluster-by-cluster setup."""
+    import numba
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one thread only")
+    res = []
+    old = numba.get_num_threads()
+    numba.set_num_threads(2)
+    try:
+        for share in (math.inf, 0.0):
+            (fl,) = _scene_fluids((True, False, False), None, n=1, nx=78)
+            agg = _scene_bodies(2.5, stretch=3.0)
+            ib = IBM(fl, 2.5)
+            ib.SERIAL_MARKERS = 0
+            ib.SPLIT_SHARE = share
+            out = []
+            for _ in range(2):
+                fl.prepare()
+                F, T = ib.forces_for(agg)
+                out.append((F, T, ib.force.copy(), ib.P_inner.copy(), ib.Fm.copy()))
+                agg.advance(*agg.loads(F, T), 1.0)
+                fl.step(ib.force)
+                ib.clear()
+            res.append(out)
+    finally:
+        numba.set_num_threads(old)
+    for a, b in zip(*res):
+        for x, y in zip(a, b):
+            assert np.array_equal(x, y)
+
+
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("periodic", [(True, False, False), (False, True, True)])
 def test_moments_on_runs_match_moments_at(dtype, periodic):
