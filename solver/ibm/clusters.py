@@ -116,11 +116,11 @@ def _neighbours(pairs, c, cut_nb, nb):
 
 
 @jit.parallel
-def count_cross(c, offs, nb_first, nb_list, nb_shift, kid, R_in, x_first, cand):
-    """The markers of the neighbours with a stencil node (kernel ``kid``, first node as in
-    ``delta.axis_weights``) closer than R_in to the centre of a sphere, which are the only ones
-    whose stencils can reach its inner cells (a cell has a non-zero volume fraction only within
-    R + half a cell diagonal): their number x_first[i + 1], and themselves, as p NL + j (marker
+def count_cross(c, offs, nb_first, nb_list, nb_shift, kid, hw, R_in, x_first, cand):
+    """The markers of the neighbours with a stencil node (kernel ``kid``, half-width ``hw``, first
+    node as in ``delta.axis_weights``) closer than R_in to the centre of a sphere: only their
+    stencils can reach its inner cells (a cell has a non-zero volume fraction only within R +
+    half a cell diagonal). Their number into x_first[i + 1], and themselves, as p NL + j (marker
     j of neighbour p of the list), from cand[nb_first[i] NL] on (for :func:`setup.cross_sphere`).
     The nearest of the S1^3 stencil nodes is the nearest along each axis."""
     nsph = c.shape[0]
@@ -133,7 +133,14 @@ def count_cross(c, offs, nb_first, nb_list, nb_shift, kid, R_in, x_first, cand):
         for p in range(nb_first[i], nb_first[i + 1]):
             jn = nb_list[p]
             for j in range(NL):
-                d2 = 0.0
+                d2 = 0.0  # first the box of half-width hw around the marker (cheap)
+                for k in range(3):
+                    d = abs(c[jn, k] + offs[j, k] + nb_shift[p, k] - c[i, k]) - hw
+                    if d > 0.0:
+                        d2 += d * d
+                if d2 >= cut2:
+                    continue
+                d2 = 0.0  # then the stencil nodes
                 for k in range(3):
                     x = c[jn, k] + offs[j, k]
                     b = math.floor(x) if kid == 0 else math.floor(x + 0.5) - 1.0
