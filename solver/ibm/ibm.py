@@ -112,7 +112,8 @@ class IBM:
     ``omega_end`` (N, 3), and the angular momentum ``L_end`` (N, 3) that goes with them
     (``omega_end`` uses this step's orientation; advancing gives ``L_end`` exactly).
     ``Fm`` and ``slip`` are work buffers: valid until the call after next. ``n_clusters``: the
-    number of independent clusters of spheres of the last call. ``timing``: set to a dict to
+    number of independent clusters of spheres of the last call, ``n_cross``: the number of its
+    cross entries (markers of one sphere whose stencil reaches another's inner cells). ``timing``: set to a dict to
     collect the wall time of each stage of the step (seconds, accumulated under its name; for
     benchmarks).
     """
@@ -167,7 +168,7 @@ class IBM:
         self._scratch_rows = np.zeros((nthr, 2 * self._B ** 2), dtype=np.int64)
         self._field = None  # dense (3, N) force field (allocated on use)
         self._fm_flip = False  # which of the two marker-force buffers the next step writes
-        self.n_clusters = 0
+        self.n_clusters = self.n_cross = 0
         self._runs = None  # x-runs of the nodes forced in the last call (state.Runs)
         self.F_ibm = self.T_ibm = self.F_inner = self.T_inner = None
         self._centres = np.zeros((0, 3))
@@ -348,7 +349,7 @@ class IBM:
                 Scratch(self._scratch8, self._scratch_rows), cross, mk, inn, bodies, ps, loads)
         t0 = self._tick("forcing", t0)
         # 5. the node force, loads and inner momenta after forcing (for the next step)
-        self._finish(runs, nodes, mk, inn, bodies, loads, implicit, queue.first.size - 1)
+        self._finish(runs, nodes, mk, inn, bodies, loads, implicit, queue.first.size - 1, cross)
         self._tick("finish", t0)
         return loads.F, loads.T
 
@@ -494,7 +495,7 @@ class IBM:
         Lp = self.L_inner if have_prev else L0
         return InnerFluid(P0, L0, np.zeros(nsph), Pp, Lp), have_prev
 
-    def _finish(self, runs, nodes, mk, inn, bodies, loads, implicit, ncl):
+    def _finish(self, runs, nodes, mk, inn, bodies, loads, implicit, ncl, cross):
         """The node force of the step into the force field, and the step's outputs."""
         fl = self.fluid
         geo = fl.geometry
@@ -513,6 +514,7 @@ class IBM:
             self.v_end, self.omega_end = bodies.va, bodies.wa
             self.L_end = np.einsum("aij,aj->ai", bodies.Iw, bodies.wa)
         self.n_clusters = ncl
+        self.n_cross = int(cross.x_first[-1])
 
     def clear(self):
         """Zero the force field at the nodes forced in the last call (call after the step)."""

@@ -147,6 +147,28 @@ def test_no_spheres_cost_nothing():
     ib.clear()
 
 
+def test_agglomerates_far_apart_pay_no_pair_or_cross_entry_cost():
+    """Two doublets far apart form two clusters and list only the cross entries of each doublet
+    alone (its two touching spheres reach each other's inner cells); brought close (sphere
+    surfaces 0.5 apart) they form one cluster with more."""
+    a = 2.5
+
+    def run(xs):
+        fl = periodic_box(40, 0.4)
+        agg = rigid.Agglomerates.create("doublet", np.array(xs), np.array([1.0, 0.0, 0.0, 0.0]), a, 1.5, Lx=40)
+        ib = IBM(fl, a)
+        fl.prepare()
+        ib.forces_for(agg)
+        ib.clear()
+        return ib.n_clusters, ib.n_cross
+
+    n1, c1 = run([[10.0, 20.0, 20.0]])
+    assert n1 == 1 and c1 > 0
+    assert run([[10.0, 20.0, 20.0], [30.0, 20.0, 20.0]]) == (2, 2 * c1)  # 20 apart, doublets along z
+    n, c = run([[10.0, 20.0, 20.0], [10.0 + 2 * a + 0.5, 20.0, 20.0]])
+    assert n == 1 and c > 2 * c1
+
+
 def test_total_force_is_the_force_on_the_fluid():
     """``total_force`` is minus the marker part of the loads summed over the spheres (the force
     the markers exert on the fluid), and equals the sum of the node force field to round-off."""
