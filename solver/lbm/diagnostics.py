@@ -29,8 +29,12 @@ class Summary:
 def summary(fluid, force=None):
     """Mass, bulk streamwise velocity (mean over the fluid volume), peak speed and Mach number.
 
-    ``force``: total force at the fluid nodes (3, n_fluid) or None for the uniform body force.
+    ``force``: total force at the fluid nodes (3, n_fluid) or None for the uniform body force
+    (then in one pass over the populations, row by row, without field-sized temporaries:
+    ``kernels.field_summary``).
     """
+    if force is None:
+        return _summary_uniform(fluid)
     nodes = fluid.fluid_nodes
     rho, u = fluid.velocity_at(nodes, force)
     speed2 = np.einsum("in,in->n", u, u)
@@ -46,6 +50,29 @@ def summary(fluid, force=None):
         mach_max=umax * math.sqrt(3.0),
         where_max=(px - 1, py - 1, pz - 1),
     )
+
+
+def _summary_uniform(fluid):
+    """:func:`summary` for the uniform body force, reduced plane by plane in z order."""
+    fluid.prepare()
+    NZ, NY, NX = fluid.shape
+    geo = fluid.geometry
+    part = np.zeros((NZ, 4))
+    kernels.field_summary(fluid.f, fluid.src_off[fluid.parity], NX, NY, NZ, geo.nx, fluid._read_wrap,
+                          geo.solid.ravel(), np.ascontiguousarray(fluid.body_force, dtype=np.float64), part)
+    part = part[1:NZ - 1]
+    bad = ~np.isfinite(part[:, 2])
+    k = int(np.argmax(bad)) if bad.any() else int(np.argmax(part[:, 2]))
+    umax = math.sqrt(part[k, 2]) if np.isfinite(part[k, 2]) else float("nan")
+    pz, rem = divmod(int(part[k, 3]), NY * NX)
+    py, px = divmod(rem, NX)
+    mass = 0.0
+    sux = 0.0
+    for z in range(part.shape[0]):  # in z order, whatever the thread count
+        mass += part[z, 0]
+        sux += part[z, 1]
+    return Summary(mass=mass, u_bulk=sux / geo.fluid_count, u_max=umax, mach_max=umax * math.sqrt(3.0),
+                   where_max=(px - 1, py - 1, pz - 1))
 
 
 def strain_rate(fluid, nodes, force=None):

@@ -16,6 +16,8 @@ constant reaches the kernel in the array dtype (``prm``), so float32 arithmetic 
 Collision: two-relaxation-time (TRT) with Guo's forcing split into even and odd parts, velocity
 u = (j + F/2)/rho from the pre-collision populations (see ``solver/lbm/collision.py``).
 """
+import math
+
 import numpy as np
 from numba import prange
 
@@ -366,6 +368,51 @@ CHM = 64
  O18C) = row_offsets(NQ, CHM, 1)
 
 
+@jit.inline
+def _row_moments(f, src_off, node, xs, m, wrap, buf, acc):
+    """Density and momentum (no force shift) of the m <= CHM nodes of a row from padded x ``xs``
+    on (flat population index ``node`` of the first, layout f[z][y][q][x]) into ``acc[:, :m]`` =
+    (jx, jy, jz, rho): the 19 population rows copied into ``buf``, then summed (both loops
+    vectorise); ``wrap`` folds the periodic-x neighbours of the odd parity as in
+    :func:`moments`."""
+    n = np.uint64(m)
+    for q in range(NQ):
+        so = np.uint64(src_off[q] + node)
+        qo = np.uint64(q * CHM)
+        for i in range(n):
+            buf[qo + i] = f[so + i]
+        if wrap > 0:
+            if xs == 1 and _CX[q] == 1:
+                buf[qo] = f[so + np.uint64(wrap)]
+            if xs + m - 1 == wrap and _CX[q] == -1:
+                buf[qo + n - np.uint64(1)] = f[so + n - np.uint64(1 + wrap)]
+    for i in range(n):
+        g0 = np.float64(buf[i])
+        g1 = np.float64(buf[i + O1C])
+        g2 = np.float64(buf[i + O2C])
+        g3 = np.float64(buf[i + O3C])
+        g4 = np.float64(buf[i + O4C])
+        g5 = np.float64(buf[i + O5C])
+        g6 = np.float64(buf[i + O6C])
+        g7 = np.float64(buf[i + O7C])
+        g8 = np.float64(buf[i + O8C])
+        g9 = np.float64(buf[i + O9C])
+        g10 = np.float64(buf[i + O10C])
+        g11 = np.float64(buf[i + O11C])
+        g12 = np.float64(buf[i + O12C])
+        g13 = np.float64(buf[i + O13C])
+        g14 = np.float64(buf[i + O14C])
+        g15 = np.float64(buf[i + O15C])
+        g16 = np.float64(buf[i + O16C])
+        g17 = np.float64(buf[i + O17C])
+        g18 = np.float64(buf[i + O18C])
+        acc[0, i] = g1 - g2 + g7 - g8 + g9 - g10 + g11 - g12 + g13 - g14
+        acc[1, i] = g3 - g4 + g7 - g8 - g9 + g10 + g15 - g16 + g17 - g18
+        acc[2, i] = g5 - g6 + g11 - g12 - g13 + g14 + g15 - g16 - g17 + g18
+        acc[3, i] = 1.0 + (g0 + g1 + g2 + g3 + g4 + g5 + g6 + g7 + g8 + g9 + g10 + g11 + g12
+                           + g13 + g14 + g15 + g16 + g17 + g18)
+
+
 @jit.parallel
 def moments_runs(f, src_off, NX, wrap, nx_periodic, run_row, run_x0, run_len, run_base, nblk, out):
     """Density and momentum of the pre-collision populations on x-runs of nodes (no force shift).
@@ -374,9 +421,8 @@ def moments_runs(f, src_off, NX, wrap, nx_periodic, run_row, run_x0, run_len, ru
     index ``run_x0[r]`` on; with ``nx_periodic`` = nx > 0 a run may pass x = nx and go on at
     x = 1 (periodic x). Node i of run r gets ``out[run_base[r] + i] = (jx, jy, jz, rho)``
     (float64). The 19 populations of a (z, y) row are adjacent rows of ``f`` (layout
-    f[z][y][q][x]), so each run is read as 19 contiguous pieces (copied into a local buffer, then
-    summed: both loops vectorise); ``wrap`` folds the periodic-x neighbours of the odd parity as in
-    :func:`moments`. Parallel over ``nblk`` blocks of consecutive runs.
+    f[z][y][q][x]), so each run is read as 19 contiguous pieces (:func:`_row_moments`).
+    Parallel over ``nblk`` blocks of consecutive runs.
     """
     nrun = run_row.size
     for b in prange(nblk):
@@ -403,43 +449,7 @@ def moments_runs(f, src_off, NX, wrap, nx_periodic, run_row, run_x0, run_len, ru
                 m = min(ln - done, CHM)
                 if nx_periodic > 0:
                     m = min(m, nx_periodic + 1 - xs)  # a piece stops at x = nx
-                n = np.uint64(m)
-                node = row * NQ * NX + xs
-                for q in range(NQ):
-                    so = np.uint64(src_off[q] + node)
-                    qo = np.uint64(q * CHM)
-                    for i in range(n):
-                        buf[qo + i] = f[so + i]
-                    if wrap > 0:
-                        if xs == 1 and _CX[q] == 1:
-                            buf[qo] = f[so + np.uint64(wrap)]
-                        if xs + m - 1 == wrap and _CX[q] == -1:
-                            buf[qo + n - np.uint64(1)] = f[so + n - np.uint64(1 + wrap)]
-                for i in range(n):
-                    g0 = np.float64(buf[i])
-                    g1 = np.float64(buf[i + O1C])
-                    g2 = np.float64(buf[i + O2C])
-                    g3 = np.float64(buf[i + O3C])
-                    g4 = np.float64(buf[i + O4C])
-                    g5 = np.float64(buf[i + O5C])
-                    g6 = np.float64(buf[i + O6C])
-                    g7 = np.float64(buf[i + O7C])
-                    g8 = np.float64(buf[i + O8C])
-                    g9 = np.float64(buf[i + O9C])
-                    g10 = np.float64(buf[i + O10C])
-                    g11 = np.float64(buf[i + O11C])
-                    g12 = np.float64(buf[i + O12C])
-                    g13 = np.float64(buf[i + O13C])
-                    g14 = np.float64(buf[i + O14C])
-                    g15 = np.float64(buf[i + O15C])
-                    g16 = np.float64(buf[i + O16C])
-                    g17 = np.float64(buf[i + O17C])
-                    g18 = np.float64(buf[i + O18C])
-                    acc[0, i] = g1 - g2 + g7 - g8 + g9 - g10 + g11 - g12 + g13 - g14
-                    acc[1, i] = g3 - g4 + g7 - g8 - g9 + g10 + g15 - g16 + g17 - g18
-                    acc[2, i] = g5 - g6 + g11 - g12 - g13 + g14 + g15 - g16 - g17 + g18
-                    acc[3, i] = 1.0 + (g0 + g1 + g2 + g3 + g4 + g5 + g6 + g7 + g8 + g9 + g10 + g11 + g12
-                                       + g13 + g14 + g15 + g16 + g17 + g18)
+                _row_moments(f, src_off, row * NQ * NX + xs, xs, m, wrap, buf, acc)
                 ob = run_base[r] + done
                 for i in range(m):
                     out[ob + i, 0] = acc[0, i]
@@ -447,3 +457,51 @@ def moments_runs(f, src_off, NX, wrap, nx_periodic, run_row, run_x0, run_len, ru
                     out[ob + i, 2] = acc[2, i]
                     out[ob + i, 3] = acc[3, i]
                 done += m
+
+
+@jit.parallel
+def field_summary(f, src_off, NX, NY, NZ, nx, wrap, solid, g, out):
+    """Per interior z plane (padded z = 1..NZ - 2) of the whole field: ``out[z]`` = (sum of rho,
+    sum of ux, largest |u|^2, its flat padded node) over the fluid nodes (``solid`` false), with
+    the Guo velocity u = (j + g/2) / rho of the uniform body force ``g``; a plane with a
+    non-finite |u|^2 reports NaN and its first such node. Each row is read as 19 contiguous
+    pieces (:func:`_row_moments`); the planes are reduced in z order by the caller, so the result
+    does not depend on the thread count."""
+    hx, hy, hz = 0.5 * g[0], 0.5 * g[1], 0.5 * g[2]
+    for z in prange(1, NZ - 1):
+        buf = np.empty(NQ * CHM, dtype=f.dtype)
+        acc = np.empty((4, CHM))
+        mass = 0.0
+        sux = 0.0
+        best = -1.0
+        where = -1
+        for y in range(1, NY - 1):
+            row = z * NY + y
+            xs = 1
+            while xs <= nx:
+                m = min(CHM, nx + 1 - xs)
+                _row_moments(f, src_off, row * NQ * NX + xs, xs, m, wrap, buf, acc)
+                n0 = row * NX + xs
+                for i in range(m):
+                    if solid[n0 + i]:
+                        continue
+                    rho = acc[3, i]
+                    inv = 1.0 / rho
+                    ux = (acc[0, i] + hx) * inv
+                    uy = (acc[1, i] + hy) * inv
+                    uz = (acc[2, i] + hz) * inv
+                    mass += rho
+                    sux += ux
+                    u2 = ux * ux + uy * uy + uz * uz
+                    if not math.isfinite(u2):
+                        if math.isfinite(best):
+                            best = math.nan
+                            where = n0 + i
+                    elif u2 > best:
+                        best = u2
+                        where = n0 + i
+                xs += m
+        out[z, 0] = mass
+        out[z, 1] = sux
+        out[z, 2] = best
+        out[z, 3] = where

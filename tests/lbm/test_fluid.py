@@ -188,3 +188,27 @@ def test_deformation_rate_matches_finite_differences():
     fd = np.sqrt(dz ** 2 + dy ** 2)
     inner = (slice(2, -2), slice(2, -2), slice(None))
     np.testing.assert_allclose(G[inner], fd[inner], rtol=0.02, atol=1e-3 * fd.max())
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("periodic", [(True, False, False), (False, True, True)])
+def test_summary_in_one_pass_matches_the_node_by_node_one(dtype, periodic):
+    """diagnostics.summary for the uniform body force (one pass over the rows, no field-sized
+    arrays) = the same summary from the moments at every fluid node, at both parities, with a
+    ridge; a non-finite population is reported with its node."""
+    fl = make(70, 9, 11, nu=0.3, force=(2e-5, -1e-5, 3e-6), periodic=periodic, ridge=geometry.Ridge(3, 30, 37),
+              dtype=dtype)
+    rng = np.random.default_rng(8)
+    fl.f[:] = (0.02 * rng.normal(size=fl.f.size)).astype(dtype)
+    nodes = fl.fluid_nodes
+    F = np.broadcast_to(fl.body_force[:, None], (3, nodes.size))
+    for parity in (0, 1):
+        fl.parity, fl._prepared = parity, False
+        a, b = diagnostics.summary(fl), diagnostics.summary(fl, F)
+        assert a.mass == pytest.approx(b.mass, rel=1e-13)
+        assert a.u_bulk == pytest.approx(b.u_bulk, rel=1e-12)
+        assert a.u_max == pytest.approx(b.u_max, rel=1e-14) and a.where_max == b.where_max
+    k = nodes[nodes.size // 3]
+    fl.f[fl.src_off[fl.parity][4] + (k // fl.shape[2]) * 19 * fl.shape[2] + k % fl.shape[2]] = np.nan
+    a, b = diagnostics.summary(fl), diagnostics.summary(fl, F)
+    assert np.isnan(a.u_max) and np.isnan(a.mass) and a.where_max == b.where_max
