@@ -6,8 +6,6 @@ spheres (and of the spheres of one agglomerate) share none with the others. The 
 passes of a cluster only read and write its own nodes, so each cluster runs its whole step alone,
 on one thread (``forcing.py``). The pairs come from ``solver.particles.neighbours.pair_list``.
 """
-import math
-
 import numpy as np
 
 from .. import jit
@@ -116,16 +114,13 @@ def _neighbours(pairs, c, cut_nb, nb):
 
 
 @jit.parallel
-def count_cross(c, offs, nb_first, nb_list, nb_shift, kid, hw, R_in, x_first, cand):
-    """The markers of the neighbours with a stencil node (kernel ``kid``, half-width ``hw``, first
-    node as in ``delta.axis_weights``) closer than R_in to the centre of a sphere: only their
-    stencils can reach its inner cells (a cell has a non-zero volume fraction only within R +
-    half a cell diagonal). Their number into x_first[i + 1], and themselves, as p NL + j (marker
-    j of neighbour p of the list), from cand[nb_first[i] NL] on (for :func:`setup.cross_sphere`).
-    The nearest of the S1^3 stencil nodes is the nearest along each axis."""
+def count_cross(c, offs, nb_first, nb_list, nb_shift, hw, R_in, x_first, cand):
+    """The markers of the neighbours whose stencil box (half-width hw) reaches the ball of radius
+    R_in around each sphere, whose stencils may reach its cells: their number x_first[i + 1],
+    and themselves, as p NL + j (marker j of neighbour p of the list), from cand[nb_first[i] NL]
+    on (for :func:`setup.cross_sphere`)."""
     nsph = c.shape[0]
     NL = offs.shape[0]
-    S1 = 3 if kid == 0 else 4
     cut2 = R_in * R_in
     for i in prange(nsph):
         n = 0
@@ -133,23 +128,14 @@ def count_cross(c, offs, nb_first, nb_list, nb_shift, kid, hw, R_in, x_first, ca
         for p in range(nb_first[i], nb_first[i + 1]):
             jn = nb_list[p]
             for j in range(NL):
-                d2 = 0.0  # first the box of half-width hw around the marker (cheap)
+                d2 = 0.0
                 for k in range(3):
                     d = abs(c[jn, k] + offs[j, k] + nb_shift[p, k] - c[i, k]) - hw
                     if d > 0.0:
                         d2 += d * d
-                if d2 >= cut2:
-                    continue
-                d2 = 0.0  # then the stencil nodes
-                for k in range(3):
-                    x = c[jn, k] + offs[j, k]
-                    b = math.floor(x) if kid == 0 else math.floor(x + 0.5) - 1.0
-                    lo = (b + nb_shift[p, k]) - 0.5 - c[i, k]  # the first stencil node, from the centre
-                    d = abs(lo)
-                    for t in range(1, S1):
-                        d = min(d, abs(lo + t))
-                    d2 += d * d
                 if d2 < cut2:
                     cand[base + n] = p * NL + j
                     n += 1
         x_first[i + 1] = n
+
+

@@ -478,8 +478,7 @@ class IBM:
         x_first = np.zeros(nsph + 1, dtype=np.int64)
         cand = self._work("cand", max(int(nb_first[nsph]) * NL, 1) if lattice_inner else 1, (), np.int64)
         if lattice_inner:
-            count_cross(c, self.offsets, nb_first, nb_list, nb_shift, self.kid, self._hw, self._R_in + 1e-6,
-                        x_first, cand)
+            count_cross(c, self.offsets, nb_first, nb_list, nb_shift, self._hw, self._R_in + 1e-6, x_first, cand)
             np.cumsum(x_first, out=x_first)
         n = int(x_first[-1])
         return Cross(nb_first, nb_list, nb_shift, cand, x_first, self._work("x_m", max(n, 1), (), np.int64),
