@@ -222,21 +222,14 @@ def _setup_one(i, sph, fp, nodes, prm, box, arow, cross, mk, inn):
 
 
 @jit.kernel
-def _setup_cluster(members, done, Uf, sph, fp, nodes, prm, box, arow, cross, mk, inn, ps):
+def _setup_cluster(members, done, sph, fp, nodes, prm, box, arow, cross, mk, inn):
     """Per-sphere setup of the spheres ``members`` of one cluster (:func:`_setup_one`; skipped
-    when ``done``: set up already, sphere by sphere, by :func:`forcing`), each followed, with
-    warm start, by the spreading of its previous marker forces while its stencils are in cache
-    (the setup reads the moments, never the velocities the spreading changes, so this is the
-    order of :func:`_start_forces`); then the cross entries normalised with their markers' norms
-    and subtracted from the markers' outside share ``beta`` (in member order)."""
-    B = fp.xa.shape[1]
-    z3 = (0.0, 0.0, 0.0)
-    z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    for i in members:
-        if not done:
+    when ``done``: set up already, sphere by sphere, by :func:`forcing`), then the cross entries
+    normalised with their markers' norms and subtracted from the markers' outside share
+    ``beta`` (in member order)."""
+    if not done:
+        for i in members:
             _setup_one(i, sph, fp, nodes, prm, box, arow, cross, mk, inn)
-        if prm.warm:
-            spread_sphere(i, True, B, fp.Tbox[i], Uf, z6, z3, prm, mk, ps)
     x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
     for i in members:
         for q in range(x_first[i], x_first[i + 1]):
@@ -266,10 +259,15 @@ def _start_loads(members, prm, inn, bd, loads):
 
 
 @jit.kernel
-def _start_forces(members, prm, mk, ps, cross, bd, loads):
-    """The marker forces of a cluster before the passes: with warm start the previous step's
-    (spread by :func:`_setup_cluster`), applied as a first increment; else zero."""
+def _start_forces(members, Uf, fp, prm, mk, ps, cross, bd, loads):
+    """The marker forces of a cluster before the passes: with warm start the previous step's,
+    spread and applied as a first increment; else zero."""
+    B = fp.xa.shape[1]
+    z3 = (0.0, 0.0, 0.0)
+    z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     if prm.warm:
+        for i in members:
+            spread_sphere(i, True, B, fp.Tbox[i], Uf, z6, z3, prm, mk, ps)
         for i in members:
             apply_loads(i, prm, ps, cross, mk.dFm, bd, loads)
     else:
@@ -381,7 +379,7 @@ def forcing(nwork, queue, split, sph, fp, nodes, prm, scratch, cross, mk, inn, b
                 break
             cl = order[cq]
             members = queue.members[queue.first[cl]:queue.first[cl + 1]]
-            _setup_cluster(members, flag[cl] != 0, Uf, sph, fp, nodes, prm, box, arow, cross, mk, inn, ps)
+            _setup_cluster(members, flag[cl] != 0, sph, fp, nodes, prm, box, arow, cross, mk, inn)
             _start_loads(members, prm, inn, bd, loads)
-            _start_forces(members, prm, mk, ps, cross, bd, loads)
+            _start_forces(members, Uf, fp, prm, mk, ps, cross, bd, loads)
             _passes(members, Uf, sph, fp, prm, mk, ps, cross, bd, loads)
