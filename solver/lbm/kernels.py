@@ -106,6 +106,25 @@ def _force_rows(buf, force, N, fnode, xs, lo, hi, line, mode):
 
 
 @jit.inline
+def _copy_in(f, src_off, node, xs, m, wrap, cx, buf, stride):
+    """The pre-collision populations of the m nodes of a row from padded x ``xs`` on (flat
+    population index ``node`` of the first, layout f[z][y][q][x]) into ``buf``, direction q at
+    ``q * stride``; ``wrap`` > 0 (odd parity, periodic x) folds the neighbours across x = nx
+    into the first and last node (``cx``: x-components of the directions)."""
+    n = np.uint64(m)
+    for q in range(NQ):
+        so = np.uint64(src_off[q] + node)
+        qo = np.uint64(q * stride)
+        for i in range(n):
+            buf[qo + i] = f[so + i]
+        if wrap > 0:
+            if xs == 1 and cx[q] == 1:
+                buf[qo] = f[so + np.uint64(wrap)]
+            if xs + m == wrap + 1 and cx[q] == -1:
+                buf[qo + n - np.uint64(1)] = f[so + n - np.uint64(1 + wrap)]
+
+
+@jit.inline
 def _collide_pair(ga, gb, cu, cf, w, st, k):
     """TRT collision with Guo forcing of a pair of opposite directions (c, -c) with weight ``w``:
     the new (g_c, g_-c) from the pre-collision deviations ``ga``, ``gb``, cu = c.u, cf = c.F,
@@ -156,16 +175,7 @@ def stream_collide(f, force, frow_first, frun_x0, frun_len, nx_per, segs, NX, sr
                 n = np.uint64(m)
                 node = row * NQ * NX + xs  # population index of slot 0
                 fnode = row * NX + xs  # field index
-                for q in range(NQ):
-                    so = np.uint64(src_off[q] + node)
-                    qo = np.uint64(q * CH)
-                    for i in range(n):
-                        buf[qo + i] = f[so + i]
-                    if wrap > 0:
-                        if xs == 1 and cx[q] == 1:
-                            buf[qo] = f[so + np.uint64(wrap)]
-                        if xs + m == wrap + 1 and cx[q] == -1:
-                            buf[qo + n - np.uint64(1)] = f[so + n - np.uint64(1 + wrap)]
+                _copy_in(f, src_off, node, xs, m, wrap, cx, buf, CH)
                 flo, fhi = _force_span(xs, m, frow_first[row], frow_first[row + 1], frun_x0, frun_len, nx_per)
                 if fhi > flo:
                     _force_rows(buf, force, N, fnode, xs, flo, fhi, line, LOAD)
@@ -376,16 +386,7 @@ def _row_moments(f, src_off, node, xs, m, wrap, buf, acc):
     vectorise); ``wrap`` folds the periodic-x neighbours of the odd parity as in
     :func:`moments`."""
     n = np.uint64(m)
-    for q in range(NQ):
-        so = np.uint64(src_off[q] + node)
-        qo = np.uint64(q * CHM)
-        for i in range(n):
-            buf[qo + i] = f[so + i]
-        if wrap > 0:
-            if xs == 1 and _CX[q] == 1:
-                buf[qo] = f[so + np.uint64(wrap)]
-            if xs + m - 1 == wrap and _CX[q] == -1:
-                buf[qo + n - np.uint64(1)] = f[so + n - np.uint64(1 + wrap)]
+    _copy_in(f, src_off, node, xs, m, wrap, _CX, buf, CHM)
     for i in range(n):
         g0 = np.float64(buf[i])
         g1 = np.float64(buf[i + O1C])

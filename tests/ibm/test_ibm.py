@@ -601,35 +601,46 @@ def test_matches_the_golden_outputs(case):
         assert np.abs(v).max(initial=0.0) == pytest.approx(vmax, rel=1e-10, abs=1e-300), key
 
 
+def _two_coupled_steps(nthr, share=IBM.SPLIT_SHARE):
+    """Two implicit coupled steps of the golden scene stretched along x on ``nthr`` threads, the
+    parallel path forced, large clusters split at ``share``: per step (F, T, node force, inner
+    momenta, marker forces), and the number of clusters."""
+    import numba
+
+    old = numba.get_num_threads()
+    numba.set_num_threads(nthr)
+    try:
+        (fl,) = _scene_fluids((True, False, False), None, n=1, nx=78)
+        agg = _scene_bodies(2.5, stretch=3.0)
+        ib = IBM(fl, 2.5)
+        ib.SERIAL_MARKERS = 0  # run the parallel path even on this small case
+        ib.SPLIT_SHARE = share
+        out = []
+        for _ in range(2):
+            fl.prepare()
+            F, T = ib.forces_for(agg)
+            out.append((F, T, ib.force.copy(), ib.P_inner.copy(), ib.Fm.copy()))
+            agg.advance(*agg.loads(F, T), 1.0)
+            fl.step(ib.force)
+            ib.clear()
+    finally:
+        numba.set_num_threads(old)
+    return out, ib.n_clusters
+
+
+def _bitwise_equal(a, b):
+    return all(np.array_equal(x, y) for sa, sb in zip(a, b) for x, y in zip(sa, sb))
+
+
 def test_result_does_not_depend_on_the_thread_count():
     """Clusters of spheres are computed the same way whichever thread takes them: bitwise."""
     import numba
 
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("one thread only")
-    res = []
-    for nthr in (1, 2):
-        old = numba.get_num_threads()
-        numba.set_num_threads(nthr)
-        try:
-            (fl,) = _scene_fluids((True, False, False), None, n=1, nx=78)
-            agg = _scene_bodies(2.5, stretch=3.0)
-            ib = IBM(fl, 2.5)
-            ib.SERIAL_MARKERS = 0  # run the parallel path even on this small case
-            out = []
-            for _ in range(2):
-                fl.prepare()
-                F, T = ib.forces_for(agg)
-                out.append((F, T, ib.force.copy()))
-                agg.advance(*agg.loads(F, T), 1.0)
-                fl.step(ib.force)
-                ib.clear()
-            res.append(out)
-        finally:
-            numba.set_num_threads(old)
-    assert ib.n_clusters >= 2
-    for (F1, T1, f1), (F2, T2, f2) in zip(*res):
-        assert np.array_equal(F1, F2) and np.array_equal(T1, T2) and np.array_equal(f1, f2)
+    (one, _), (two, ncl) = _two_coupled_steps(1), _two_coupled_steps(2)
+    assert ncl >= 2
+    assert _bitwise_equal(one, two)
 
 
 def test_shared_setup_of_large_clusters_changes_no_bit():
@@ -639,30 +650,7 @@ def test_shared_setup_of_large_clusters_changes_no_bit():
 
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("one thread only")
-    res = []
-    old = numba.get_num_threads()
-    numba.set_num_threads(2)
-    try:
-        for share in (math.inf, 0.0):
-            (fl,) = _scene_fluids((True, False, False), None, n=1, nx=78)
-            agg = _scene_bodies(2.5, stretch=3.0)
-            ib = IBM(fl, 2.5)
-            ib.SERIAL_MARKERS = 0
-            ib.SPLIT_SHARE = share
-            out = []
-            for _ in range(2):
-                fl.prepare()
-                F, T = ib.forces_for(agg)
-                out.append((F, T, ib.force.copy(), ib.P_inner.copy(), ib.Fm.copy()))
-                agg.advance(*agg.loads(F, T), 1.0)
-                fl.step(ib.force)
-                ib.clear()
-            res.append(out)
-    finally:
-        numba.set_num_threads(old)
-    for a, b in zip(*res):
-        for x, y in zip(a, b):
-            assert np.array_equal(x, y)
+    assert _bitwise_equal(_two_coupled_steps(2, math.inf)[0], _two_coupled_steps(2, 0.0)[0])
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
