@@ -338,6 +338,7 @@ class IBM:
         # 4. the forcing, cluster by cluster
         mk, warm = self._marker_set(nsph * self.n_markers)
         cross = self._cross(c, nb)
+        self.n_cross = int(cross.x_first[-1])
         inn, have_prev = self._inner_fluid(nsph)
         loads = Loads(*(np.zeros((nsph, 3)) for _ in range(6)))
         ps = PassSums(np.zeros((nsph, 6)), np.zeros((nsph, 10)), np.zeros((nsph, 12)))
@@ -349,7 +350,7 @@ class IBM:
                 Scratch(self._scratch8, self._scratch_rows), cross, mk, inn, bodies, ps, loads)
         t0 = self._tick("forcing", t0)
         # 5. the node force, loads and inner momenta after forcing (for the next step)
-        self._finish(runs, nodes, mk, inn, bodies, loads, implicit, queue.first.size - 1, cross)
+        self._finish(runs, nodes, mk, inn, bodies, loads, implicit, queue.first.size - 1)
         self._tick("finish", t0)
         return loads.F, loads.T
 
@@ -494,7 +495,7 @@ class IBM:
         Lp = self.L_inner if have_prev else L0
         return InnerFluid(P0, L0, np.zeros(nsph), Pp, Lp), have_prev
 
-    def _finish(self, runs, nodes, mk, inn, bodies, loads, implicit, ncl, cross):
+    def _finish(self, runs, nodes, mk, inn, bodies, loads, implicit, ncl):
         """The node force of the step into the force field, and the step's outputs."""
         fl = self.fluid
         geo = fl.geometry
@@ -513,7 +514,6 @@ class IBM:
             self.v_end, self.omega_end = bodies.va, bodies.wa
             self.L_end = np.einsum("aij,aj->ai", bodies.Iw, bodies.wa)
         self.n_clusters = ncl
-        self.n_cross = int(cross.x_first[-1])
 
     def clear(self):
         """Zero the force field at the nodes forced in the last call (call after the step)."""

@@ -66,12 +66,8 @@ def _summary_uniform(fluid):
     umax = math.sqrt(part[k, 2]) if np.isfinite(part[k, 2]) else float("nan")
     pz, rem = divmod(int(part[k, 3]), NY * NX)
     py, px = divmod(rem, NX)
-    mass = 0.0
-    sux = 0.0
-    for z in range(part.shape[0]):  # in z order, whatever the thread count
-        mass += part[z, 0]
-        sux += part[z, 1]
-    return Summary(mass=mass, u_bulk=sux / geo.fluid_count, u_max=umax, mach_max=umax * math.sqrt(3.0),
+    mass, sux = part[:, 0].sum(), part[:, 1].sum()
+    return Summary(mass=float(mass), u_bulk=float(sux) / geo.fluid_count, u_max=umax, mach_max=umax * math.sqrt(3.0),
                    where_max=(px - 1, py - 1, pz - 1))
 
 

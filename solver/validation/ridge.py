@@ -8,7 +8,6 @@ from ..lbm import collision, diagnostics, fluid, geometry
 from ..scenes.flow import developed_velocity
 
 
-
 def steady_channel(h_over_H, contraction="one-sided", a=1.2, T=400, dtype=np.float64, start="rest", tol=1e-7,
                    chunk=200, max_chunks=100):
     """The channel of ``units.channel_units(a, h_over_H, contraction, steps_per_shear_time=T)`` run

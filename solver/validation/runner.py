@@ -11,9 +11,6 @@ Problems and their knobs (defaults in ``PROBLEMS``):
 * ``ridge``: steady channel with the ridge, h/H; quantity: flow rate over the empty duct's
   (``ridge.py``); its error is taken against the finest run by the workflow (reference NaN
   here). Knobs a, precision, h_over_H, steps_per_shear_time (default: the production value).
-
-Knob ``steps_per_shear_time`` is always given at a = 3 and scaled with a (the production value is
-660 at a = 3, the seed's 1320 at a = 6: the same Mach number at every a).
 * ``sc_drag``: held calibrated sphere in a periodic cube of 4a; error against the simple-cubic
   array (``drag.py``). Knobs a, precision, n_iter.
 * ``doublet_shear``: free touching doublet in simple shear; half-turn period and peak |F_n*|
@@ -25,6 +22,9 @@ Knob ``steps_per_shear_time`` is always given at a = 3 and scaled with a (the pr
 * ``multiphase``: quadruplets at phi = 0.062 in the uniform channel, a short window; mean, std,
   1st/99th percentiles of F_n* (reference: the workflow takes the base run; ``channel.py``). Knobs a,
   steps_per_shear_time, precision, n_iter, prefactor, seed.
+
+Knob ``steps_per_shear_time`` is always given at a = 3 and scaled with a (the production value is
+660 at a = 3, the seed's 1320 at a = 6: the same Mach number at every a).
 """
 import math
 import resource
