@@ -1,12 +1,16 @@
 # aggloforce workflow: the 3 x 3 x 3 parameter study (config/config.yaml: study axes x profile),
 # one solver job per case, then tables, Figures 2-6 and the breakage outlook. Rules only wire
 # `python -m solver ...` and small reading scripts (workflow/scripts/).
+import os
+
 from snakemake.utils import min_version
 
 min_version("8.0")
 
 
-configfile: "config/config.yaml"
+# The default study, wherever the workflow runs from (--directory): a --configfile is an overlay
+# deep-merged over it (Snakemake's own rule), e.g. `study: {phi: [0.031, 0.062, 0.093, 0.124]}`.
+configfile: os.path.join(workflow.basedir, "config", "config.yaml")
 
 
 report: "workflow/report/workflow.rst"
@@ -16,6 +20,15 @@ include: "workflow/rules/common.smk"
 include: "workflow/rules/simulate.smk"
 include: "workflow/rules/analyse.smk"
 include: "workflow/rules/speed_vs_error.smk"
+
+
+# trivial jobs run where the workflow runs, not on a cluster node
+localrules:
+    all,
+    case_file,
+    tables,
+    breakage,
+    summary_single_phase,
 
 
 rule all:

@@ -1,5 +1,6 @@
 # The seed's resolution and durations: `snakemake --cores N --configfile config/paper.yaml`.
-# Self-contained (Snakemake reads only the --configfile given): a = 6 (H = 120, L = 240), 1320 time
+# An overlay on config/config.yaml (as every --configfile) that states every profile key it
+# depends on, so it gives the same cases from any directory: a = 6 (H = 120, L = 240), 1320 time
 # steps per 1/gamma_w, started from rest, 50/gamma_w spin-up and 150/gamma_w of statistics.
 study:
   agglomerate: [doublet, triplet, quadruplet]

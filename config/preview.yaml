@@ -1,7 +1,8 @@
 # Preview of the default study: the default profile (a = 3, 500 steps per 1/gamma_w, one forcing pass, from the
 # developed flow) with short durations (2 + 4 shear times) and two one-thread jobs at a time, to draw
-# every figure and table in about an hour on 2 cores. Not the default: `snakemake --cores 2
-# --configfile config/preview.yaml`.
+# every figure and table in about 20 minutes on 2 cores. Not the default: `snakemake --cores 2
+# --configfile config/preview.yaml`. An overlay on config/config.yaml (as every --configfile); it
+# states every profile key it depends on.
 # The default study: `snakemake --cores 2` runs one solver job per point of the axes below and
 # draws Figures 2-6, the tables and the breakage outlook from their netCDF. The workflow schema
 # is workflow/schemas/config.schema.yaml; the keys under `profile` are case keys
@@ -18,6 +19,7 @@ profile:
   time: {spinup: 2, stats: 4}
   sampling: {every: 0.05}         # snapshot: end of the run unless sampling.snapshots is given
   precision: float32
+  mach_cap: 0.15
   ibm: {n_iter: 1}               # one multi-direct pass with warm start (docs/speed-vs-error.md)
   interactions: {prefactor: classical}
   seed: 1

@@ -1,5 +1,7 @@
 # Smoke workflow: the whole DAG (all 27 study points, so every figure panel exists) on tiny grids:
-#   snakemake --cores 2 --configfile config/smoke.yaml --directory /tmp/smoke -s Snakefile
+#   snakemake --cores 2 --configfile config/smoke.yaml --directory /tmp/smoke
+# An overlay on config/config.yaml (as every --configfile): it states every profile key it
+# depends on, so it gives the same cases from the repository root and from any --directory.
 # a = 3 at a/H = 0.15 gives H = 20, L = 40 (at least one agglomerate at every phi of the axes);
 # 70 steps per 1/gamma_w (nu = 0.85, inside the IBM calibration) with the Mach cap raised to 0.2
 # (expected 0.15); 0.3 + 0.6 shear times. Needs no results of the default run.
@@ -15,6 +17,7 @@ profile:
   time: {spinup: 0.3, stats: 0.6}
   sampling: {every: 0.1}
   precision: float32
+  ibm: {n_iter: 3}               # three passes: the impulsive start on this coarse grid needs them (Mach cap)
   interactions: {prefactor: classical}
   seed: 1
   checkpoint: {wall_interval: 1}

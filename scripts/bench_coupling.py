@@ -67,7 +67,7 @@ class Clock:
 
 
 def build(args):
-    from solver import case as case_mod
+    from solver import settings as settings_mod
     from solver import run as run_mod
 
     res = {"a": args.a}
@@ -79,7 +79,7 @@ def build(args):
            "precision": args.precision, "initial_flow": "developed", "seed": args.seed}
     if getattr(args, "n_iter", None):
         raw["ibm"] = {"n_iter": args.n_iter}
-    case = case_mod.validate(raw)
+    case = settings_mod.from_case(raw)
     out = os.path.join(tempfile.mkdtemp(prefix="bench_coupling_"), "bench.nc")
     cr = run_mod.CaseRun(case, out)
     cr.initialise()

@@ -1,17 +1,18 @@
 """Case files: the YAML schema (``solver/data/case.schema.yaml``), defaults and validation.
 
-A case is a plain nested dict after validation, with every default filled in. Unknown keys and
-out-of-range values are rejected with a message naming the key and the allowed range, before any
-compute starts. Cross-field checks (resolution of the ridge, Mach number, relaxation rates) are
-made by deriving the lattice parameters (``solver/units.py``).
+``validate`` returns a plain nested dict with every default filled in. Unknown keys, out-of-range
+values and non-finite numbers (NaN, +-inf: one rule for every number of the schema, see
+``_finite_type``) are rejected with a message naming the key and the allowed range, before any
+compute starts. The cross-field checks that need the lattice parameters (resolution of the ridge,
+Mach number, relaxation rates, radius calibration) are made where the typed settings are built
+(``solver/settings.py``, the one reader of the validated dict).
 """
 import copy
 from importlib import resources
+import math
 
 import jsonschema
 import yaml
-
-from . import units as units_mod
 
 
 class CaseError(ValueError):
@@ -38,7 +39,38 @@ def _with_defaults(validator_class):
     return jsonschema.validators.extend(validator_class, {"properties": set_defaults})
 
 
-_Validator = _with_defaults(jsonschema.Draft202012Validator)
+def _finite_type(base_type):
+    """The ``type`` keyword, plus: a number must be finite. NaN passes every ``minimum`` and
+    ``maximum`` (each comparison with it is false) and infinity is no length or time, so both are
+    refused wherever the schema allows a number; a property that means something by infinity
+    says so with ``x-allow-infinity: true``."""
+    def check(validator, types, instance, sch):
+        yield from base_type(validator, types, instance, sch)
+        if isinstance(instance, float) and not math.isfinite(instance):
+            if not (math.isinf(instance) and sch.get("x-allow-infinity")):
+                yield jsonschema.ValidationError(f"{instance!r} is not a finite number")
+    return check
+
+
+_Validator = jsonschema.validators.extend(
+    _with_defaults(jsonschema.Draft202012Validator),
+    {"type": _finite_type(jsonschema.Draft202012Validator.VALIDATORS["type"])})
+
+
+def _allowed(sch):
+    """The allowed range of a (sub)schema in words: bounds, enum, else type; for arrays, of their items."""
+    bounds = []
+    for k, sym in (("minimum", ">="), ("exclusiveMinimum", ">"), ("maximum", "<="), ("exclusiveMaximum", "<")):
+        if k in sch:
+            bounds.append(f"{sym} {sch[k]}")
+    if "enum" in sch:
+        bounds.append("one of " + " | ".join(map(str, sch["enum"])))
+    if sch.get("type") == "array" and isinstance(sch.get("items"), dict):
+        n = sch.get("minItems") if sch.get("minItems") == sch.get("maxItems") else None
+        return f"{n or 'a list of'} numbers, each {_allowed(sch['items']) or 'any'}"
+    if "type" in sch and not bounds:
+        bounds.append(f"type {sch['type']}")
+    return ", ".join(bounds)
 
 
 def _describe(err):
@@ -49,20 +81,17 @@ def _describe(err):
         extra = sorted(set(err.instance) - set(sch.get("properties", {})))
         where = f"{path}." if err.absolute_path else ""
         return f"unknown key '{where}{extra[0]}'; allowed keys here: {allowed}"
-    bounds = []
-    for k, sym in (("minimum", ">="), ("exclusiveMinimum", ">"), ("maximum", "<="), ("exclusiveMaximum", "<")):
-        if k in sch:
-            bounds.append(f"{sym} {sch[k]}")
-    if "enum" in sch:
-        bounds.append("one of " + " | ".join(map(str, sch["enum"])))
-    if "type" in sch and not bounds:
-        bounds.append(f"type {sch['type']}")
-    allowed = f" (allowed: {', '.join(bounds)})" if bounds else ""
+    if err.validator == "oneOf":
+        alternatives = " | ".join(_allowed(alt) or "?" for alt in sch["oneOf"])
+        return f"{path} = {err.instance!r}: not one of the allowed forms (allowed: {alternatives})"
+    bounds = _allowed(sch)
+    allowed = f" (allowed: {bounds})" if bounds else ""
     return f"{path} = {err.instance!r}: {err.message}{allowed}"
 
 
 def validate(raw):
-    """Validate a case dict and return a copy with all defaults filled in."""
+    """Validate a case dict against the schema and the scene rules; return a copy with all
+    defaults filled in (``settings.build`` makes the cross-field checks)."""
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
@@ -72,12 +101,6 @@ def validate(raw):
     if errors:
         raise CaseError("invalid case: " + "; ".join(_describe(e) for e in errors))
     check_scene(case)
-    if case["scene"] != "couette":  # couette derives its own scales (solver/scenes/flow.py)
-        u = derive_units(case)  # cross-field checks
-        if case["agglomerate"] != "none" and case["scene"] != "granular_box":
-            from .scenes.flow import input_radius
-
-            input_radius(case, u.a, u.nu)  # the radius calibration covers this a and nu
     return case
 
 
@@ -118,18 +141,3 @@ def check_scene(case):
             raise CaseError(f"box_over_a = {box!r}: scene {scene} needs [Lx, Ly, Lz] in units of a (each > 2)")
     if scene == "channel" and case["agglomerate"] != "none" and case["phi"] <= 0:
         raise CaseError(f"phi = {case['phi']} with agglomerate {case['agglomerate']}: allowed range (0, 0.3]")
-
-
-def derive_units(case):
-    """Lattice parameters of a validated channel case (raises CaseError naming the field)."""
-    res = case["resolution"]
-    try:
-        return units_mod.channel_units(
-            Re_w=case["Re_w"], a=res["a"], a_over_H=case["a_over_H"], L_over_H=case["L_over_H"],
-            density_ratio=case["density_ratio"], h_over_H=case["h_over_H"], w_over_L=case["w_over_L"],
-            contraction=case["contraction"], steps_per_shear_time=res["steps_per_shear_time"],
-            mach_cap=case["mach_cap"], mach_target=res["mach"], collision_model=case["collision"]["model"],
-            magic=case["collision"]["magic"],
-        )
-    except units_mod.UnitsError as err:
-        raise CaseError(f"invalid case: {err}") from None

@@ -26,9 +26,10 @@ def _set_threads(n):
 
 def cmd_run(args):
     from . import case as case_mod
+    from . import settings as settings_mod
 
     try:
-        case = case_mod.load(args.case)
+        settings = settings_mod.load(args.case)
     except case_mod.CaseError as err:
         print(f"error: {args.case}: {err}", file=sys.stderr)
         return 2
@@ -39,7 +40,7 @@ def cmd_run(args):
         return 2
     _set_threads(args.threads)
     try:
-        status = run_mod.run_case(case, args.out, resume=args.resume, stop_after_steps=args.stop_after_steps)
+        status = run_mod.run_case(settings, args.out, resume=args.resume, stop_after_steps=args.stop_after_steps)
     except case_mod.CaseError as err:
         print(f"error: {args.case}: {err}", file=sys.stderr)
         return 2
@@ -54,14 +55,19 @@ def cmd_run(args):
 def cmd_units(args):
     from . import case as case_mod
     from . import cost
+    from . import settings as settings_mod
 
     try:
-        case = case_mod.load(args.case)
+        settings = settings_mod.load(args.case)
     except case_mod.CaseError as err:
         print(f"error: {args.case}: {err}", file=sys.stderr)
         return 2
-    u = case_mod.derive_units(case)
-    est = cost.estimate(case, u)
+    u = settings.units
+    if u is None:
+        print(f"error: {args.case}: scene {settings.scene} has no channel units (its scales are printed by `run`)",
+              file=sys.stderr)
+        return 2
+    est = cost.estimate(settings)
     if args.json:
         print(json.dumps(dict(units=u.as_dict(), **est), indent=1))
         return 0
@@ -79,9 +85,10 @@ def cmd_warmup(args):
 
     from . import case as case_mod
     from . import run as run_mod
+    from . import settings as settings_mod
 
     try:
-        cases = [case_mod.load(p) for p in args.cases]
+        cases = [settings_mod.load(p) for p in args.cases]
     except case_mod.CaseError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

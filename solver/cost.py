@@ -1,13 +1,17 @@
 """What a case costs before it runs: nodes, steps, spheres, memory and a runtime estimate.
 
-Used by ``python -m solver units --json`` (and so by the workflow's per-rule resources). The
-memory estimate counts the arrays the solver allocates (populations, force and moment fields,
-masks) with a margin for the interpreter and numba; the runtime estimate uses per-thread
-throughputs measured on the project's reference machine (``docs/performance*.md``): it is an
-order of magnitude for a scheduler, not a benchmark.
+The one estimate, used by ``python -m solver units`` and, in-process, by the workflow's per-rule
+resources (``workflow/rules/common.smk``). The memory estimate counts the arrays the solver
+allocates (populations, force and moment fields, masks) with a margin for the interpreter and
+numba; the runtime estimate uses per-thread throughputs measured on the project's reference
+machine (``docs/performance*.md``): it is an order of magnitude for a scheduler, not a benchmark.
+The agglomerate count is the one the run places (``packing.count_for_fraction`` over the fluid
+nodes of the channel).
 """
 import math
 
+from .lbm import geometry
+from .particles import packing
 from .particles import rigid
 
 #: fluid node updates per second per thread (float32; float64 runs at about half)
@@ -18,19 +22,19 @@ SPHERE_STEP_THREAD_S_PER_A2 = 1.5e-5
 BASE_MB = 350.0
 
 
-def estimate(case, units):
-    """Cost of a validated channel case with its derived ``units`` (``units.ChannelUnits``)."""
+def estimate(settings):
+    """Cost of a channel case (``settings.Settings`` with its ``units``): a dict of nodes, steps,
+    spheres, populations_mb, memory_mb and runtime_s_per_thread_estimate."""
+    units = settings.units
     H, L, a = units.H, units.L, units.a
     nodes = H * H * L
     padded = (H + 2) * (H + 2) * (L + 2)
-    steps = int(round((case["time"]["spinup"] + case["time"]["stats"]) * units.steps_per_shear_time))
-    item = 4 if case["precision"] == "float32" else 8
-    kind = case["agglomerate"]
+    steps = settings.time.steps(units.steps_per_shear_time)[1]
+    item = 4 if settings.precision == "float32" else 8
     spheres = 0
-    if kind != "none" and case["phi"] > 0:
-        n_per = rigid.NSPHERES[kind]
-        v_agg = n_per * 4.0 / 3.0 * math.pi * a ** 3
-        spheres = n_per * max(1, int(round(case["phi"] * nodes / v_agg)))
+    if settings.has_spheres and settings.phi > 0:
+        n, _ = packing.count_for_fraction(settings.phi, settings.agglomerate, a, geometry.channel_fluid_count(units))
+        spheres = rigid.NSPHERES[settings.agglomerate] * n
     pop_mb = 19 * padded * item / 1e6
     # populations, then per node: velocity moments and force (3 + 3 values), masks (2 bytes)
     fields_mb = padded * (6 * item + 2) / 1e6 if spheres else padded * 2 / 1e6

@@ -16,6 +16,7 @@ import math
 import os
 import sys
 import time
+import zipfile
 
 import numpy as np
 import yaml
@@ -27,6 +28,7 @@ from .lbm import fluid as fluid_mod
 from .ibm import ibm
 from .particles import interactions
 from .io import netcdf
+from . import settings as settings_mod
 from . import statistics
 from .particles import rigid
 from .scenes import flow as scenes
@@ -38,8 +40,9 @@ class SimulationError(RuntimeError):
     """The run went unstable or lost track of its state."""
 
 
-def _case_hash(case):
-    return hashlib.sha256(json.dumps(case, sort_keys=True).encode()).hexdigest()[:16]
+def _case_hash(settings):
+    """A digest of the validated case (the checkpoint belongs to it)."""
+    return hashlib.sha256(json.dumps(settings.case, sort_keys=True).encode()).hexdigest()[:16]
 
 
 class Progress:
@@ -75,49 +78,48 @@ class Progress:
 class CaseRun:
     """One case with a fluid: the scene, the fluid, the agglomerates, samples and checkpoints."""
 
-    def __init__(self, case, out):
-        self.case = case
+    def __init__(self, settings, out):
+        self.settings = s = settings
         self.out = out
         self.ckpt = f"{out}.ckpt.npz"
-        sc = self.scene = scenes.build(case)
+        sc = self.scene = scenes.build(s)
         self.geometry = sc.geometry
-        rates = collision.rates(sc.nu, case["collision"]["model"], case["collision"]["magic"])
-        self.fluid = fluid_mod.Fluid(sc.geometry, rates, sc.body_force, np.dtype(case["precision"]))
+        rates = collision.rates(sc.nu, s.collision.model, s.collision.magic)
+        self.fluid = fluid_mod.Fluid(sc.geometry, rates, sc.body_force, np.dtype(s.precision))
         self.susp = self._suspension() if sc.kind else None
         T = self.T = sc.T
-        self.n_spinup = int(round(case["time"]["spinup"] * T))
-        self.n_total = self.n_spinup + int(round(case["time"]["stats"] * T))
-        self.sample_every = max(1, int(round(case["sampling"]["every"] * T)))
-        self.snap_steps = sorted({int(round(t * T)) for t in case["sampling"]["snapshots"]})
+        self.n_spinup, self.n_total = s.time.steps(T)
+        self.sample_every = max(1, int(round(s.sampling.every * T)))
+        self.snap_steps = sorted({int(round(t * T)) for t in s.sampling.snapshots})
         self.wall_s = 0.0
         self._t_start = 0
         self.writer = None
         if self.susp is not None:
             b = self.susp.bodies
             cagg, self.contact_spheres = suspension.contact_table(b)
-            self.stats = statistics.ContactStatistics(cagg, b.n, case["statistics"]["thresholds"])
-            n_tr = case["sampling"]["trace_agglomerates"]
-            self.trace_contacts = np.flatnonzero(cagg < n_tr).astype(np.int64)
-            self.trace_every = case["sampling"]["trace_every"]
+            self.stats = statistics.ContactStatistics(cagg, b.n, list(s.statistics.thresholds))
+            self.trace_contacts = np.flatnonzero(cagg < s.sampling.trace_agglomerates).astype(np.int64)
+            self.trace_every = s.sampling.trace_every
             self.trace_buf = []
             self.collisions_at_spinup = 0
             self._contacts_at = -1
 
     def _suspension(self):
-        sc, case = self.scene, self.case
+        sc, s = self.scene, self.settings
         geo = sc.geometry
-        bodies = rigid.Agglomerates.create(sc.kind, sc.X, sc.Q, sc.a, case["density_ratio"],
-                                           Lx=float(geo.nx) if geo.periodic[0] else 0.0)
-        a_in = scenes.input_radius(case, sc.a, sc.nu)
-        s = case["ibm"]
-        ib = ibm.IBM(self.fluid, a_in, n_iter=s["n_iter"], kernel=s["kernel"], retraction=s["retraction"])
+        bodies = rigid.Agglomerates.create(sc.kind, sc.X, sc.Q, sc.a, s.density_ratio,
+                                           Lx=float(geo.nx) if geo.periodic[0] else 0.0, v=sc.V, omega=sc.W)
+        a_in = s.ibm.a_input
+        f = s.ibm.forcing
+        ib = ibm.IBM(self.fluid, a_in, n_iter=f.n_iter, kernel=f.kernel, retraction=f.retraction,
+                     warm_start=f.warm_start)
         sc.attrs.update(a_input=a_in, ibm_markers_per_sphere=ib.n_markers)
         sc.table += f"\n  IBM: input radius {a_in:.4f} for a = {sc.a:g}, {ib.n_markers} markers per sphere"
         inter = None
         if sc.interaction_params is not None:
             inter = interactions.Interactions(sc.interaction_params, interactions.ContactGeometry.from_lattice(geo))
         return suspension.Suspension(self.fluid, bodies, ib, inter,
-                                     steps_per_contact=case["interactions"]["steps_per_contact"], fixed=sc.fixed)
+                                     steps_per_contact=s.interactions.steps_per_contact, fixed=sc.fixed)
 
     # -- output layout ------------------------------------------------------------------------
     def _layout(self):
@@ -194,12 +196,12 @@ class CaseRun:
         lay.time_coordinate("trace_time", "trace_t_star")
 
     def attrs(self, status):
-        a = {f"case_{k}": v for k, v in netcdf.flatten(self.case).items()}
+        a = {f"case_{k}": v for k, v in netcdf.flatten(self.settings.case).items()}
         a.update(self.scene.attrs)
         a.update(
             scene=self.scene.name, steps_per_shear_time=self.T, spinup_end_t_star=self.n_spinup / self.T,
             force_unit=self.scene.force_unit, fluid_nodes=self.geometry.fluid_count, code_version=__version__,
-            wall_time_s=self.wall_s, mlups=self.mlups, status=status, case_yaml=yaml.safe_dump(self.case),
+            wall_time_s=self.wall_s, mlups=self.mlups, status=status, case_yaml=yaml.safe_dump(self.settings.case),
             units_note="dimensional values in lattice units (dx = dt = rho0 = 1), stored with units '1'")
         if self.susp is not None:
             a.update(particle_sub_steps=self.susp.sub_steps_taken, stats_steps=self.stats.steps,
@@ -226,25 +228,34 @@ class CaseRun:
             arrays.update({f"susp__{k}": v for k, v in self.susp.get_state().items()})
             arrays.update({f"stats__{k}": v for k, v in self.stats.get_state().items()})
             arrays["collisions_at_spinup"] = np.array(self.collisions_at_spinup)
-        np.savez(tmp, f=self.fluid.f, parity=self.fluid.parity, time=self.fluid.time,
-                 wall_s=self.wall_s, case_hash=_case_hash(self.case), **arrays)
+        np.savez(tmp, **self.fluid.get_state(), wall_s=self.wall_s, case_hash=_case_hash(self.settings), **arrays)
         os.replace(tmp, self.ckpt)
 
     def load_checkpoint(self):
-        """Restore the state of the checkpoint; returns the record counts of the output file."""
-        with np.load(self.ckpt, allow_pickle=False) as z:
-            if str(z["case_hash"]) != _case_hash(self.case):
-                raise SimulationError(f"checkpoint {self.ckpt} belongs to a different case; remove it or run without --resume")
-            self.fluid.f[:] = z["f"]
-            self.fluid.parity = int(z["parity"])
-            self.fluid.time = int(z["time"])
-            self.fluid._prepared = False
-            self.wall_s = float(z["wall_s"])
-            counts = {k[7:]: int(z[k]) for k in z.files if k.startswith("count__")}
+        """Restore the state of the checkpoint; returns the record counts of the output file. A
+        checkpoint that cannot be read (truncated, corrupt, missing arrays) raises
+        SimulationError naming the file and what to do; nothing is written before it is read."""
+        try:
+            with np.load(self.ckpt, allow_pickle=False) as z:
+                state = {k: z[k] for k in z.files}
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
+            raise SimulationError(
+                f"checkpoint {self.ckpt} cannot be read ({type(err).__name__}: {err}); restore it from a copy, "
+                f"or remove it to start the case over (the output {self.out} is left as it was)") from None
+        if str(state.get("case_hash")) != _case_hash(self.settings):
+            raise SimulationError(f"checkpoint {self.ckpt} belongs to a different case; remove it or run without --resume")
+        try:
+            counts = {k[7:]: int(v) for k, v in state.items() if k.startswith("count__")}
+            self.fluid.set_state(state)
+            self.wall_s = float(state["wall_s"])
             if self.susp is not None:
-                self.susp.set_state({k[6:]: z[k] for k in z.files if k.startswith("susp__")})
-                self.stats.set_state({k[7:]: z[k] for k in z.files if k.startswith("stats__")})
-                self.collisions_at_spinup = int(z["collisions_at_spinup"])
+                self.susp.set_state({k[6:]: v for k, v in state.items() if k.startswith("susp__")})
+                self.stats.set_state({k[7:]: v for k, v in state.items() if k.startswith("stats__")})
+                self.collisions_at_spinup = int(state["collisions_at_spinup"])
+        except (KeyError, ValueError) as err:
+            raise SimulationError(
+                f"checkpoint {self.ckpt} is incomplete ({type(err).__name__}: {err}); restore it from a copy, "
+                f"or remove it to start the case over (the output {self.out} is left as it was)") from None
         log.info("resumed from %s at step %d", self.ckpt, self.fluid.time)
         return counts
 
@@ -364,7 +375,7 @@ class CaseRun:
             self.fluid.step()
 
     def run(self, resume=False, checkpoint_s=None, stop_after_steps=None):
-        checkpoint_s = checkpoint_s or self.case["checkpoint"]["wall_interval"]
+        checkpoint_s = checkpoint_s or self.settings.checkpoint.wall_interval
         if resume and os.path.exists(self.ckpt):
             self.open_output(self.load_checkpoint())
         else:
@@ -407,7 +418,7 @@ class CaseRun:
         finally:
             prog.close()
         self.wall_s = wall0 + time.perf_counter() - t0
-        if status == "complete" and not self.case["checkpoint"]["keep"]:
+        if status == "complete" and not self.settings.checkpoint.keep:
             self.flush(status)
             self.writer.close()
             if os.path.exists(self.ckpt):
@@ -419,48 +430,48 @@ class CaseRun:
         return status
 
 
-def run_case(case, out, resume=False, stop_after_steps=None):
-    """Run a validated case and write ``out`` (netCDF)."""
-    if case["scene"] == "granular_box":
+def run_case(settings, out, resume=False, stop_after_steps=None):
+    """Run the case of ``settings`` (``settings.Settings``) and write ``out`` (netCDF)."""
+    if settings.scene == "granular_box":
         from .scenes import granular
 
-        return granular.run_case(case, out)
-    return CaseRun(case, out).run(resume=resume, stop_after_steps=stop_after_steps)
+        return granular.run_case(settings, out)
+    return CaseRun(settings, out).run(resume=resume, stop_after_steps=stop_after_steps)
 
 
-def warmup_case(case):
+#: the tiny grid and run of a kernel warm-up (``warmup_case``)
+_WARMUP_T = 100.0
+
+
+def warmup_case(settings):
     """A tiny copy of a channel case that runs every kernel the case uses: the same scene,
     agglomerate type, precision, contraction and interaction switches on a 15 x 15 x 30 grid,
     with a spin-up and a statistics window of a few steps each, one sample and one snapshot."""
-    T = 100.0
-    tiny = dict(case, a_over_H=0.2, L_over_H=2.0, mach_cap=0.2,
-                resolution={"a": 3, "steps_per_shear_time": T, "mach": None},
-                time={"spinup": 3 / T, "stats": 3 / T}, ibm=dict(case["ibm"], calibrated=False),
-                sampling=dict(case["sampling"], every=3 / T, snapshots=[6 / T], trace_agglomerates=1, trace_every=1),
-                checkpoint=dict(case["checkpoint"], keep=False), initial_flow="developed")
-    if case["agglomerate"] != "none":
-        tiny["phi"] = 0.1 if case["agglomerate"] in ("sphere", "doublet") else 0.15
-    if case["h_over_H"] > 0:
-        tiny["h_over_H"] = 0.2
-    return tiny
+    T = _WARMUP_T
+    over = dict(a_over_H=0.2, L_over_H=2.0, mach_cap=0.2, resolution={"a": 3, "steps_per_shear_time": T, "mach": None},
+                time={"spinup": 3 / T, "stats": 3 / T}, ibm={"calibrated": False},
+                sampling={"every": 3 / T, "snapshots": [6 / T], "trace_agglomerates": 1, "trace_every": 1},
+                checkpoint={"keep": False}, initial_flow="developed")
+    if settings.has_spheres:
+        over["phi"] = 0.1 if settings.agglomerate in ("sphere", "doublet") else 0.15
+    if settings.h_over_H > 0:
+        over["h_over_H"] = 0.2
+    return settings_mod.with_overrides(settings, over)
 
 
 def warmup(cases, workdir):
-    """Compile (into numba's on-disk cache) every kernel the given validated cases use, once per
-    distinct combination of scene, agglomerate type, precision and contraction; returns the
-    combinations run."""
-    from . import case as case_mod
-
+    """Compile (into numba's on-disk cache) every kernel the given cases (``settings.Settings``)
+    use, once per distinct combination of scene, agglomerate type, precision and contraction;
+    returns the combinations run."""
     done = []
-    for c in cases:
-        if c["scene"] != "channel":
+    for s in cases:
+        if s.scene != "channel":
             continue
-        key = (c["agglomerate"], c["precision"], c["h_over_H"] > 0)
+        key = (s.agglomerate, s.precision, s.h_over_H > 0)
         if key in done:
             continue
-        tiny = case_mod.validate(warmup_case(c))
         out = os.path.join(workdir, f"warmup_{len(done)}.nc")
-        CaseRun(tiny, out).run()
+        CaseRun(warmup_case(s), out).run()
         os.remove(out)
         done.append(key)
     return done

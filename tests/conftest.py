@@ -1,9 +1,8 @@
 """Shared fixtures: the command line in a subprocess (``cli``), case files (``write_case``) and
 the thread-count check (``same_at_1_and_2_threads``).
 
-The test folders are put on ``sys.path`` so that one test module can import the setup helpers of
-another (``from test_ibm import _scene_bodies``) instead of copying them; pytest imports test
-modules by their base name (no ``__init__.py`` here), so the names stay the same module.
+``tests`` is a package (``__init__.py`` in every folder): one test module imports the setup
+helpers of another by its package path (``from tests.ibm.test_ibm import _scene_bodies``).
 """
 import os
 import subprocess
@@ -15,10 +14,6 @@ import yaml
 
 TESTS = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(TESTS)
-for _sub in sorted(os.listdir(TESTS)):
-    _p = os.path.join(TESTS, _sub)
-    if os.path.isdir(_p) and not _sub.startswith((".", "_")) and _p not in sys.path:
-        sys.path.append(_p)
 
 
 def _cli_env():

@@ -1,6 +1,7 @@
 """One case end to end: the netCDF contents through the CLI, stop and resume (in process, and a
 real SIGKILL of the CLI), failure handling. Bad case files: tests/test_units_case_cli.py."""
 import copy
+import io
 import os
 import signal
 import time
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from solver import case as case_mod
+from solver import settings as settings_mod
 from solver import run as run_mod
 
 TINY = {"agglomerate": "doublet", "phi": 0.04, "resolution": {"a": 2, "steps_per_shear_time": 300},
@@ -80,7 +81,7 @@ def test_stop_and_resume_gives_the_uninterrupted_result(tiny_run, tmp_path):
     a new ``CaseRun`` resumed from the checkpoint ends bitwise where the uninterrupted run does."""
     _, _, full = tiny_run
     out = str(tmp_path / "stopped.nc")
-    first = run_mod.CaseRun(case_mod.validate(copy.deepcopy(TINY)), out)
+    first = run_mod.CaseRun(settings_mod.from_case(copy.deepcopy(TINY)), out)
     assert (first.n_total, first.n_spinup, first.sample_every) == (N_TOTAL, N_SPINUP, EVERY)
     assert first.run(stop_after_steps=STOP_AFTER) == "interrupted"
     assert os.path.exists(f"{out}.ckpt.npz")
@@ -91,7 +92,7 @@ def test_stop_and_resume_gives_the_uninterrupted_result(tiny_run, tmp_path):
         n = STOP_AFTER // EVERY + 1  # samples at steps 0, 15, ..., 60
         assert ds.sizes["time"] == n < ref.sizes["time"]
         np.testing.assert_array_equal(ds.step.values, ref.step.values[:n])
-    second = run_mod.CaseRun(case_mod.validate(copy.deepcopy(TINY)), out)
+    second = run_mod.CaseRun(settings_mod.from_case(copy.deepcopy(TINY)), out)
     assert second.run(resume=True) == "complete"
     assert second._t_start == STOP_AFTER  # it went on from the checkpoint, not from step 0
     _assert_same_run(full, out)
@@ -128,8 +129,31 @@ def test_sigkill_of_the_cli_then_resume_gives_the_uninterrupted_result(tiny_run,
     _assert_same_run(full, out)
 
 
+def test_an_unreadable_checkpoint_stops_with_a_clear_message_and_leaves_the_output(tmp_path, cli, write_case):
+    """A truncated checkpoint (a disk filled, a copy cut short) and one that lacks an array are
+    refused by name before anything is written: the message names the checkpoint and what to do,
+    and the netCDF keeps every byte it had."""
+    out = str(tmp_path / "cut.nc")
+    assert run_mod.CaseRun(settings_mod.from_case(copy.deepcopy(TINY)), out).run(stop_after_steps=20) == "interrupted"
+    ckpt = f"{out}.ckpt.npz"
+    before = open(out, "rb").read()
+    whole = open(ckpt, "rb").read()
+    with open(ckpt, "wb") as fh:
+        fh.write(whole[: len(whole) // 2])
+    path = write_case(tmp_path / "case.yaml", TINY)
+    r = cli("run", path, "--out", out, "--threads", "1", "--resume", cwd=tmp_path)
+    assert r.returncode == 3 and "Traceback" not in r.stderr, r.stderr
+    assert f"checkpoint {ckpt} cannot be read" in r.stderr and "remove it to start the case over" in r.stderr
+    assert open(out, "rb").read() == before
+    with np.load(io.BytesIO(whole)) as z:
+        np.savez(ckpt, **{k: z[k] for k in z.files if k != "susp__x"})
+    with pytest.raises(run_mod.SimulationError, match=r"checkpoint .* is incomplete \(KeyError"):
+        run_mod.CaseRun(settings_mod.from_case(copy.deepcopy(TINY)), out).run(resume=True)
+    assert open(out, "rb").read() == before
+
+
 def test_instability_stops_with_a_clear_message_and_readable_output(tmp_path):
-    case = case_mod.validate({**TINY, "time": {"spinup": 0.0, "stats": 0.2}})
+    case = settings_mod.from_case({**TINY, "time": {"spinup": 0.0, "stats": 0.2}})
     out = str(tmp_path / "nan.nc")
     run = run_mod.CaseRun(case, out)
     step = run.advance

@@ -4,7 +4,7 @@ are exact, and a spike shorter than the output interval reaches the trace (the s
 import numpy as np
 import xarray as xr
 
-from solver import case as case_mod
+from solver import settings as settings_mod
 from solver import run as run_mod
 from solver import statistics
 
@@ -53,7 +53,7 @@ TINY = {"agglomerate": "doublet", "phi": 0.04, "resolution": {"a": 2, "steps_per
 
 
 def test_every_step_pooled_and_a_short_spike_traced(tmp_path):
-    case = case_mod.validate(TINY)
+    case = settings_mod.from_case(TINY)
     out = tmp_path / "spike.nc"
     cr = run_mod.CaseRun(case, str(out))
     n_spinup, n_total, every = cr.n_spinup, cr.n_total, cr.sample_every

@@ -10,10 +10,10 @@ from solver.lbm import geometry
 from solver.lbm import lattice
 from solver.particles import interactions
 
-from test_fluid import _random_runs, make
-from test_ibm import _scene_bodies, _scene_fluids
-from test_interactions import H, L, UTAU, lattice_params
-from test_interactions import channel  # noqa: F401  (a fixture)
+from tests.lbm.test_fluid import _random_runs, make
+from tests.ibm.test_ibm import _scene_bodies, _scene_fluids
+from tests.particles.test_interactions import H, L, UTAU, lattice_params
+from tests.particles.test_interactions import channel  # noqa: F401  (a fixture)
 
 
 def test_fluid_step_with_forcing(same_at_1_and_2_threads):

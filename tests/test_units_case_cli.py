@@ -5,6 +5,7 @@ import pytest
 import xarray as xr
 
 from solver import case
+from solver import settings
 from solver import units
 
 
@@ -132,7 +133,7 @@ def test_case_file_must_be_a_mapping(tmp_path, cli):
 def test_calibration_accepts_the_paper_mach_at_a3():
     """a = 3 at the paper's Mach number gives nu = 0.806873, a round-off below the table's lowest
     0.806885: accepted (and interpolated at the end), while a clearly smaller nu is refused."""
-    c = case.validate({"agglomerate": "doublet", "resolution": {"a": 3, "mach": 0.0464}})
-    assert abs(case.derive_units(c).nu - 0.806873) < 1e-6
+    s = settings.from_case({"agglomerate": "doublet", "resolution": {"a": 3, "mach": 0.0464}})
+    assert abs(s.units.nu - 0.806873) < 1e-6
     with pytest.raises(case.CaseError, match="outside the calibrated range"):
-        case.validate({"agglomerate": "doublet", "resolution": {"a": 3, "steps_per_shear_time": 700}})
+        settings.from_case({"agglomerate": "doublet", "resolution": {"a": 3, "steps_per_shear_time": 700}})

@@ -40,15 +40,12 @@ the steps per 1/gamma_w scale with H = 20 a, so ``nu = (20 a)^2 / (Re_w^2 T)`` w
 a = 6, 3.228 at a = 12). The default grid calibrates every radius at nu = 0.807, 1.614 and 3.228
 (``NU_GRID``) plus its own production nu when that lies inside, so (a, nu) can be interpolated.
 
-``input_radius(a_h, nu, settings)`` interpolates the offset linearly in log(nu) within each
-tabulated radius, then linearly in a between the two tabulated radii around a_h; outside the
-table's range, or for other settings, it raises ``CalibrationError``. Regenerate the table with
-``python scripts/calibrate_radius.py --radii 3 4 6 8 12 --out solver/data/hydrodynamic_radius.json``.
+The lookup of the shipped table (``input_radius``) lives in ``radius_table.py``, which case
+validation imports without the fluid or the IBM. Regenerate the table with
+``python scripts/calibrate_radius.py --radii 3 4 6 8 12 --out solver/ibm/data/hydrodynamic_radius.json``.
 """
 from dataclasses import dataclass, asdict
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 
@@ -56,8 +53,10 @@ from ..lbm import collision
 from ..lbm import fluid
 from ..lbm import geometry
 from . import ibm
+# the table this module makes, and its lookup (re-exported for the calibration script and tests)
+from .radius_table import TABLE_PATH, CalibrationError, default_settings, input_radius, load_table, settings_match  # noqa: F401
+from .settings import ForcingSettings
 
-TABLE_PATH = Path(__file__).with_name("data") / "hydrodynamic_radius.json"
 SA_COEFFS = (1.7601, 1.0, 1.5593, 3.9799, 3.0734)
 #: the seed's viscosity at a = 6: H = 120, Re_w = 2.6, 1320 steps per 1/gamma_w
 NU_SEED = 120.0 ** 2 / (2.6 ** 2 * 1320.0)
@@ -68,10 +67,6 @@ BOX_FACTOR = 4.0
 #: forcing passes per step in calibration runs (warm start: the steady state does not depend on it)
 CALIBRATION_N_ITER = 30
 PHI_MAX_SERIES = 0.2
-
-
-class CalibrationError(ValueError):
-    """A calibration request outside the table's range or settings."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -254,83 +249,6 @@ def calibrate(a, nu, *, L=None, offset_guess=0.25, tol_radius=1e-3, max_iter=6, 
     return best.a_input, runs
 
 
-# ---------------------------------------------------------------------------------------------
-# the shipped table
-# ---------------------------------------------------------------------------------------------
-def default_settings():
-    """The IBM settings of ``ibm.IBM``'s defaults."""
-    return dict(kernel=ibm.KERNEL_DEFAULT, n_iter=ibm.N_ITER_DEFAULT,
-                retraction=ibm.RETRACTION_DEFAULT, warm_start=True)
-
-
-def load_table(path=None):
-    """The calibration table (dict with 'settings', 'method' and 'entries') from ``path`` or the
-    shipped ``solver/data/hydrodynamic_radius.json``."""
-    p = TABLE_PATH if path is None else Path(path)
-    with open(p) as fh:
-        return json.load(fh)
-
-
-def settings_match(settings, table_settings):
-    """Whether a table made with ``table_settings`` applies to an IBM with ``settings``. With warm
-    start the calibrated steady state does not depend on n_iter, so n_iter is compared only
-    without it."""
-    s = dict(default_settings(), **settings)
-    t = dict(default_settings(), **table_settings)
-    same = (s["kernel"] == t["kernel"] and bool(s["warm_start"]) == bool(t["warm_start"])
-            and abs(float(s["retraction"]) - float(t["retraction"])) < 1e-12)
-    if same and not s["warm_start"]:
-        same = int(s["n_iter"]) == int(t["n_iter"])
-    return same
-
-
-def _offset_at_nu(rows, nu, a):
-    """Offset a_h - a_input at nu, linear in log nu within one radius's rows."""
-    nus = np.array([r["nu"] for r in rows])
-    off = np.array([r["offset"] for r in rows])
-    o = np.argsort(nus)
-    nus, off = nus[o], off[o]
-    # a viscosity derived from a rounded Mach number or step count may miss the table's end by
-    # round-off (a = 3 at Mach 0.0464: nu = 0.806873 against 0.806885): accept it within 1e-4
-    eps = 1e-4
-    if nu < nus[0] * (1 - eps) or nu > nus[-1] * (1 + eps):
-        raise CalibrationError(
-            f"nu = {nu:.6g} is outside the calibrated range [{nus[0]:.6g}, {nus[-1]:.6g}] at a = {a:g}; "
-            "extend the table with scripts/calibrate_radius.py --nu ...")
-    if nus.size == 1:
-        return float(off[0])
-    return float(np.interp(np.log(nu), np.log(nus), off))
-
-
-def input_radius(a_h, nu, settings=None, table=None):
-    """Input radius that gives hydrodynamic radius ``a_h`` at viscosity ``nu`` for the IBM
-    ``settings`` (dict with kernel / retraction / warm_start / n_iter; missing keys take the IBM
-    defaults), interpolated from ``table`` (default: the shipped one). Raises
-    ``CalibrationError`` outside the table's range or for settings the table was not made with."""
-    tab = load_table() if table is None else table
-    settings = default_settings() if settings is None else dict(settings)
-    if not settings_match(settings, tab["settings"]):
-        raise CalibrationError(
-            f"no calibration for IBM settings {settings}; the table was made with {tab['settings']} "
-            "(regenerate it with scripts/calibrate_radius.py)")
-    rows = {}
-    for e in tab["entries"]:
-        rows.setdefault(float(e["a"]), []).append(e)
-    radii = np.array(sorted(rows))
-    eps = 1e-9
-    if not (radii[0] - eps <= a_h <= radii[-1] + eps):
-        raise CalibrationError(
-            f"a_h = {a_h:g} is outside the calibrated range [{radii[0]:g}, {radii[-1]:g}] lattice units")
-    k = int(np.searchsorted(radii, a_h - eps))
-    if abs(radii[k] - a_h) <= eps:
-        return float(a_h - _offset_at_nu(rows[radii[k]], nu, radii[k]))
-    lo, hi = radii[k - 1], radii[k]
-    o_lo = _offset_at_nu(rows[lo], nu, lo)
-    o_hi = _offset_at_nu(rows[hi], nu, hi)
-    t = (a_h - lo) / (hi - lo)
-    return float(a_h - ((1 - t) * o_lo + t * o_hi))
-
-
 def default_nus(a):
     """The viscosities calibrated at radius a by default: ``NU_GRID`` plus the production nu
     when it lies inside the grid's range."""
@@ -346,7 +264,7 @@ def build_table(radii, nus=None, *, settings=None, box_factor=BOX_FACTOR, tol=1e
     """Calibrate every (a, nu) and return the table dict. ``nus``: None = :func:`default_nus` of
     each radius, or one list for all radii. ``n_iter_runs``: forcing passes in the runs (used only
     with warm start; without it the runs use the settings' n_iter)."""
-    settings = dict(default_settings(), **(settings or {}))
+    settings = dict(ForcingSettings().as_dict(), **(settings or {}))
     n_iter = n_iter_runs if settings["warm_start"] else settings["n_iter"]
     run_kw = dict(kernel=settings["kernel"], retraction=settings["retraction"],
                   warm_start=settings["warm_start"], n_iter=n_iter, tol=tol)

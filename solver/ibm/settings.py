@@ -1,5 +1,6 @@
 """The settings of the immersed boundary: allowed values, defaults, and the error raised outside
 them."""
+from dataclasses import asdict, dataclass
 import math
 
 KERNELS = ("roma3", "peskin4")
@@ -20,3 +21,23 @@ def kernel_id(kernel):
     if kernel not in KERNELS:
         raise IBMError(f"ibm.kernel = {kernel!r} is outside the allowed set: {' | '.join(KERNELS)}")
     return KERNELS.index(kernel)
+
+
+@dataclass(frozen=True)
+class ForcingSettings:
+    """The settings of the multi-direct forcing that a hydrodynamic-radius calibration depends on
+    (``radius_table.settings_match``): delta kernel, passes per step, marker retraction, warm start."""
+
+    kernel: str = KERNEL_DEFAULT
+    n_iter: int = N_ITER_DEFAULT
+    retraction: float = RETRACTION_DEFAULT
+    warm_start: bool = True
+
+    def __post_init__(self):
+        kernel_id(self.kernel)
+        object.__setattr__(self, "n_iter", int(self.n_iter))
+        object.__setattr__(self, "retraction", float(self.retraction))
+        object.__setattr__(self, "warm_start", bool(self.warm_start))
+
+    def as_dict(self):
+        return asdict(self)

@@ -161,6 +161,21 @@ class Fluid:
         self.time += 1
         self._prepared = False
 
+    def get_state(self):
+        """What a checkpoint needs to restart the fluid: the populations as stored (``f``, in the
+        AA layout), the ``parity`` of their placement and the step count ``time``."""
+        return dict(f=self.f, parity=np.int64(self.parity), time=np.int64(self.time))
+
+    def set_state(self, state):
+        """Restore ``get_state``'s arrays; ValueError if the populations do not fit this fluid."""
+        f = state["f"]
+        if f.shape != self.f.shape or f.dtype != self.f.dtype:
+            raise ValueError(f"populations {f.dtype}{f.shape}, expected {self.f.dtype}{self.f.shape}")
+        self.f[:] = f
+        self.parity = int(state["parity"])
+        self.time = int(state["time"])
+        self._prepared = False
+
     def run(self, n):
         for _ in range(n):
             self.step()

@@ -163,3 +163,10 @@ def channel(units):
         x0 = (units.L - units.ridge_w) // 2
         ridge = Ridge(units.ridge_h, x0, x0 + units.ridge_w, units.contraction == "symmetric")
     return Geometry(units.L, units.H, units.H, (True, False, False), ridge)
+
+
+def channel_fluid_count(units):
+    """Fluid nodes of ``channel(units)`` without building its mask: H x H x L less the ridge
+    (h x w nodes across all of y, twice when symmetric)."""
+    ridge = units.ridge_h * units.ridge_w * units.H * (2 if units.contraction == "symmetric" else 1)
+    return units.H * units.H * units.L - ridge

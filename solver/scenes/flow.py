@@ -2,7 +2,8 @@
 initial flow and the agglomerates. The time loop (``solver/run.py``) is the same for all.
 
 - ``channel``: the seed's square channel (periodic x, four walls, optional ridge), flow driven by
-  the body force f0 of eq. 1, agglomerates placed at random (``solver/particles/packing.py``).
+  the body force f0 of eq. 1, agglomerates placed at random (``solver/particles/packing.py``);
+  from the developed flow they start, by default, moving and turning with it at their centres.
 - ``couette``: simple shear between walls z = 0 and z = Lz moving at -U and +U along x, periodic
   in x and y; shear rate gamma = 1/T (T = ``resolution.steps_per_shear_time``), viscosity from
   ``Re_p = gamma a^2 / nu``; one free agglomerate at the centre with body axis ``initial_axis``;
@@ -25,9 +26,6 @@ from ..particles import packing
 from ..particles import rigid
 from ..analytic import duct_profile
 
-SCENE_BOX_DEFAULTS = {"couette": [12.0, 12.0, 12.0], "periodic_box": 16.0 / 3.0}
-
-
 @dataclass
 class Scene:
     """Everything the time loop needs to know about one scene (lattice units)."""
@@ -45,6 +43,8 @@ class Scene:
     kind: str | None = None
     X: np.ndarray | None = None  # agglomerate centres
     Q: np.ndarray | None = None  # orientations
+    V: np.ndarray | None = None  # initial agglomerate velocities (None: at rest)
+    W: np.ndarray | None = None  # initial angular velocities (None: at rest)
     fixed: bool = False
     interaction_params: interactions.InteractionParams | None = None
     initial_velocity: object = None  # callable(fluid) -> (3, n_fluid) or None (rest)
@@ -66,96 +66,64 @@ def _streamwise(ux):
     return u
 
 
-def _box(case, scene):
-    box = case.get("box_over_a", SCENE_BOX_DEFAULTS[scene])
-    return box
-
-
-def interaction_params(case, a, mu, u_tau, rho_s):
-    """Interaction parameters from the case's ``interactions`` block, or None when all are off."""
-    c = case["interactions"]
-    p = interactions.InteractionParams(
-        a=a, mu=mu, u_tau=u_tau, rho_s=rho_s, prefactor=c["prefactor"], lubrication=c["lubrication"],
-        lubrication_wall=c["lubrication_wall"], soft_sphere=c["soft_sphere"],
-        soft_sphere_wall=c["soft_sphere_wall"], s0_over_a=c["s0_over_a"], delta_over_a=c["delta_over_a"],
-        delta0_ss_over_a=c["delta0_over_a"], delta0_sw_over_a=c["delta0_wall_over_a"],
-        stiffness_factor=c["stiffness_factor"])
-    if not (p.lubrication or p.lubrication_wall or p.soft_sphere or p.soft_sphere_wall):
-        return None
-    return p
-
-
-def input_radius(case, a, nu):
-    """IBM input radius for hydrodynamic radius ``a`` (calibrated unless switched off)."""
-    s = case["ibm"]
-    if not s["calibrated"]:
-        return float(a)
-    settings = dict(kernel=s["kernel"], retraction=s["retraction"], warm_start=True, n_iter=s["n_iter"])
-    try:
-        return calibration.input_radius(a, nu, settings)
-    except calibration.CalibrationError as err:
-        raise case_mod.CaseError(f"ibm: {err}; set ibm.calibrated: false to use the input radius as given") from None
-
-
 def _table(rows):
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
 
 
-def channel(case):
-    u = case_mod.derive_units(case)
+def channel(s):
+    u = s.units
     geo = geometry.channel(u)
     sc = Scene("channel", geo, u.nu, (u.f0, 0.0, 0.0), u.steps_per_shear_time, u.force_unit, u.a,
                u.mach_cap, dict(u.as_dict()), u.table())
-    if case["initial_flow"] == "developed":
+    if s.initial_flow == "developed":
         sc.initial_velocity = lambda fl: developed_velocity(u, geo)
-    kind = case["agglomerate"]
+    kind = s.agglomerate
     if kind != "none":
         cg = interactions.ContactGeometry.from_lattice(geo)
-        n, phi = packing.count_for_fraction(case["phi"], kind, u.a, geo.fluid_count)
+        n, phi = packing.count_for_fraction(s.phi, kind, u.a, geo.fluid_count)
         if n == 0:
-            raise case_mod.CaseError(f"phi = {case['phi']} gives no {kind} in this channel; raise phi (allowed range: > 0)")
+            raise case_mod.CaseError(f"phi = {s.phi} gives no {kind} in this channel; raise phi (allowed range: > 0)")
         try:
-            X, Q = packing.place(kind, n, u.a, cg, np.random.default_rng(case["seed"]))
+            X, Q = packing.place(kind, n, u.a, cg, np.random.default_rng(s.seed))
         except packing.PackingError as err:
-            raise case_mod.CaseError(f"phi = {case['phi']}: {err}") from None
+            raise case_mod.CaseError(f"phi = {s.phi}: {err}") from None
         sc.kind, sc.X, sc.Q, sc.phi_achieved = kind, X, Q, phi
-        sc.interaction_params = interaction_params(case, u.a, u.mu, u.u_tau, u.density_ratio * 1.0)
+        sc.interaction_params = s.interactions.params(u.a, u.mu, u.u_tau, u.density_ratio * 1.0)
         sc.attrs.update(n_agglomerates=n, phi_achieved=phi)
         sc.table += "\n" + _table([("agglomerates", f"{n} {kind}s, phi achieved {phi:.4f}")])
     return sc
 
 
-def couette(case):
-    res = case["resolution"]
-    a = float(res["a"])
-    T = float(res["steps_per_shear_time"])
+def couette(s):
+    a = s.resolution.a
+    T = s.resolution.steps_per_shear_time
     gamma = 1.0 / T
-    nu = gamma * a * a / case["Re_p"]
-    Lx, Ly, Lz = (float(v) * a for v in _box(case, "couette"))
+    Re_p, nu = s.couette.Re_p, s.couette.nu
+    Lx, Ly, Lz = (float(v) * a for v in s.couette.box_over_a)
     nx, ny, nz = (int(round(v)) for v in (Lx, Ly, Lz))
     U = 0.5 * gamma * nz
     mach = U * math.sqrt(3.0)
-    if mach > case["mach_cap"]:
+    if mach > s.mach_cap:
         raise case_mod.CaseError(f"resolution.steps_per_shear_time = {T:g} gives a wall Mach number {mach:.3f} above "
-                                 f"mach_cap {case['mach_cap']}; allowed: steps_per_shear_time >= {0.5 * nz * math.sqrt(3) / case['mach_cap']:.0f}")
+                                 f"mach_cap {s.mach_cap}; allowed: steps_per_shear_time >= {0.5 * nz * math.sqrt(3) / s.mach_cap:.0f}")
     try:
-        r = collision.rates(nu, case["collision"]["model"], case["collision"]["magic"])
+        r = collision.rates(nu, s.collision.model, s.collision.magic)
     except collision.CollisionError as err:
-        raise case_mod.CaseError(f"Re_p = {case['Re_p']} and steps_per_shear_time = {T:g} give nu = {nu:.4g}: {err}") from None
+        raise case_mod.CaseError(f"Re_p = {Re_p} and steps_per_shear_time = {T:g} give nu = {nu:.4g}: {err}") from None
     geo = geometry.Geometry(nx, ny, nz, (True, True, False), None, {"z-": (-U, 0.0, 0.0), "z+": (U, 0.0, 0.0)})
-    attrs = dict(a=a, nu=nu, mu=nu, gamma=gamma, U_wall=U, nx=nx, ny=ny, nz=nz, Re_p=case["Re_p"],
+    attrs = dict(a=a, nu=nu, mu=nu, gamma=gamma, U_wall=U, nx=nx, ny=ny, nz=nz, Re_p=Re_p,
                  steps_per_shear_time=T, s_plus=r.s_plus, s_minus=r.s_minus)
     table = _table([("box (nodes)", f"{nx} x {ny} x {nz}"), ("a", f"{a:g}"), ("shear rate gamma", f"{gamma:.6g}"),
                     ("nu = mu", f"{nu:.6g}"), ("wall speed U", f"{U:.6g} (Mach {mach:.4f})"),
-                    ("Re_p = gamma a^2 / nu", f"{case['Re_p']:g}")])
-    sc = Scene("couette", geo, nu, (0.0, 0.0, 0.0), T, nu * gamma * a * a, a, case["mach_cap"], attrs, table)
+                    ("Re_p = gamma a^2 / nu", f"{Re_p:g}")])
+    sc = Scene("couette", geo, nu, (0.0, 0.0, 0.0), T, nu * gamma * a * a, a, s.mach_cap, attrs, table)
     zc = np.arange(nz) + 0.5
     ux = np.broadcast_to((gamma * (zc - 0.5 * nz))[:, None, None], (nz, ny, nx))
     sc.initial_velocity = lambda fl: _streamwise(ux[geo.fluid_mask])
-    kind = case["agglomerate"] if case["agglomerate"] != "none" else None
+    kind = s.agglomerate if s.has_spheres else None
     if kind is not None:
-        axis = np.asarray(case["initial_axis"], dtype=float)
+        axis = np.asarray(s.couette.initial_axis, dtype=float)
         if not np.linalg.norm(axis) > 0:
             raise case_mod.CaseError("initial_axis = [0, 0, 0]: allowed: a non-zero vector")
         sc.kind = kind
@@ -164,10 +132,10 @@ def couette(case):
     return sc
 
 
-def periodic_box(case):
-    u = case_mod.derive_units(case)  # the channel's nu and time scale at this resolution
+def periodic_box(s):
+    u = s.units  # the channel's nu and time scale at this resolution
     a = u.a
-    L = int(round(float(_box(case, "periodic_box")) * a))
+    L = int(round(s.periodic_box.box_over_a * a))
     phi = 4.0 / 3.0 * math.pi * a ** 3 / L ** 3
     K = calibration.drag_coefficient_sc(phi)
     U0 = 0.5e-3 * u.nu / a  # particle Reynolds number 2 a U / nu = 1e-3
@@ -177,14 +145,14 @@ def periodic_box(case):
                  steps_per_shear_time=u.steps_per_shear_time)
     table = _table([("box (nodes)", f"{L}^3, phi = {phi:.4f}"), ("a", f"{a:g}"), ("nu = mu", f"{u.nu:.6g}"),
                     ("body force g", f"{g:.6g}"), ("K (Sangani-Acrivos)", f"{K:.5f}")])
-    sc = Scene("periodic_box", geo, u.nu, (g, 0.0, 0.0), u.steps_per_shear_time, u.force_unit, a, case["mach_cap"],
+    sc = Scene("periodic_box", geo, u.nu, (g, 0.0, 0.0), u.steps_per_shear_time, u.force_unit, a, s.mach_cap,
                attrs, table)
     n_f = geo.fluid_count
     sc.initial_velocity = lambda fl: np.stack([np.full(n_f, U0), np.zeros(n_f), np.zeros(n_f)])
     sc.kind = "sphere"
     sc.X = np.array([calibration.default_centre(L)])
     sc.Q = np.array([[1.0, 0.0, 0.0, 0.0]])
-    sc.fixed = bool(case["hold_fixed"])
+    sc.fixed = s.periodic_box.hold_fixed
     sc.extras = ["drag_force", "superficial_velocity", "K"]
     return sc
 
@@ -192,6 +160,7 @@ def periodic_box(case):
 BUILDERS = {"channel": channel, "couette": couette, "periodic_box": periodic_box}
 
 
-def build(case):
-    """The Scene of a validated case (granular_box has no fluid: see solver/scenes/granular.py)."""
-    return BUILDERS[case["scene"]](case)
+def build(s):
+    """The Scene of the ``settings.Settings`` ``s`` (granular_box has no fluid: see solver/scenes/granular.py)."""
+    return BUILDERS[s.scene](s)
+

@@ -298,30 +298,27 @@ def overlap_statistics(ds, threshold=0.01):
     return out
 
 
-def run_case(case, out):
-    """The ``granular_box`` scene of a validated case: lattice scales from the case's channel
-    units (a, u_tau, nu), soft-sphere parameters from its ``interactions`` block (no fluid, so no
-    lubrication), length ``time.spinup + time.stats`` in 1/gamma_w, samples every
-    ``sampling.every``. Writes ``out`` (netCDF) and returns the status."""
-    import dataclasses
-
+def run_case(settings, out):
+    """The ``granular_box`` scene of the ``settings.Settings`` ``settings``: lattice scales from the
+    case's channel units (a, u_tau, nu), soft-sphere parameters from its ``interactions`` block
+    (no fluid, hence no lubrication), length ``time.spinup + time.stats`` in 1/gamma_w, samples
+    every ``sampling.every``. Writes ``out`` (netCDF) and returns the status."""
     from .. import case as case_mod
-    from . import flow as scenes
 
-    u = case_mod.derive_units(case)
-    params = dict(n_spheres=case["n_agglomerates"], box_over_a=case.get("box_over_a", DEFAULTS["box_over_a"]),
-                  a=u.a, density_ratio=case["density_ratio"], u_tau=u.u_tau, nu=u.nu,
-                  u_rms_over_utau=case["u_rms_over_utau"], seed=case["seed"])
-    ip = scenes.interaction_params(case, u.a, u.mu, u.u_tau, case["density_ratio"])
+    u, g = settings.units, settings.granular_box
+    params = dict(n_spheres=g.n_agglomerates,
+                  box_over_a=list(g.box_over_a) if g.box_over_a is not None else DEFAULTS["box_over_a"],
+                  a=u.a, density_ratio=settings.density_ratio, u_tau=u.u_tau, nu=u.nu,
+                  u_rms_over_utau=g.u_rms_over_utau, seed=settings.seed)
+    ip = settings.interactions.params(u.a, u.mu, u.u_tau, settings.density_ratio, fluid=False)
     if ip is None:
         raise case_mod.CaseError("granular_box needs soft-sphere interactions; set interactions.soft_sphere: true")
-    ip = dataclasses.replace(ip, lubrication=False, lubrication_wall=False)
-    duration = (case["time"]["spinup"] + case["time"]["stats"]) * u.steps_per_shear_time
+    duration = (settings.time.spinup + settings.time.stats) * u.steps_per_shear_time
     box = GranularBox(params, iparams=ip)
-    every = max(1, int(round(case["sampling"]["every"] * u.steps_per_shear_time / box.dt)))
+    every = max(1, int(round(settings.sampling.every * u.steps_per_shear_time / box.dt)))
     ds = run_granular_box(params, duration=duration, sample_every=every, iparams=ip)
-    attrs = {f"case_{k}": v for k, v in output.flatten(case).items()}
-    attrs.update(scene="granular_box", status="complete", case_yaml=yaml.safe_dump(case),
+    attrs = {f"case_{k}": v for k, v in output.flatten(settings.case).items()}
+    attrs.update(scene="granular_box", status="complete", case_yaml=yaml.safe_dump(settings.case),
                  **{k: v for k, v in u.as_dict().items() if isinstance(v, (int, float, str))})
     output.write_dataset(out, ds, attrs)
     return "complete"

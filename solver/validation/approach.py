@@ -17,14 +17,15 @@ import time
 
 import numpy as np
 
-from ..ibm import calibration, ibm
+from ..ibm import calibration, ibm, radius_table
 from ..lbm import collision, fluid, geometry
 from ..particles import interactions, rigid
+from ..particles.params import PREFACTOR_CHOICES as LAW_CHOICES
 from ..particles.squeeze import lambda_exact  # noqa: F401  (re-exported)
 from .. import suspension
 
 #: lubrication variants of the approach: "none" = the resolved interaction alone
-PREFACTOR_CHOICES = ("none", "classical", "seed", "calibrated")
+PREFACTOR_CHOICES = ("none", *LAW_CHOICES)
 #: the force on each sphere over 6 pi mu a (a velocity, lattice units)
 U_FORCE = 1.0e-3
 DENSITY_RATIO = 2.5
@@ -55,7 +56,7 @@ def approach_run(a, prefactor, box_over_a=(12, 9, 9), gap0_over_a=0.6, precision
                                         soft_sphere=False, soft_sphere_wall=False)
     inter = interactions.Interactions(ip, interactions.ContactGeometry(float(Lx), float(Ly), float(Lz),
                                                                        (True,) * 3))
-    sp = suspension.Suspension(fl, b, ibm.IBM(fl, calibration.input_radius(a, nu), n_iter=n_iter), inter)
+    sp = suspension.Suspension(fl, b, ibm.IBM(fl, radius_table.input_radius(a, nu), n_iter=n_iter), inter)
     F = 6 * np.pi * nu * a * U_FORCE
     sp.F_ext = np.array([[F, 0, 0], [-F, 0, 0]])
     sp.T_ext = np.zeros((2, 3))

@@ -8,7 +8,7 @@ import tempfile
 
 import xarray as xr
 
-from .. import case as case_mod
+from .. import settings as settings_mod
 from .. import run as run_mod
 from ..statistics import histogram_percentiles
 
@@ -24,7 +24,7 @@ def channel_stats(a=3.0, steps_per_shear_time=660, n_iter=3, precision="float32"
            "time": {"spinup": spinup, "stats": stats}, "sampling": {"every": 0.5}, "precision": precision,
            "mach_cap": mach_cap, "seed": int(seed), "ibm": {"n_iter": int(n_iter)},
            "interactions": {"prefactor": prefactor}}
-    case = case_mod.validate(raw)
+    case = settings_mod.from_case(raw)
     out = os.path.join(out_dir or tempfile.mkdtemp(prefix="channel_"), "run.nc")
     cr = run_mod.CaseRun(case, out)
     cr.run()

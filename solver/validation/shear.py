@@ -8,7 +8,7 @@ import tempfile
 import numpy as np
 import xarray as xr
 
-from .. import case as case_mod
+from .. import settings as settings_mod
 from .. import run as run_mod
 from ..particles import rigid
 
@@ -26,7 +26,7 @@ def shear_run(kind, a, T, duration, axis=(1.0, 0.0, 0.0), box=12.0, every=0.05, 
             "sampling": {"every": every}, "precision": precision}
     if n_iter is not None:
         spec["ibm"] = {"n_iter": int(n_iter)}
-    case = case_mod.validate(spec)
+    case = settings_mod.from_case(spec)
     out = os.path.join(out_dir or tempfile.mkdtemp(prefix="shear_"), f"{kind}_a{a:g}.nc")
     cr = run_mod.CaseRun(case, out)
     cr.run()

@@ -12,7 +12,7 @@ from solver import units
 from solver.validation import ridge
 from solver.validation.duct import duct_flow
 
-import reference_lbm
+from tests.lbm import reference_lbm
 
 
 def make(nx, ny, nz, nu=0.2, force=(1e-5, 0, 0), periodic=(True, False, False), ridge=None,

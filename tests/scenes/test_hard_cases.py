@@ -5,7 +5,7 @@ and dense quadruplets in the ridge corner with the calibrated lubrication law.""
 import numpy as np
 import xarray as xr
 
-from solver import case as case_mod
+from solver import settings as settings_mod
 from solver import run as run_mod
 
 BASE = {"resolution": {"a": 3, "steps_per_shear_time": 650}, "precision": "float32",
@@ -13,7 +13,7 @@ BASE = {"resolution": {"a": 3, "steps_per_shear_time": 650}, "precision": "float
 
 
 def _run(tmp_path, spec, setup=None, steps=None):
-    case = case_mod.validate({**BASE, **spec})
+    case = settings_mod.from_case({**BASE, **spec})
     run = run_mod.CaseRun(case, str(tmp_path / "hard.nc"))
     if setup is not None:
         setup(run)

@@ -4,6 +4,7 @@ to end and the resume of a run stopped part way."""
 import copy
 import os
 import re
+import shutil
 import subprocess
 import sys
 
@@ -118,6 +119,44 @@ def test_a_bad_config_stops_before_any_job_naming_the_key(tmp_path, edit, words)
     for w in words:
         assert w in r.stdout + r.stderr, r.stdout + r.stderr
     assert not (tmp_path / "results").exists()
+
+
+#: the shipped overlays of config/config.yaml that define a study (each README line `--configfile config/X.yaml`)
+OVERLAYS = sorted(f[:-5] for f in os.listdir(os.path.join(ROOT, "config"))
+                  if f.endswith(".yaml") and f != "config.yaml"
+                  and "profile" in (yaml.safe_load(open(os.path.join(ROOT, "config", f))) or {}))
+
+
+def _case_files(workdir):
+    runs = workdir / "results" / "runs"
+    return {p.name: p.read_text() for p in sorted(runs.glob("*.yaml"))}
+
+
+def test_every_study_overlay_is_found():
+    assert {"smoke", "preview", "paper"} <= set(OVERLAYS)
+
+
+@pytest.mark.parametrize("overlay", OVERLAYS)
+def test_an_overlay_gives_the_same_cases_from_the_root_and_from_another_directory(tmp_path, overlay):
+    """``snakemake --cores 2 --configfile config/X.yaml`` run from (a copy of) the repository root,
+    and the same with ``-s ROOT/Snakefile --directory OTHER``: both merge X over config/config.yaml
+    and write the same case files (``--until case_file`` stops before the solver)."""
+    root, other = tmp_path / "root", tmp_path / "other"
+    other.mkdir()
+    shutil.copytree(ROOT, root, ignore=shutil.ignore_patterns(".git", "results", "solver", "tests", "docs", ".snakemake",
+                                                                "__pycache__", "*.egg-info"))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (ROOT, os.environ.get("PYTHONPATH")) if p))
+    base = [sys.executable, "-m", "snakemake", "--cores", "2", "--until", "case_file", "--quiet"]
+    runs = [(base + ["--configfile", f"config/{overlay}.yaml"], root),
+            (base + ["-s", str(root / "Snakefile"), "--directory", str(other), "--configfile",
+                     str(root / "config" / f"{overlay}.yaml")], tmp_path)]
+    for cmd, cwd in runs:
+        r = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=300, env=env)
+        assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    here, there = _case_files(root), _case_files(other)
+    assert len(here) >= 27 and here == there
+    merged = study.deep_merge(default_config(), yaml.safe_load(open(root / "config" / f"{overlay}.yaml")))
+    assert set(here) >= {f"{n}.yaml" for n in study.study_cases(merged)}
 
 
 def test_lint_is_clean():

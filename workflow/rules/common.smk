@@ -8,8 +8,8 @@ from snakemake.utils import validate
 
 sys.path.insert(0, os.path.join(workflow.basedir, "workflow", "scripts"))
 import study  # noqa: E402  (workflow/scripts/study.py)
-from solver import case as case_mod  # noqa: E402
-from solver import cli as solver_cli  # noqa: E402
+from solver import cost  # noqa: E402
+from solver import settings as settings_mod  # noqa: E402
 
 validate(config, os.path.join(workflow.basedir, "workflow", "schemas", "config.schema.yaml"), set_default=True)
 
@@ -18,22 +18,14 @@ EXTRA = study.extra_cases(config, root=workflow.basedir)
 if set(STUDY) & set(EXTRA):
     raise ValueError(f"cases: {sorted(set(STUDY) & set(EXTRA))} also name study points; rename them")
 ALL = {**STUDY, **EXTRA}
-SPECS = study.validate_all(ALL, case_mod.validate)
-SINGLE_PHASE = [c for c in EXTRA if SPECS[c]["agglomerate"] == "none"]
-PARTICLE = list(STUDY) + [c for c in EXTRA if SPECS[c]["agglomerate"] != "none"]
+SPECS = study.validate_all(ALL, settings_mod.from_case)
+SINGLE_PHASE = [c for c in EXTRA if not SPECS[c].has_spheres]
+PARTICLE = list(STUDY) + [c for c in EXTRA if SPECS[c].has_spheres]
 CASE_TEXT = {name: study.case_text(raw) for name, (raw, _) in ALL.items()}
 THREADS = {name: threads for name, (_, threads) in ALL.items()}
 
 
-def _units(name):
-    got = study.units_json(ALL[name][0], solver_cli.main)
-    if got is None:
-        spec = SPECS[name]
-        got = study.fallback_units(spec, case_mod.derive_units(spec))
-    return study.resources(got, THREADS[name])
-
-
-RESOURCES = {name: _units(name) for name in ALL}
+RESOURCES = {name: study.resources(cost.estimate(SPECS[name]), THREADS[name]) for name in ALL}
 
 
 def run_path(name, ext):

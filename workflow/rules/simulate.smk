@@ -7,9 +7,12 @@ rule case_file:
         text=lambda w: CASE_TEXT[w.name],
     log:
         "results/logs/{name}.case.log",
-    run:
-        with open(output[0], "w") as fh:
-            fh.write(params.text)
+    conda:
+        "../envs/aggloforce.yaml"
+    shell:
+        # printf '%s' writes the (shell-quoted) text as it is; a shell job starts no new Snakemake
+        # process (a run: block would parse the workflow again for every case)
+        "printf '%s' {params.text:q} > {output}"
 
 
 rule warmup:

@@ -4,7 +4,6 @@ import os
 
 import numpy as np
 import xarray as xr
-import yaml
 from solver.statistics import histogram_percentiles as percentiles  # noqa: F401  (used by the scripts)
 
 
@@ -15,28 +14,6 @@ def name_of(path):
 
 def open_case(path):
     return xr.open_dataset(path)
-
-
-def case_of(ds):
-    """The validated case of a run: ``case_yaml`` (full YAML), else rebuilt from the flattened
-    ``case_*`` (or older ``case.*``) attributes."""
-    if "case_yaml" in ds.attrs:
-        return yaml.safe_load(ds.attrs["case_yaml"])
-    case = {}
-    for key, value in ds.attrs.items():
-        if key.startswith("case."):  # dotted names can be unflattened; "_" names only for known keys
-            node = case
-            *head, last = key[5:].split(".")
-            for part in head:
-                node = node.setdefault(part, {})
-            node[last] = value
-    for key in ("agglomerate", "phi", "h_over_H"):
-        if f"case_{key}" in ds.attrs:
-            case[key] = ds.attrs[f"case_{key}"]
-    for key in ("spinup", "stats"):
-        if f"case_time_{key}" in ds.attrs:
-            case.setdefault("time", {})[key] = ds.attrs[f"case_time_{key}"]
-    return case
 
 
 def has_contacts(ds):
@@ -98,16 +75,17 @@ def tail_fit(centres, dens, start, side, centre):
 
 
 def window(ds):
-    """(start t*, length t*) of the statistics window."""
-    start = float(ds.attrs.get("spinup_end_t_star", case_of(ds).get("time", {}).get("spinup", 0.0)))
-    length = float(ds.attrs.get("stats_t_star", case_of(ds).get("time", {}).get("stats", 0.0)))
+    """(start t*, length t*) of the statistics window (attributes ``spinup_end_t_star`` and
+    ``stats_t_star``, else the case's ``case_time_spinup`` and ``case_time_stats``)."""
+    start = float(ds.attrs.get("spinup_end_t_star", ds.attrs.get("case_time_spinup", 0.0)))
+    length = float(ds.attrs.get("stats_t_star", ds.attrs.get("case_time_stats", 0.0)))
     return start, length
 
 
 def point_of(ds):
-    """(agglomerate, phi, h_over_H) of a run."""
-    c = case_of(ds)
-    return str(c.get("agglomerate")), float(c.get("phi", float("nan"))), float(c.get("h_over_H", float("nan")))
+    """(agglomerate, phi, h_over_H) of a run, from its flattened case attributes."""
+    a = ds.attrs
+    return str(a.get("case_agglomerate")), float(a.get("case_phi", float("nan"))), float(a.get("case_h_over_H", float("nan")))
 
 
 def markdown(df, floatfmt="{:.4g}"):
