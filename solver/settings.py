@@ -166,6 +166,7 @@ class Settings:
     precision: str
     mach_cap: float
     initial_flow: str
+    initial_agglomerate_motion: str
     seed: int
     resolution: Resolution
     collision: Collision
@@ -242,7 +243,8 @@ def build(case):
     return Settings(
         scene=scene, agglomerate=case["agglomerate"], phi=float(case["phi"]), h_over_H=float(case["h_over_H"]),
         contraction=case["contraction"], density_ratio=float(case["density_ratio"]), precision=case["precision"],
-        mach_cap=float(case["mach_cap"]), initial_flow=case["initial_flow"], seed=int(case["seed"]),
+        mach_cap=float(case["mach_cap"]), initial_flow=case["initial_flow"],
+        initial_agglomerate_motion=case["initial_agglomerate_motion"], seed=int(case["seed"]),
         resolution=Resolution(float(res["a"]), float(res["steps_per_shear_time"]), res["mach"]),
         collision=Collision(case["collision"]["model"], float(case["collision"]["magic"])),
         time=Schedule(float(case["time"]["spinup"]), float(case["time"]["stats"])),

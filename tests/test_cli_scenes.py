@@ -9,6 +9,8 @@ import pytest
 import xarray as xr
 import yaml
 
+from solver.analytic import duct_velocity_and_rotation
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 CHANNEL = {"a_over_H": 0.2, "resolution": {"a": 3, "steps_per_shear_time": 100}, "initial_flow": "developed",
@@ -19,7 +21,8 @@ CASES = {
     "channel_single_phase_symmetric": dict(CHANNEL, agglomerate="none", h_over_H=0.2, contraction="symmetric"),
     "channel_sphere": dict(CHANNEL, agglomerate="sphere", phi=0.05),
     "channel_doublet_ridge": dict(CHANNEL, agglomerate="doublet", phi=0.1, h_over_H=0.2),
-    "channel_triplet": dict(CHANNEL, agglomerate="triplet", phi=0.12),
+    # from the developed flow at rest (an impulsive start; the others start moving with the flow)
+    "channel_triplet": dict(CHANNEL, agglomerate="triplet", phi=0.12, initial_agglomerate_motion="rest"),
     "channel_quadruplet_float64": dict(CHANNEL, agglomerate="quadruplet", phi=0.15, precision="float64"),
     # the other switches a case can reach: BGK, peskin4 kernel with one pass, seed prefactor, from rest
     "channel_doublet_options": dict(CHANNEL, agglomerate="doublet", phi=0.1, initial_flow="rest",
@@ -74,6 +77,18 @@ def test_scene_through_the_cli(name, tmp_path):
     if scene == "periodic_box":
         # a fixed sphere in a uniform flow: drag along +x, K of order one (tests/ibm checks its value)
         assert float(ds.drag_force[-1]) > 0 and 0.5 < float(ds.K[-1]) < 3.0
+    if scene == "channel":
+        # the start: with the developed flow's velocity and rotation at each centre, or at rest
+        case = yaml.safe_load(ds.attrs["case_yaml"])
+        v0, w0 = ds.agglomerate_velocity.values[0], ds.agglomerate_angular_velocity.values[0]
+        if case["initial_flow"] == "developed" and case["initial_agglomerate_motion"] == "flow":
+            v, w = duct_velocity_and_rotation(ds.agglomerate_position.values[0], ds.attrs["H"], ds.attrs["f0"],
+                                              ds.attrs["mu"])
+            np.testing.assert_allclose(v0, v, rtol=1e-12)
+            np.testing.assert_allclose(w0, w, rtol=1e-9, atol=1e-15)
+            assert np.all(v0[:, 0] > 0)
+        else:
+            assert not np.any(v0) and not np.any(w0)
     if contacts and scene == "channel":
         steps = ds.attrs["stats_steps"]
         assert steps > 0 and int(ds.Fn_star_pooled_count) == steps * ds.sizes["contact"]

@@ -172,6 +172,13 @@ properties:
     description: start from rest (the seed) or from the developed single-phase flow
     enum: [rest, developed]
     default: rest
+  initial_agglomerate_motion:
+    description: >
+      channel scene: each agglomerate starts with the initial flow's velocity and rotation (half
+      its vorticity) at its centre (`flow`; at rest when `initial_flow` is rest), or at rest
+      (`rest`: an impulsive start in a developed flow)
+    enum: [flow, rest]
+    default: flow
   checkpoint:
     description: checkpointing
     type: object

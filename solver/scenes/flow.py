@@ -24,7 +24,7 @@ from ..lbm import geometry
 from ..particles import interactions
 from ..particles import packing
 from ..particles import rigid
-from ..analytic import duct_profile
+from ..analytic import duct_profile, duct_velocity_and_rotation
 
 @dataclass
 class Scene:
@@ -89,6 +89,8 @@ def channel(s):
         except packing.PackingError as err:
             raise case_mod.CaseError(f"phi = {s.phi}: {err}") from None
         sc.kind, sc.X, sc.Q, sc.phi_achieved = kind, X, Q, phi
+        if s.initial_flow == "developed" and s.initial_agglomerate_motion == "flow":
+            sc.V, sc.W = duct_velocity_and_rotation(X, u.H, u.f0, u.mu)
         sc.interaction_params = s.interactions.params(u.a, u.mu, u.u_tau, u.density_ratio * 1.0)
         sc.attrs.update(n_agglomerates=n, phi_achieved=phi)
         sc.table += "\n" + _table([("agglomerates", f"{n} {kind}s, phi achieved {phi:.4f}")])

@@ -114,6 +114,30 @@ def duct_error(H, nu, model="trt", dtype=np.float64, tol=1e-10):
     return duct_flow(H, nu, model=model, dtype=dtype, tol=tol)[:4]
 
 
+def test_duct_velocity_and_rotation_at_any_point():
+    """The series at continuous points: the node values of ``duct_profile``, and a rotation rate
+    half the vorticity, omega = (0, du/dz / 2, -du/dy / 2), against central differences of the
+    same series (step 1e-4 H: truncation ~1e-8 relative)."""
+    from solver.analytic import duct_profile, duct_velocity_and_rotation
+    H, f0, mu = 24, 3e-5, 0.8
+    prof = duct_profile(H, f0, mu)
+    rng = np.random.default_rng(4)
+    j, k = rng.integers(0, H, 6), rng.integers(0, H, 6)
+    v, _ = duct_velocity_and_rotation(np.stack([np.zeros(6), j + 0.5, k + 0.5], 1), H, f0, mu)
+    np.testing.assert_allclose(v[:, 0], prof[k, j], rtol=1e-12)
+    assert not np.any(v[:, 1:])
+    p = np.column_stack([np.zeros(5), rng.uniform(1, H - 1, 5), rng.uniform(1, H - 1, 5)])
+    _, w = duct_velocity_and_rotation(p, H, f0, mu)
+    h = 1e-4 * H
+
+    def u(dy, dz):
+        return duct_velocity_and_rotation(p + [0.0, dy, dz], H, f0, mu)[0][:, 0]
+    scale = np.abs(w).max()
+    np.testing.assert_allclose(w[:, 1], 0.5 * (u(0, h) - u(0, -h)) / (2 * h), rtol=0, atol=1e-6 * scale)
+    np.testing.assert_allclose(w[:, 2], -0.5 * (u(h, 0) - u(-h, 0)) / (2 * h), rtol=0, atol=1e-6 * scale)
+    assert not np.any(w[:, 0])
+
+
 def test_duct_profile_accuracy_and_coefficients():
     err, ux, u_a, f0 = duct_error(24, 0.5)
     assert err < 0.01
