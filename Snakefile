@@ -20,6 +20,7 @@ include: "workflow/rules/common.smk"
 include: "workflow/rules/simulate.smk"
 include: "workflow/rules/analyse.smk"
 include: "workflow/rules/speed_vs_error.smk"
+include: "workflow/rules/resolution.smk"
 
 
 # trivial jobs run where the workflow runs, not on a cluster node
@@ -29,6 +30,7 @@ localrules:
     tables,
     breakage,
     summary_single_phase,
+    resolution,
 
 
 rule all:

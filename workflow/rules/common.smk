@@ -4,6 +4,8 @@ import os
 import re
 import sys
 
+import yaml
+
 from snakemake.utils import validate
 
 sys.path.insert(0, os.path.join(workflow.basedir, "workflow", "scripts"))
@@ -17,7 +19,14 @@ STUDY = study.study_cases(config)
 EXTRA = study.extra_cases(config, root=workflow.basedir)
 if set(STUDY) & set(EXTRA):
     raise ValueError(f"cases: {sorted(set(STUDY) & set(EXTRA))} also name study points; rename them")
-ALL = {**STUDY, **EXTRA}
+# the resolution check (target `resolution`, workflow/rules/resolution.smk): its own file, so that
+# every --configfile of the study shares it
+RES_FILE = config.get("resolution_file") or os.path.join(workflow.basedir, "config", "resolution.yaml")
+with open(RES_FILE) as _fh:
+    RES = yaml.safe_load(_fh)
+validate(RES, os.path.join(workflow.basedir, "workflow", "schemas", "resolution.schema.yaml"), set_default=True)
+RESOLUTION = study.resolution_cases(RES)
+ALL = {**STUDY, **EXTRA, **RESOLUTION}
 SPECS = study.validate_all(ALL, settings_mod.from_case)
 SINGLE_PHASE = [c for c in EXTRA if not SPECS[c].has_spheres]
 PARTICLE = list(STUDY) + [c for c in EXTRA if SPECS[c].has_spheres]

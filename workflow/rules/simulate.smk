@@ -19,7 +19,7 @@ rule warmup:
     # compile (and cache) every numba kernel the cases use once, before parallel solver jobs race
     # to compile them; `ancient` in run_case: rerunning it (new cases) does not rerun old results
     input:
-        expand("results/runs/{name}.yaml", name=ALL),
+        expand("results/runs/{name}.yaml", name=[*STUDY, *EXTRA]),
     output:
         touch("results/.kernels_compiled"),
     log:

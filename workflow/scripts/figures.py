@@ -149,7 +149,9 @@ def fig5(groups, stem):
                 if "trace_Fn_star" not in ds or ds.sizes.get("trace_contact", 0) == 0:
                     missing.append(f"{label} (no trace)")
                     continue
-                ax.plot(ds["trace_t_star"].values, ds["trace_Fn_star"].isel(trace_contact=0).values,
+                t = ds["trace_t_star"].values
+                after = t >= ncread.window(ds)[0]  # the window after the spin-up (the start is not the flow's)
+                ax.plot(t[after], ds["trace_Fn_star"].isel(trace_contact=0).values[after],
                         lw=0.7, color=colour, label=label)
         if missing and len(missing) == len(curves):
             absent(ax, ", ".join(missing))

@@ -110,3 +110,22 @@ def resources(units, threads, margin=1.5):
     mem_mb = int(math.ceil(float(units["memory_mb"]) * margin))
     runtime = int(math.ceil(float(units["runtime_s_per_thread_estimate"]) / max(threads, 1) * margin / 60.0)) + 10
     return dict(mem_mb=max(mem_mb, 1000), runtime=runtime)
+
+
+def resolution_cases(res):
+    """{id: (raw case, threads)} of the resolution check (``config/resolution.yaml``): each point at
+    each radius a, with the profile and ``steps_per_shear_time_at_a3 * a / 3`` steps per
+    1/gamma_w (the Mach number of a = 3), named like ``res_a6_quadruplet_phi0.062_h0.3``."""
+    out = {}
+    for a in res["radii"]:
+        steps = round(float(res["steps_per_shear_time_at_a3"]) * float(a) / 3.0)
+        for point in res["points"]:
+            raw = deep_merge(res["profile"], {"resolution": {"a": a, "steps_per_shear_time": steps}})
+            raw.update(dict(zip(AXES, point)))
+            raw.setdefault("scene", "channel")
+            duration = raw.get("time")
+            sampling = raw.setdefault("sampling", {})
+            if "snapshots" not in sampling and duration:
+                sampling["snapshots"] = [round(float(duration.get("spinup", 0)) + float(duration.get("stats", 0)), 9)]
+            out[f"res_a{float(a):g}_{case_id(*point)}"] = (raw, int(res.get("threads", 1)))
+    return out
