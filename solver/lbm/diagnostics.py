@@ -11,7 +11,6 @@ import math
 
 import numpy as np
 
-from . import kernels
 from . import lattice
 
 
@@ -31,7 +30,7 @@ def summary(fluid, force=None):
 
     ``force``: total force at the fluid nodes (3, n_fluid) or None for the uniform body force
     (then in one pass over the populations, row by row, without field-sized temporaries:
-    ``kernels.field_summary``).
+    ``Fluid.plane_partials``).
     """
     if force is None:
         return _summary_uniform(fluid)
@@ -54,13 +53,9 @@ def summary(fluid, force=None):
 
 def _summary_uniform(fluid):
     """:func:`summary` for the uniform body force, reduced plane by plane in z order."""
-    fluid.prepare()
     NZ, NY, NX = fluid.shape
     geo = fluid.geometry
-    part = np.zeros((NZ, 4))
-    kernels.field_summary(fluid.f, fluid.src_off[fluid.parity], NX, NY, NZ, geo.nx, fluid._read_wrap,
-                          geo.solid.ravel(), np.ascontiguousarray(fluid.body_force, dtype=np.float64), part)
-    part = part[1:NZ - 1]
+    part = fluid.plane_partials()[1:NZ - 1]
     bad = ~np.isfinite(part[:, 2])
     k = int(np.argmax(bad)) if bad.any() else int(np.argmax(part[:, 2]))
     umax = math.sqrt(part[k, 2]) if np.isfinite(part[k, 2]) else float("nan")
@@ -75,9 +70,7 @@ def strain_rate(fluid, nodes, force=None):
     """Strain-rate tensor S (6, n) in the order xx, yy, zz, xy, xz, yz at flat padded ``nodes``."""
     rho, u = fluid.velocity_at(nodes, force)
     F = np.broadcast_to(fluid.body_force[:, None] if force is None else force, u.shape)
-    M = np.empty((6, nodes.size))
-    kernels.second_moments(fluid.f, fluid.src_off[fluid.parity], fluid.shape[2], fluid._read_wrap,
-                           nodes, lattice.c.astype(float), M)
+    M = fluid.second_moments_at(nodes)
     cs2 = lattice.cs2
     pairs = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
     S = np.empty_like(M)

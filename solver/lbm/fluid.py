@@ -256,6 +256,43 @@ class Fluid:
         sl = (slice(1, -1),) * 3
         return R.reshape(self.shape)[sl], U.reshape((3,) + self.shape)[(slice(None),) + sl]
 
+    def second_moments_at(self, nodes):
+        """Pre-collision second moments of the deviations, sum_q c_qa c_qb f_q (xx, yy, zz, xy,
+        xz, yz), at flat padded ``nodes``: (6, n) float64 (the rest part cs^2 delta_ab is not
+        included)."""
+        self.prepare()
+        M = np.empty((6, nodes.size))
+        kernels.second_moments(self.f, self.src_off[self.parity], self.shape[2], self._read_wrap, nodes,
+                               lattice.c.astype(float), M)
+        return M
+
+    def plane_partials(self):
+        """Per z plane of the padded field (interior planes 1..NZ - 2 filled, the ghost planes
+        zero), (sum of rho, sum of ux, largest |u|^2, its flat padded node) over the fluid nodes,
+        with the Guo velocity of the uniform body force (``kernels.field_summary``): what
+        ``diagnostics.summary`` reduces."""
+        self.prepare()
+        NZ, NY, NX = self.shape
+        geo = self.geometry
+        part = np.zeros((NZ, 4))
+        kernels.field_summary(self.f, self.src_off[self.parity], NX, NY, NZ, geo.nx, self._read_wrap,
+                              geo.solid.ravel(), np.ascontiguousarray(self.body_force, dtype=np.float64), part)
+        return part
+
+    # -- the population array (checkpoints) -----------------------------------------------------
+    def host_populations(self):
+        """The population array (flat, layout f[z][y][q][x], deviations from the weights): what a
+        checkpoint writes with ``parity`` and ``time`` (the array itself on this backend)."""
+        return self.f
+
+    def load_populations(self, f, parity, time):
+        """Set the population array, the parity and the step counter (a checkpoint of either
+        backend: ``solver.cuda.fluid.DeviceFluid`` keeps the same layout)."""
+        self.f[:] = f
+        self.parity = int(parity)
+        self.time = int(time)
+        self._prepared = False
+
     def wall_momentum(self):
         """Momentum given to all solid surfaces in the coming step's bounce-back (momentum
         exchange), i.e. the force of the fluid on the walls."""

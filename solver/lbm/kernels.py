@@ -125,6 +125,22 @@ def _copy_in(f, src_off, node, xs, m, wrap, cx, buf, stride):
 
 
 @jit.inline
+def _node_state(rho, jx, jy, jz, fx, fy, fz, k):
+    """Guo velocity u = (j + F/2)/rho of a node from its density, momentum j and force F, and
+    the terms its collision shares: returns (ux, uy, uz, rho - 1, 1.5 u^2, 3 u.F) (``k`` =
+    (1/2, 1, 3, 1.5) in the population dtype). One definition for the CPU kernel and the device
+    kernel (``solver/cuda/kernels.py``)."""
+    half, one, three, c15 = k
+    inv = one / rho
+    ux = (jx + half * fx) * inv
+    uy = (jy + half * fy) * inv
+    uz = (jz + half * fz) * inv
+    usq = c15 * (ux * ux + uy * uy + uz * uz)
+    uf = three * (ux * fx + uy * fy + uz * fz)
+    return ux, uy, uz, rho - one, usq, uf
+
+
+@jit.inline
 def _collide_pair(ga, gb, cu, cf, w, st, k):
     """TRT collision with Guo forcing of a pair of opposite directions (c, -c) with weight ``w``:
     the new (g_c, g_-c) from the pre-collision deviations ``ga``, ``gb``, cu = c.u, cf = c.F,
@@ -222,13 +238,7 @@ def stream_collide(f, force, frow_first, frun_x0, frun_len, nx_per, segs, NX, sr
                     jx = g1 - g2 + g7 - g8 + g9 - g10 + g11 - g12 + g13 - g14
                     jy = g3 - g4 + g7 - g8 - g9 + g10 + g15 - g16 + g17 - g18
                     jz = g5 - g6 + g11 - g12 - g13 + g14 + g15 - g16 - g17 + g18
-                    inv = one / rho
-                    ux = (jx + half * fx) * inv
-                    uy = (jy + half * fy) * inv
-                    uz = (jz + half * fz) * inv
-                    usq = c15 * (ux * ux + uy * uy + uz * uz)
-                    uf = three * (ux * fx + uy * fy + uz * fz)
-                    rm1 = rho - one
+                    ux, uy, uz, rm1, usq, uf = _node_state(rho, jx, jy, jz, fx, fy, fz, (half, one, three, c15))
                     st = (rm1, rho, usq, uf)
                     trt = (sp, sm, ap, am, half, three, c45, nine)
                     buf[i + O0] = g0 - sp * (g0 - w0 * (rm1 - rho * usq)) - ap * w0 * uf
@@ -460,6 +470,18 @@ def moments_runs(f, src_off, NX, wrap, nx_periodic, run_row, run_x0, run_len, ru
                 done += m
 
 
+@jit.inline
+def _peak(best, where, u2, n):
+    """The running peak (best, where) of |u|^2 after node n with ``u2``: a non-finite value
+    replaces a finite peak (NaN, the first such node is kept), a larger one a smaller."""
+    if not math.isfinite(u2):
+        if math.isfinite(best):
+            return math.nan, n
+    elif u2 > best:
+        return u2, n
+    return best, where
+
+
 @jit.parallel
 def field_summary(f, src_off, NX, NY, NZ, nx, wrap, solid, g, out):
     """Per interior z plane (padded z = 1..NZ - 2) of the whole field: ``out[z]`` = (sum of rho,
@@ -493,14 +515,7 @@ def field_summary(f, src_off, NX, NY, NZ, nx, wrap, solid, g, out):
                     uz = (acc[2, i] + hz) * inv
                     mass += rho
                     sux += ux
-                    u2 = ux * ux + uy * uy + uz * uz
-                    if not math.isfinite(u2):
-                        if math.isfinite(best):
-                            best = math.nan
-                            where = n0 + i
-                    elif u2 > best:
-                        best = u2
-                        where = n0 + i
+                    best, where = _peak(best, where, ux * ux + uy * uy + uz * uz, n0 + i)
                 xs += m
         out[z, 0] = mass
         out[z, 1] = sux
