@@ -275,3 +275,12 @@ def clear_force(field, forced_rows, NX, nodes):
     field[N + n] = 0.0
     field[2 * N + n] = 0.0
     forced_rows[n // NX] = 0
+
+
+@cuda.jit
+def copy_array(dst, src):
+    """dst[i] = src[i], one element per thread: the device's copy bandwidth as a kernel sees it
+    (scripts/gpu_check.py)."""
+    i = cuda.grid(1)
+    if i < src.size:
+        dst[i] = src[i]

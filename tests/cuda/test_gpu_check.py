@@ -1,0 +1,53 @@
+"""scripts/gpu_check.py, the prepared device check: its arguments, its simulator path on a tiny
+grid (the bandwidth and fluid parts write their records), and the JSON it leaves where no GPU is
+usable."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+import cudasim
+
+cudasim.simulator_or_skip()
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.join(ROOT, "scripts"))
+import gpu_check  # noqa: E402
+
+
+def test_arguments():
+    a = gpu_check.parse_args(["--out", "x.json"])
+    assert a.parts == list(gpu_check.PARTS) and a.grid == (240, 120, 120) and a.blocks == [32, 64, 128, 256]
+    a = gpu_check.parse_args(["--out", "x.json", "--parts", "fluid", "--grid", "64x32x16", "--blocks", "64"])
+    assert a.parts == ["fluid"] and a.grid == (64, 32, 16) and a.blocks == [64]
+    for bad in (["--parts", "fluid,speed"], ["--grid", "64x32"], ["--blocks", "a,b"],
+                ["--simulator", "--parts", "coupled"]):
+        with pytest.raises(SystemExit):
+            gpu_check.parse_args(["--out", "x.json"] + bad)
+
+
+def test_simulator_path_writes_the_bandwidth_and_fluid_records(tmp_path):
+    out = tmp_path / "check.json"
+    assert gpu_check.main(["--out", str(out), "--simulator", "--parts", "bandwidth,fluid"]) == 0
+    r = json.loads(out.read_text())
+    assert r["simulator"] and r["device"]["backend"] == "numba CUDA simulator"
+    assert r["bandwidth"]["copy_Bps"] > 0 and r["bandwidth"]["bytes"] == 8192
+    f = r["fluid"]
+    assert [run["block"] for run in f["runs"]] == [4, 8]
+    assert f["grid"] == [6, 6, 8] and f["bytes_per_update"] == 152
+    assert all(run["mlups"] > 0 and run["fraction_of_copy_bandwidth"] > 0 for run in f["runs"])
+    assert f["mlups"] == max(run["mlups"] for run in f["runs"])
+
+
+def test_without_a_usable_gpu_it_says_why_in_the_json(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_ENABLE_CUDASIM"}
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (ROOT, env.get("PYTHONPATH")) if p)
+    out = tmp_path / "check.json"
+    p = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "gpu_check.py"), "--out", str(out)],
+                       capture_output=True, text=True, env=env, timeout=120)
+    r = json.loads(out.read_text())
+    if p.returncode == 0:  # a machine with a GPU and numba-cuda: the device was found
+        pytest.skip("a usable GPU is present")
+    assert p.returncode == 2 and "backend cuda" in r["error"] and "device" not in r
