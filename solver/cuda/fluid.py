@@ -74,7 +74,6 @@ class DeviceFluid:
         self._src = [dev(np.ascontiguousarray(o, dtype=np.int64)) for o in h.src_off]
         self._dst = [dev(np.ascontiguousarray(o, dtype=np.int64)) for o in h.dst_off]
         self._cx = dev(np.ascontiguousarray(lattice.c[:, 0]))
-        self._cvec = dev(lattice.c.astype(self.dtype))
         self._c64 = dev(lattice.c.astype(np.float64))
         self._w = dev(lattice.w)
         self._opp = dev(lattice.opposite)
@@ -170,8 +169,7 @@ class DeviceFluid:
         fld = self._force if forced is not None else self._prm  # unread when no row is flagged
         grid = (_blocks(geo.nx, self._bx), geo.ny, geo.nz)
         self._k.stream_collide[grid, (self._bx, 1, 1)](self.d_f, fld, self._rows, self._solid, self._src[p],
-                                                       self._dst[p], self._cx, self._cvec, wrap, self._prm,
-                                                       NX, NY, geo.nx)
+                                                       self._dst[p], wrap, self._prm, NX, NY, geo.nx)
         if p == 1:
             self._copy_rows(self._planes[1])
         if forced is not None:

@@ -28,6 +28,8 @@ from ..lbm import kernels as cpu
 from ..lbm import lattice
 
 NQ = lattice.Q
+#: x-components of the velocities (a constant array of the kernels)
+CX = np.ascontiguousarray(lattice.c[:, 0])
 
 #: the CPU backend's inline helpers, compiled for the device
 node_state = cuda.jit(device=True)(cpu._node_state.py_func)
@@ -58,17 +60,18 @@ def for_dtype(dtype):
     """The kernels whose local buffers hold ``dtype`` (float32 or float64): a namespace with
     ``stream_collide`` (the others are dtype-generic and live at module level)."""
     T = numba.from_dtype(np.dtype(dtype))
+    cvec = lattice.c.astype(dtype)  # constant arrays of the kernel: its products with them fold away
 
     @cuda.jit
-    def stream_collide(f, force, forced_rows, solid, src_off, dst_off, cx, cvec, wrap, prm, NX, NY, nx):
+    def stream_collide(f, force, forced_rows, solid, src_off, dst_off, wrap, prm, NX, NY, nx):
         """One fused stream + TRT collision + Guo forcing step of the fluid node of this thread
         (x from the block and thread index along x, y and z from the block's y and z index):
         the CPU ``stream_collide`` on one node. Reads its 19 populations through ``src_off``
         (periodic x folded in with ``wrap``), collides, writes them through ``dst_off``; the
         AA pattern makes the written slots the read ones, so nodes need no synchronisation.
         ``force``: flat (3, N) node force added to the uniform body force, read only on rows
-        with ``forced_rows[row]`` set; ``cvec`` (19, 3): the velocities in the population
-        dtype; ``solid``: the solid mask (solid nodes are skipped)."""
+        with ``forced_rows[row]`` set; ``solid``: the solid mask (solid nodes are skipped). The
+        velocities (``cvec`` in the population dtype, ``CX``) are compile-time constants."""
         i = cuda.blockIdx.x * cuda.blockDim.x + cuda.threadIdx.x
         if i >= nx:
             return
@@ -81,7 +84,7 @@ def for_dtype(dtype):
         half, one, three, c45, c15, nine = prm[10], prm[11], prm[12], prm[13], prm[14], prm[15]
         g = cuda.local.array(NQ, T)
         for q in range(NQ):
-            g[q] = f[read_index(src_off, q, n, cx[q], NX, wrap)]
+            g[q] = f[read_index(src_off, q, n, CX[q], NX, wrap)]
         s = g[0]
         jx = cvec[0, 0] * g[0]
         jy = cvec[0, 1] * g[0]
@@ -107,8 +110,8 @@ def for_dtype(dtype):
             cf = cvec[q, 0] * fx + cvec[q, 1] * fy + cvec[q, 2] * fz
             a, b = collide_pair(g[q], g[q + 1], cu, cf, w1 if q < 7 else w2, st, trt)
             # the write index is the read index with the velocity reversed (AA pattern)
-            f[read_index(dst_off, q, n, -cx[q], NX, wrap)] = a
-            f[read_index(dst_off, q + 1, n, -cx[q + 1], NX, wrap)] = b
+            f[read_index(dst_off, q, n, -CX[q], NX, wrap)] = a
+            f[read_index(dst_off, q + 1, n, -CX[q + 1], NX, wrap)] = b
 
     return SimpleNamespace(stream_collide=stream_collide)
 

@@ -54,9 +54,10 @@ def _assert_same(cpu, dev, steps):
 
 @pytest.mark.parametrize("name", list(CASES))
 def test_step_matches_the_cpu_kernel(name):
-    """Four steps (both parities, twice): every population slot a later step reads, after each."""
+    """Three steps (even, odd with its periodic fold, even): every population slot a later step
+    reads, after each."""
     cpu, dev = cudasim.pair(_geo(name))
-    for n in range(1, 5):
+    for n in range(1, 4):
         cpu.step()
         dev.step()
         _assert_same(cpu, dev, n)

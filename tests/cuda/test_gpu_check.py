@@ -1,6 +1,6 @@
 """scripts/gpu_check.py, the prepared device check: its arguments, its simulator path on a tiny
 grid (the bandwidth and fluid parts write their records), and the JSON it leaves where no GPU is
-usable."""
+usable; scripts/cuda_ptx.py, the compile check of the kernels for the CUDA target."""
 import json
 import os
 import subprocess
@@ -51,3 +51,17 @@ def test_without_a_usable_gpu_it_says_why_in_the_json(tmp_path):
     if p.returncode == 0:  # a machine with a GPU and numba-cuda: the device was found
         pytest.skip("a usable GPU is present")
     assert p.returncode == 2 and "backend cuda" in r["error"] and "device" not in r
+
+
+def test_ptx_check_compiles_every_kernel_or_says_what_is_missing():
+    """scripts/cuda_ptx.py: with numba-cuda and its NVVM every kernel compiles for sm_90 (float32
+    stream-collide without float64 instructions or local memory); without them, exit 2 naming the
+    extra."""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_ENABLE_CUDASIM"}
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (ROOT, env.get("PYTHONPATH")) if p)
+    p = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "cuda_ptx.py")], capture_output=True, text=True,
+                       env=env, timeout=300)
+    if p.returncode == 2:
+        assert "pip install -e \".[cuda]\"" in p.stderr
+    else:
+        assert p.returncode == 0 and "all kernels compiled" in p.stdout, p.stdout + p.stderr
