@@ -28,9 +28,17 @@ def cmd_run(args):
     from . import case as case_mod
     from . import settings as settings_mod
 
+    from . import cuda as backends
+
     try:
         settings = settings_mod.load(args.case)
+        if args.backend is not None:
+            settings = settings_mod.with_overrides(settings, {"backend": args.backend})
+        backends.check_backend(settings.backend)  # before any compute: numba-cuda and a GPU, or the simulator
     except case_mod.CaseError as err:
+        print(f"error: {args.case}: {err}", file=sys.stderr)
+        return 2
+    except backends.BackendError as err:
         print(f"error: {args.case}: {err}", file=sys.stderr)
         return 2
     from . import run as run_mod  # the kernels load only for a valid case
@@ -162,6 +170,8 @@ def main(argv=None):
     r.add_argument("--threads", type=_threads, default=None, help="numba threads (default: all)")
     r.add_argument("--stop-after-steps", type=_threads, default=None, metavar="N",
                    help="stop after N steps, leaving a checkpoint (status 'interrupted')")
+    r.add_argument("--backend", choices=("cpu", "cuda"), default=None,
+                   help="where the fluid runs (overrides the case's `backend`; cuda needs the extra .[cuda] and a GPU)")
     r.set_defaults(fn=cmd_run)
     u = sub.add_parser("units", help="print the derived lattice parameters and the cost of a case")
     u.add_argument("case")

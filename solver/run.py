@@ -24,7 +24,7 @@ import yaml
 from . import __version__
 from .lbm import collision
 from .lbm import diagnostics
-from .lbm import fluid as fluid_mod
+from . import cuda as backends
 from .ibm import ibm
 from .particles import interactions
 from .io import netcdf
@@ -41,8 +41,10 @@ class SimulationError(RuntimeError):
 
 
 def _case_hash(settings):
-    """A digest of the validated case (the checkpoint belongs to it)."""
-    return hashlib.sha256(json.dumps(settings.case, sort_keys=True).encode()).hexdigest()[:16]
+    """A digest of the validated case (the checkpoint belongs to it), without ``backend``: a
+    checkpoint of either backend resumes on the other."""
+    case = {k: v for k, v in settings.case.items() if k != "backend"}
+    return hashlib.sha256(json.dumps(case, sort_keys=True).encode()).hexdigest()[:16]
 
 
 class Progress:
@@ -85,7 +87,8 @@ class CaseRun:
         sc = self.scene = scenes.build(s)
         self.geometry = sc.geometry
         rates = collision.rates(sc.nu, s.collision.model, s.collision.magic)
-        self.fluid = fluid_mod.Fluid(sc.geometry, rates, sc.body_force, np.dtype(s.precision))
+        self.device = backends.check_backend(s.backend)  # before any compute: what the fluid runs on
+        self.fluid = backends.make_fluid(s.backend, sc.geometry, rates, sc.body_force, np.dtype(s.precision))
         self.susp = self._suspension() if sc.kind else None
         T = self.T = sc.T
         self.n_spinup, self.n_total = s.time.steps(T)
@@ -199,7 +202,7 @@ class CaseRun:
         a = {f"case_{k}": v for k, v in netcdf.flatten(self.settings.case).items()}
         a.update(self.scene.attrs)
         a.update(
-            scene=self.scene.name, steps_per_shear_time=self.T, spinup_end_t_star=self.n_spinup / self.T,
+            scene=self.scene.name, backend_device=self.device, steps_per_shear_time=self.T, spinup_end_t_star=self.n_spinup / self.T,
             force_unit=self.scene.force_unit, fluid_nodes=self.geometry.fluid_count, code_version=__version__,
             wall_time_s=self.wall_s, mlups=self.mlups, status=status, case_yaml=yaml.safe_dump(self.settings.case),
             units_note="dimensional values in lattice units (dx = dt = rho0 = 1), stored with units '1'")

@@ -163,6 +163,7 @@ class Settings:
     h_over_H: float
     contraction: str
     density_ratio: float
+    backend: str
     precision: str
     mach_cap: float
     initial_flow: str
@@ -242,7 +243,7 @@ def build(case):
         a_input = _input_radius(forcing, s["calibrated"], a, nu)
     return Settings(
         scene=scene, agglomerate=case["agglomerate"], phi=float(case["phi"]), h_over_H=float(case["h_over_H"]),
-        contraction=case["contraction"], density_ratio=float(case["density_ratio"]), precision=case["precision"],
+        contraction=case["contraction"], density_ratio=float(case["density_ratio"]), backend=case["backend"], precision=case["precision"],
         mach_cap=float(case["mach_cap"]), initial_flow=case["initial_flow"],
         initial_agglomerate_motion=case["initial_agglomerate_motion"], seed=int(case["seed"]),
         resolution=Resolution(float(res["a"]), float(res["steps_per_shear_time"]), res["mach"]),

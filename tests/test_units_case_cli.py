@@ -3,6 +3,7 @@ files, each refused through the CLI before any output is written."""
 import numpy as np
 import pytest
 import xarray as xr
+import yaml
 
 from solver import case
 from solver import settings
@@ -137,3 +138,23 @@ def test_calibration_accepts_the_paper_mach_at_a3():
     assert abs(s.units.nu - 0.806873) < 1e-6
     with pytest.raises(case.CaseError, match="outside the calibrated range"):
         settings.from_case({"agglomerate": "doublet", "resolution": {"a": 3, "steps_per_shear_time": 700}})
+
+
+def test_backend_cuda_without_a_gpu_is_refused_before_any_compute(tmp_path):
+    """On a machine without numba-cuda and a GPU (this one, CI) ``--backend cuda`` stops with one
+    error line naming the backend and what is missing, and writes nothing."""
+    import os
+    import subprocess
+    import sys
+
+    path = tmp_path / "case.yaml"
+    path.write_text(yaml.safe_dump(SMALL))
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_ENABLE_CUDASIM"}
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+    r = subprocess.run([sys.executable, "-m", "solver", "run", str(path), "--out", str(tmp_path / "o.nc"),
+                        "--backend", "cuda"], cwd=tmp_path, capture_output=True, text=True, env=env)
+    if r.returncode == 0:
+        pytest.skip("a usable GPU is present")
+    assert r.returncode == 2 and "backend cuda" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not (tmp_path / "o.nc").exists()

@@ -90,6 +90,13 @@ properties:
     exclusiveMinimum: 0
     maximum: 0.3
     default: 0.1
+  backend:
+    description: >
+      where the fluid runs: `cpu` (numba, the default) or `cuda` (one NVIDIA GPU through numba-cuda,
+      `pip install -e ".[cuda]"`; the immersed boundaries stay on the host); `python -m solver run
+      --backend` overrides it; checkpoints of either backend resume on the other
+    enum: [cpu, cuda]
+    default: cpu
   precision:
     description: floating-point type of the populations
     enum: [float32, float64]

@@ -35,7 +35,27 @@ def _runs(dst, q, src, corr):
 INIT_CHUNK = 1 << 18
 
 
-class Fluid:
+class PopulationState:
+    """The checkpoint state of a fluid, the same on every backend: the populations in the AA
+    layout (flat ``f[z][y][q][x]``, deviations from the weights, as ``host_populations`` hands
+    them over), the ``parity`` of their placement and the step count ``time``. Needs
+    ``host_populations`` and ``load_populations`` of the backend."""
+
+    def get_state(self):
+        """The arrays a checkpoint stores to restart the fluid (``f`` may be a reused buffer)."""
+        return dict(f=self.host_populations(), parity=np.int64(self.parity), time=np.int64(self.time))
+
+    def set_state(self, state):
+        """Restore ``get_state``'s arrays (of either backend); ValueError if the populations do not
+        fit this fluid's lattice and precision."""
+        f = state["f"]
+        n = lattice.Q * int(np.prod(self.geometry.shape))
+        if f.shape != (n,) or f.dtype != np.dtype(self.dtype):
+            raise ValueError(f"populations {f.dtype}{f.shape}, expected {np.dtype(self.dtype)}({n},)")
+        self.load_populations(f, state["parity"], state["time"])
+
+
+class Fluid(PopulationState):
     """D3Q19 TRT lattice-Boltzmann fluid on a ``Geometry`` with a uniform body force.
 
     ``dtype`` float32 or float64; populations are stored as deviations from their rest weights.
@@ -161,21 +181,6 @@ class Fluid:
         self.time += 1
         self._prepared = False
 
-    def get_state(self):
-        """What a checkpoint needs to restart the fluid: the populations as stored (``f``, in the
-        AA layout), the ``parity`` of their placement and the step count ``time``."""
-        return dict(f=self.f, parity=np.int64(self.parity), time=np.int64(self.time))
-
-    def set_state(self, state):
-        """Restore ``get_state``'s arrays; ValueError if the populations do not fit this fluid."""
-        f = state["f"]
-        if f.shape != self.f.shape or f.dtype != self.f.dtype:
-            raise ValueError(f"populations {f.dtype}{f.shape}, expected {self.f.dtype}{self.f.shape}")
-        self.f[:] = f
-        self.parity = int(state["parity"])
-        self.time = int(state["time"])
-        self._prepared = False
-
     def run(self, n):
         for _ in range(n):
             self.step()
@@ -270,6 +275,43 @@ class Fluid:
         U[:, nodes] = u
         sl = (slice(1, -1),) * 3
         return R.reshape(self.shape)[sl], U.reshape((3,) + self.shape)[(slice(None),) + sl]
+
+    def second_moments_at(self, nodes):
+        """Pre-collision second moments of the deviations, sum_q c_qa c_qb f_q (xx, yy, zz, xy,
+        xz, yz), at flat padded ``nodes``: (6, n) float64 (the rest part cs^2 delta_ab is not
+        included)."""
+        self.prepare()
+        M = np.empty((6, nodes.size))
+        kernels.second_moments(self.f, self.src_off[self.parity], self.shape[2], self._read_wrap, nodes,
+                               lattice.c.astype(float), M)
+        return M
+
+    def plane_partials(self):
+        """Per z plane of the padded field (interior planes 1..NZ - 2 filled, the ghost planes
+        zero), (sum of rho, sum of ux, largest |u|^2, its flat padded node) over the fluid nodes,
+        with the Guo velocity of the uniform body force (``kernels.field_summary``): what
+        ``diagnostics.summary`` reduces."""
+        self.prepare()
+        NZ, NY, NX = self.shape
+        geo = self.geometry
+        part = np.zeros((NZ, 4))
+        kernels.field_summary(self.f, self.src_off[self.parity], NX, NY, NZ, geo.nx, self._read_wrap,
+                              geo.solid.ravel(), np.ascontiguousarray(self.body_force, dtype=np.float64), part)
+        return part
+
+    # -- the population array (checkpoints) -----------------------------------------------------
+    def host_populations(self):
+        """The population array (flat, layout f[z][y][q][x], deviations from the weights): what a
+        checkpoint writes with ``parity`` and ``time`` (the array itself on this backend)."""
+        return self.f
+
+    def load_populations(self, f, parity, time):
+        """Set the population array, the parity and the step counter (a checkpoint of either
+        backend: ``solver.cuda.fluid.DeviceFluid`` keeps the same layout)."""
+        self.f[:] = f
+        self.parity = int(parity)
+        self.time = int(time)
+        self._prepared = False
 
     def wall_momentum(self):
         """Momentum given to all solid surfaces in the coming step's bounce-back (momentum

@@ -1,0 +1,57 @@
+"""``backend: cuda`` through the CLI on numba's CUDA simulator (this folder's conftest switches it
+on for the subprocesses too): a tiny coupled case runs and reads back, and a run stopped on the
+CPU resumes on the device, both equal to the CPU run to round-off (float64; the device step
+differs from the CPU kernel by at most ~1e-16 a step, tests/cuda/test_device_fluid.py)."""
+import numpy as np
+import pytest
+import xarray as xr
+
+from tests.cuda.cudasim import simulator_or_skip
+
+simulator_or_skip()
+
+#: 4 x 4 x 8 nodes, one sphere of radius 1.2, 6 steps: the simulator runs a thread at a time
+TINY = {"agglomerate": "sphere", "phi": 0.05, "a_over_H": 0.3, "resolution": {"a": 1.2, "steps_per_shear_time": 40},
+        "ibm": {"calibrated": False, "n_iter": 1}, "initial_flow": "developed", "mach_cap": 0.3,
+        "time": {"spinup": 0.05, "stats": 0.1}, "sampling": {"every": 0.05}, "precision": "float64",
+        "checkpoint": {"keep": True}}
+COMPARED = ("u_bulk", "mach_max", "mass", "agglomerate_position", "agglomerate_velocity",
+            "agglomerate_angular_velocity", "sphere_hydrodynamic_force", "sphere_hydrodynamic_torque")
+
+
+def _close(a, b):
+    for v in COMPARED:
+        scale = float(np.abs(a[v].values).max()) or 1.0
+        np.testing.assert_allclose(b[v].values, a[v].values, rtol=0, atol=1e-12 * scale, err_msg=v)
+
+
+@pytest.fixture(scope="module")
+def cpu_run(tmp_path_factory, cli, write_case):
+    d = tmp_path_factory.mktemp("backend")
+    path = write_case(d / "tiny.yaml", TINY)
+    r = cli("run", path, "--out", d / "cpu.nc", "--threads", "1", cwd=d)
+    assert r.returncode == 0, r.stderr
+    return d, path
+
+
+def test_a_coupled_case_runs_on_the_device_and_reads_back(cpu_run, cli):
+    d, path = cpu_run
+    r = cli("run", path, "--out", d / "cuda.nc", "--threads", "1", "--backend", "cuda", cwd=d)
+    assert r.returncode == 0, r.stderr
+    with xr.open_dataset(d / "cpu.nc") as a, xr.open_dataset(d / "cuda.nc") as b:
+        assert b.attrs["status"] == "complete" and b.attrs["backend_device"] == "numba CUDA simulator"
+        assert b.attrs["case_backend"] == "cuda" and a.attrs["backend_device"] == "cpu"
+        assert b.sizes["time"] == a.sizes["time"] == 4
+        _close(a, b)
+
+
+def test_a_cpu_checkpoint_resumes_on_the_device(cpu_run, cli):
+    d, path = cpu_run
+    out = d / "moved.nc"
+    r = cli("run", path, "--out", out, "--threads", "1", "--stop-after-steps", "3", cwd=d)
+    assert r.returncode == 0 and "interrupted" in r.stdout, r.stderr
+    r = cli("run", path, "--out", out, "--threads", "1", "--resume", "--backend", "cuda", cwd=d)
+    assert r.returncode == 0 and "resumed from" in r.stderr, r.stderr
+    with xr.open_dataset(d / "cpu.nc") as a, xr.open_dataset(out) as b:
+        assert b.attrs["status"] == "complete"
+        _close(a, b)
