@@ -95,7 +95,11 @@ class CaseRun:
         if self.susp is not None:
             b = self.susp.bodies
             cagg, self.contact_spheres = suspension.contact_table(b)
-            self.stats = statistics.ContactStatistics(cagg, b.n, case["statistics"]["thresholds"])
+            st = case["statistics"]
+            n_stats = self.n_total - self.n_spinup
+            self.block_steps = max(1, int(round(st["block"] * T)))
+            self.stats = statistics.ContactStatistics(cagg, b.n, st["thresholds"], block_steps=self.block_steps,
+                                                      n_blocks=max(1, -(-n_stats // self.block_steps)))
             n_tr = case["sampling"]["trace_agglomerates"]
             self.trace_contacts = np.flatnonzero(cagg < n_tr).astype(np.int64)
             self.trace_every = case["sampling"]["trace_every"]
@@ -185,6 +189,8 @@ class CaseRun:
         lay.coord("Fn_star_bin", 0.5 * (st.edges[1:] + st.edges[:-1]), "1", "centre of the F_n* histogram bin")
         lay.static("Fn_star_bin_edges", ("Fn_star_edge",), st.edges, "1", "edges of the F_n* histogram bins")
         lay.coord("threshold", st.thresholds, "1", "F_n* threshold of the first-passage and crossing counts")
+        lay.coord("block", (self.n_spinup + self.block_steps * np.arange(st.n_blocks)) / self.T, "1",
+                  "t* at the start of the time block of the statistics window")
         lay.dim("trace_time")
         lay.static("trace_contact", ("trace_contact",), self.trace_contacts, "1",
                    "contact index (along contact) of each traced contact")
@@ -332,7 +338,7 @@ class CaseRun:
         Fn = self.contact_forces()[0]
         t_star = fl.time / self.T
         if in_stats:
-            self.stats.add(Fn, t_star)
+            self.stats.add(Fn, t_star, self.susp.collisions - self.collisions_at_spinup)
         if traced:
             self.trace_buf.append((t_star, Fn[self.trace_contacts].astype(np.float32)))
 

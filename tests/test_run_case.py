@@ -15,13 +15,13 @@ from solver import run as run_mod
 TINY = {"agglomerate": "doublet", "phi": 0.04, "resolution": {"a": 2, "steps_per_shear_time": 300},
         "ibm": {"calibrated": False}, "time": {"spinup": 0.2, "stats": 0.3},
         "sampling": {"every": 0.05, "snapshots": [0.5]}, "precision": "float64",
-        "checkpoint": {"wall_interval": 0.5, "keep": True}, "seed": 3}
+        "checkpoint": {"wall_interval": 0.5, "keep": True}, "seed": 3, "statistics": {"block": 0.1}}
 #: TINY with a checkpoint (and a netCDF write) at every sample, for the kill test
 TINY_CKPT_ALWAYS = {**TINY, "checkpoint": {"wall_interval": 1e-6, "keep": True}}
-#: TINY: 150 steps (spin-up 60), a sample every 15 steps, 11 samples
+#: TINY: 150 steps (spin-up 60), a sample every 15 steps, 11 samples, 3 time blocks of 30 steps
 N_TOTAL, N_SPINUP, EVERY = 150, 60, 15
-#: steps before the stop: past the spin-up and between two samples, so that the histogram, the
-#: series and the particle state all cross the checkpoint
+#: steps before the stop: past the spin-up and between two samples, inside the first time block,
+#: so that the histogram, the blocks, the series and the particle state all cross the checkpoint
 STOP_AFTER = 70
 
 
@@ -55,6 +55,11 @@ def test_tiny_case_netcdf(tiny_run):
     # the histogram holds every contact at every step after the spin-up (0.3 / gamma at 300 steps)
     assert ds.attrs["stats_steps"] == 90
     assert int(ds.Fn_star_counts.sum()) == 90 * ds.sizes["contact"] == int(ds.Fn_star_pooled_count)
+    # three time blocks of 0.1 / gamma_w (30 steps) that sum to the pooled values
+    assert ds.block_steps.values.tolist() == [30, 30, 30]
+    np.testing.assert_array_equal(ds.Fn_star_block_counts.sum("block").values, ds.Fn_star_counts.values)
+    assert int(ds.Fn_star_block_count.sum()) == int(ds.Fn_star_pooled_count)
+    assert int(ds.collisions_block.sum()) == int(ds.collisions_stats)
     for a in ("spinup_end_t_star", "code_version", "wall_time_s", "mlups", "nu", "f0", "H", "L", "a_input",
               "case_agglomerate", "case_phi", "n_agglomerates", "phi_achieved"):
         assert a in ds.attrs, a
@@ -71,7 +76,8 @@ def _assert_same_run(full, out):
             np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
     with np.load(f"{full}.ckpt.npz") as za, np.load(f"{out}.ckpt.npz") as zb:
         assert int(za["time"]) == int(zb["time"]) == N_TOTAL
-        for k in ("f", "susp__x", "susp__v", "susp__q", "susp__L", "stats__counts"):
+        for k in ("f", "susp__x", "susp__v", "susp__q", "susp__L", "stats__counts", "stats__block_counts",
+                  "stats__block_moments", "stats__block_collisions", "stats__collisions"):
             assert np.array_equal(za[k], zb[k]), k
 
 

@@ -2,6 +2,7 @@
 histogram counts every contact at every step after the spin-up, first passages and upcrossings
 are exact, and a spike shorter than the output interval reaches the trace (the seed's Fig. 5)."""
 import numpy as np
+import pytest
 import xarray as xr
 
 from solver import case as case_mod
@@ -11,15 +12,29 @@ from solver import statistics
 
 def test_pooled_statistics_of_known_series():
     thresholds = [5.0, 10.0, 20.0]
-    st = statistics.ContactStatistics(np.array([0, 0, 1]), 2, thresholds)
+    st = statistics.ContactStatistics(np.array([0, 0, 1]), 2, thresholds, block_steps=2, n_blocks=3)
     series = np.array([[0.0, -1.0, 2.0],
                        [6.0, -12.0, 2.0],    # contact 0 crosses 5; contact 1 reaches -12 (compressive)
                        [11.0, -4.0, 2.0],    # contact 0 crosses 10
                        [4.0, -11.0, 25.0],   # contact 1 crosses -10 again, contact 2 jumps past 20
                        [7.0, -3.0, 1.0]])    # contact 0 crosses 5 a second time
+    window_collisions = [0, 2, 2, 3, 7]  # cumulative, after each step
     for i, row in enumerate(series):
-        st.add(row, 0.1 * i)
+        st.add(row, 0.1 * i, window_collisions[i])
     assert st.counts.sum() == series.size and st.steps == 5
+    # the time blocks (steps 0-1, 2-3, 4) sum to the pooled values
+    np.testing.assert_array_equal(st.block_counts.sum(axis=0), st.counts)
+    np.testing.assert_array_equal(st.block_n_steps, [2, 2, 1])
+    np.testing.assert_array_equal(st.block_collisions, [2, 1, 4])
+    for b, rows in enumerate((series[:2], series[2:4], series[4:])):
+        np.testing.assert_array_equal(st.block_counts[b], np.histogram(rows.ravel(), statistics.FN_EDGES)[0])
+        np.testing.assert_allclose(st.block_moments[b], [rows.size, rows.sum(), (rows ** 2).sum(), rows.min(), rows.max()])
+    np.testing.assert_allclose(st.block_moments[:, :3].sum(axis=0), st.moments[:3])
+    short = statistics.ContactStatistics(np.array([0, 0, 1]), 2, thresholds, block_steps=2, n_blocks=2)
+    for row in series[:4]:
+        short.add(row, 0.0)
+    with pytest.raises(IndexError, match="past its 2 blocks"):
+        short.add(series[4], 0.0)
     assert st.moments[0] == series.size
     np.testing.assert_allclose(st.moments[1:3], [series.sum(), (series ** 2).sum()])
     assert st.moments[3] == -12.0 and st.moments[4] == 25.0
@@ -34,10 +49,10 @@ def test_pooled_statistics_of_known_series():
     np.testing.assert_array_equal(st.crossings[1][:, 0], [2, 2, 0])  # -1 -> -12 and -4 -> -11
     np.testing.assert_array_equal(st.crossings[0][:, 1], [1, 1, 1])
     state = st.get_state()
-    other = statistics.ContactStatistics(np.array([0, 0, 1]), 2, thresholds)
+    other = statistics.ContactStatistics(np.array([0, 0, 1]), 2, thresholds, block_steps=2, n_blocks=3)
     other.set_state(state)
-    np.testing.assert_array_equal(other.counts, st.counts)
-    np.testing.assert_array_equal(other.crossings, st.crossings)
+    for k, v in state.items():
+        np.testing.assert_array_equal(other.get_state()[k], v, err_msg=k)
 
 
 def test_values_outside_the_bins_are_counted_at_the_ends():
@@ -49,7 +64,8 @@ def test_values_outside_the_bins_are_counted_at_the_ends():
 
 TINY = {"agglomerate": "doublet", "phi": 0.04, "resolution": {"a": 2, "steps_per_shear_time": 300},
         "ibm": {"calibrated": False}, "time": {"spinup": 0.1, "stats": 0.2},
-        "sampling": {"every": 0.1, "trace_agglomerates": 2, "trace_every": 1}, "precision": "float64", "seed": 3}
+        "sampling": {"every": 0.1, "trace_agglomerates": 2, "trace_every": 1}, "precision": "float64", "seed": 3,
+        "statistics": {"block": 0.05}}
 
 
 def test_every_step_pooled_and_a_short_spike_traced(tmp_path):
@@ -76,6 +92,18 @@ def test_every_step_pooled_and_a_short_spike_traced(tmp_path):
     assert ds.attrs["stats_steps"] == steps
     assert int(ds.Fn_star_pooled_count) == steps * nc == int(ds.Fn_star_counts.sum())
     assert float(ds.Fn_star_pooled_max) == 150.0
+    # the time blocks of 0.05 / gamma_w (15 steps) in the file sum to the pooled values
+    assert ds.sizes["block"] == -(-steps // 15) and ds.block_steps.values.tolist()[:-1] == [15] * (ds.sizes["block"] - 1)
+    assert int(ds.block_steps.sum()) == steps
+    np.testing.assert_array_equal(ds.Fn_star_block_counts.sum("block").values, ds.Fn_star_counts.values)
+    assert int(ds.Fn_star_block_count.sum()) == int(ds.Fn_star_pooled_count)
+    np.testing.assert_allclose(float(ds.Fn_star_block_sum.sum()), float(ds.Fn_star_pooled_sum), rtol=1e-12)
+    np.testing.assert_allclose(float(ds.Fn_star_block_sum_sq.sum()), float(ds.Fn_star_pooled_sum_sq), rtol=1e-12)
+    assert float(ds.Fn_star_block_max.max()) == 150.0 and float(ds.Fn_star_block_min.min()) == float(ds.Fn_star_pooled_min)
+    assert int(ds.collisions_block.sum()) == int(ds.collisions_stats)
+    np.testing.assert_allclose(ds.block.values, (n_spinup + 15 * np.arange(ds.sizes["block"])) / cr.T)
+    for v in ("block", "block_steps", "Fn_star_block_counts", "Fn_star_block_sum", "collisions_block"):
+        assert ds[v].attrs["units"] == "1" and ds[v].attrs["long_name"], v
     # the samples miss the spike; the trace (every step, whole run) holds all three of its steps
     assert float(ds.Fn_star.max()) < 150.0
     assert ds.sizes["trace_time"] == n_total and 0 in ds.trace_contact.values
@@ -90,3 +118,10 @@ def test_every_step_pooled_and_a_short_spike_traced(tmp_path):
     first = ds.first_passage_tensile.sel(threshold=100.0, method="nearest").values
     assert first[int(ds.contact_agglomerate[0])] == min(spike_steps) / cr.T
     assert not (tmp_path / "spike.nc.ckpt.npz").exists()  # a finished case leaves no checkpoint
+
+
+def test_the_block_key_is_checked():
+    for bad in (0, -1.0, "long"):
+        with pytest.raises(case_mod.CaseError, match=r"statistics\.block.*(> 0|number)"):
+            case_mod.validate({**TINY, "statistics": {"block": bad}})
+    assert case_mod.validate({k: v for k, v in TINY.items() if k != "statistics"})["statistics"]["block"] == 1.0

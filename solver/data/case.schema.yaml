@@ -168,6 +168,15 @@ properties:
         items: {type: number, exclusiveMinimum: 0}
         minItems: 1
         default: [1.0, 1.122, 1.259, 1.413, 1.585, 1.778, 1.995, 2.239, 2.512, 2.818, 3.162, 3.548, 3.981, 4.467, 5.012, 5.623, 6.31, 7.079, 7.943, 8.913, 10.0, 11.22, 12.59, 14.13, 15.85, 17.78, 19.95, 22.39, 25.12, 28.18, 31.62, 35.48, 39.81, 44.67, 50.12, 56.23, 63.1, 70.79, 79.43, 89.13, 100.0, 112.2, 125.9, 141.3, 158.5, 177.8, 199.5, 223.9, 251.2, 281.8, 316.2, 354.8, 398.1, 446.7, 501.2, 562.3, 631.0, 707.9, 794.3, 891.3, 1000.0]
+      block:
+        description: >
+          length (units 1/gamma_w) of the time blocks of the statistics window in which the F_n*
+          statistics and collisions are also accumulated, the unit of the batch-means confidence
+          intervals (the analysis merges consecutive blocks into batches longer than the integral
+          time of F_n*)
+        type: number
+        exclusiveMinimum: 0
+        default: 1.0
   initial_flow:
     description: start from rest (the seed) or from the developed single-phase flow
     enum: [rest, developed]
