@@ -186,9 +186,10 @@ _QUANTILE_OF = {**{f"p{q:g}".replace(".", "_"): (q,) for q in PERCENTILES},
                 "width_1_99": (1.0, 99.0), "width_0_1_99_9": (0.1, 99.9)}
 
 
-def _named(iv, batched, nb, m_dof=None):
+def _named(iv, batched, nb, cut_at_zero=True):
     """{name: Interval} from a vector Interval; the quantile statistics without an interval where
-    a batch holds fewer than MIN_BEYOND values beyond the percentile."""
+    a batch holds fewer than MIN_BEYOND values beyond the percentile; the lower bound of a tail
+    mass or rate cut at zero (``cut_at_zero``: not for differences)."""
     n_min = float(batched[:, nb].min()) if batched.shape[0] else 0.0
     out = {}
     for i, k in enumerate(STAT_NAMES):
@@ -196,6 +197,8 @@ def _named(iv, batched, nb, m_dof=None):
         se, lo, hi = iv.se[i], iv.lo[i], iv.hi[i]
         if any(n_min * min(q, 100.0 - q) / 100.0 < MIN_BEYOND for q in _QUANTILE_OF.get(k, ())):
             se = lo = hi = float("nan")
+        elif cut_at_zero and (k.startswith("P_") or k == "collision_rate"):
+            lo = max(lo, 0.0)  # a probability or rate: the interval is cut at zero
         out[k] = uncertainty.Interval(iv.value[i], se, dof, lo, hi)
     return out
 
@@ -224,7 +227,7 @@ def drift(edges, parts, m, n_agglomerates, steps_per_shear_time, level=uncertain
     iv = uncertainty.halves(lambda t: _statistics(edges, t, n_agglomerates, steps_per_shear_time, *u),
                             parts, m, level)
     half = uncertainty.batches(np.asarray(parts)[:np.asarray(parts).shape[0] // 2], m)
-    return _named(iv, half, edges.size - 1)
+    return _named(iv, half, edges.size - 1, cut_at_zero=False)
 
 
 def density_band(edges, parts, m, level=uncertainty.LEVEL):

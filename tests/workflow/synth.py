@@ -10,15 +10,37 @@ N_PER = {"doublet": 2, "triplet": 3, "quadruplet": 4}
 CONTACTS_PER = {"doublet": 1, "triplet": 3, "quadruplet": 6}
 
 
-def dataset(agglomerate="quadruplet", phi=0.062, h_over_H=0.0, n_agg=3, width=5.0, tail="gaussian",
-            spinup=1.0, stats=4.0, T=20, H=12, seed=0):
-    """One case: F_n* samples drawn from a Gaussian or Laplace law of scale ``width`` (mean 1)."""
+def blocks(fn, block_steps, collisions, rng):
+    """The time-block variables of the per-step F_n* ``fn`` (steps, contacts): blocks of
+    ``block_steps`` steps, ``collisions`` shared out at random."""
+    n_blocks = -(-fn.shape[0] // block_steps)
+    per = [fn[i * block_steps:(i + 1) * block_steps] for i in range(n_blocks)]
+    return dict(
+        block=("block", np.arange(n_blocks, dtype=float)),
+        block_steps=("block", np.array([p.shape[0] for p in per])),
+        Fn_star_block_counts=(("block", "Fn_star_bin"),
+                              np.array([np.histogram(np.clip(p, EDGES[0], EDGES[-1]), EDGES)[0] for p in per])),
+        Fn_star_block_count=("block", np.array([p.size for p in per])),
+        Fn_star_block_sum=("block", np.array([p.sum() for p in per])),
+        Fn_star_block_sum_sq=("block", np.array([(p ** 2).sum() for p in per])),
+        Fn_star_block_min=("block", np.array([p.min() for p in per])),
+        Fn_star_block_max=("block", np.array([p.max() for p in per])),
+        collisions_block=("block", np.bincount(rng.integers(0, n_blocks, collisions), minlength=n_blocks)),
+    )
+
+
+def dataset(agglomerate="quadruplet", phi=0.062, h_over_H=0.0, n_agg=10, width=5.0, tail="gaussian",
+            spinup=1.0, stats=20.0, T=50, H=12, seed=0, block_noise=0.0, every=0.1):
+    """One case: F_n* drawn from a Gaussian or Laplace law of scale ``width`` (mean 1) at every step,
+    the scale of each time block of 1/gamma_w multiplied by exp(``block_noise`` N(0, 1)) (a slow
+    modulation: noise between blocks); samples every ``every``."""
     rng = np.random.default_rng(seed)
     nc = CONTACTS_PER[agglomerate] * n_agg
     ns = N_PER[agglomerate] * n_agg
     steps = int(stats * T)
     draw = rng.normal if tail == "gaussian" else rng.laplace
-    fn = 1.0 + draw(0.0, width, size=(steps, nc))
+    scale = width * np.repeat(np.exp(block_noise * rng.normal(size=-(-steps // T))), T)[:steps, None]
+    fn = 1.0 + draw(0.0, 1.0, size=(steps, nc)) * scale
     counts = np.histogram(np.clip(fn, EDGES[0], EDGES[-1]), EDGES)[0].astype(np.int64)
     t_win = spinup + np.arange(1, steps + 1) / T
     # first passage: first step at which any contact of an agglomerate reaches the threshold
@@ -33,7 +55,7 @@ def dataset(agglomerate="quadruplet", phi=0.062, h_over_H=0.0, n_agg=3, width=5.
                 if hit.size:
                     out[i, k] = t_win[hit[0]]
         fp[mode] = out
-    n_time = int((spinup + stats) * 2) + 1
+    n_time = int(round((spinup + stats) / every)) + 1
     t_star = np.linspace(0.0, spinup + stats, n_time)
     nx, nz = 2 * H, H
     x = np.arange(nx) + 0.5
@@ -43,7 +65,8 @@ def dataset(agglomerate="quadruplet", phi=0.062, h_over_H=0.0, n_agg=3, width=5.
     rate = np.abs(np.gradient(vel[0, 0], axis=0))[None]
     spheres = np.column_stack([rng.uniform(0, nx, ns), rng.uniform(0, H, ns), rng.uniform(2, H - 2, ns)])[None]
     trace_t = np.arange(int((spinup + stats) * T) + 1) / T
-    case = dict(agglomerate=agglomerate, phi=phi, h_over_H=h_over_H, time=dict(spinup=spinup, stats=stats))
+    case = dict(agglomerate=agglomerate, phi=phi, h_over_H=h_over_H, time=dict(spinup=spinup, stats=stats),
+                statistics=dict(block=1.0))
     ds = xr.Dataset(
         dict(
             t_star=("time", t_star),
@@ -67,6 +90,7 @@ def dataset(agglomerate="quadruplet", phi=0.062, h_over_H=0.0, n_agg=3, width=5.
             snapshot_velocity=(("snapshot", "vec", "z", "x"), vel),
             snapshot_deformation_rate=(("snapshot", "z", "x"), rate),
             snapshot_sphere_position=(("snapshot", "sphere", "vec"), spheres),
+            **blocks(fn, T, 7, rng),
         ),
         coords=dict(x=("x", x), z=("z", z)),
         attrs=dict(Conventions="CF-1.8", scene="channel", status="complete", case_yaml=yaml.safe_dump(case),

@@ -15,6 +15,7 @@ import figures  # noqa: E402
 import ncread  # noqa: E402
 import study  # noqa: E402
 import tables  # noqa: E402
+from solver import statistics  # noqa: E402
 
 SHAPES = ("doublet", "triplet", "quadruplet")
 PHIS = (0.031, 0.062, 0.093)
@@ -60,40 +61,92 @@ def test_summary_rows(grid):
     df = tables.summary(grid)
     assert len(df) == 27
     row = df[df.case == "quadruplet_phi0.062_h0"].iloc[0]
-    assert row.contacts == 18 and row.n_agglomerates == 3 and row.status == "complete"
+    assert row.contacts == 60 and row.n_agglomerates == 10 and row.status == "complete"
     assert row.samples == row.contacts * row.stats_steps
     assert row.Fn_mean == pytest.approx(1.0, abs=0.5)
     assert row.Fn_std == pytest.approx(width_of("quadruplet", 0.062, 0.0), rel=0.1)
     assert row.Fn_min <= row.Fn_p01 <= row.Fn_p50 <= row.Fn_p99 <= row.Fn_max
-    assert row.collisions_per_agglomerate_per_shear_time == pytest.approx(7 / 3 / 4.0)
+    assert row.collisions_per_agglomerate_per_shear_time == pytest.approx(7 / 10 / 20.0)
     assert df[df.case == "quadruplet_phi0.093_h0.3"].iloc[0].tensile_tail == "exponential"
+    # intervals: independent draws, so one block per batch, 20 batches; each holds its value
+    assert row.block == 1.0 and row.n_batches == 20 and row.interval_dof == 19 and row.batch == 1.0
+    assert row.tau_int == pytest.approx(0.1, rel=0.5)  # white samples every 0.1 / gamma_w
+    for name in statistics.STAT_NAMES:
+        c = tables.column(name)
+        if name in ("p0_1", "p99_9", "width_0_1_99_9"):  # 3000 values per batch: 3 beyond 0.1 %
+            assert np.isnan(row[f"{c}_lo"]) and np.isnan(row[f"{c}_hi"]), c
+        else:
+            assert row[f"{c}_lo"] <= row[c] <= row[f"{c}_hi"], c
+    assert row.Fn_std_lo < width_of("quadruplet", 0.062, 0.0) < row.Fn_std_hi
+    assert row.Fn_mean_lo < 1.0 < row.Fn_mean_hi
+    lap = df[df.case == "quadruplet_phi0.093_h0.3"].iloc[0]
+    assert lap.tail_shape_tensile_lo < 1.0 < lap.tail_shape_tensile_hi  # an exponential tail
+    assert row.tail_shape_tensile_hi < 1.0  # a Gaussian one
+    assert (df.stationary == "yes").mean() > 0.8  # stationary by construction (family-wise 5 % false alarms)
+
+
+def test_drifting_case_is_named(tmp_path):
+    ds = synth.dataset(seed=4)
+    counts = ds.Fn_star_block_counts.values.copy()
+    counts[10:, :] = np.roll(counts[10:, :], 20, axis=1)  # the second half shifted by +10
+    ds["Fn_star_block_counts"] = (("block", "Fn_star_bin"), counts)
+    ds["Fn_star_block_sum"] = ds.Fn_star_block_sum + np.where(np.arange(20) >= 10, 10.0 * ds.Fn_star_block_count, 0)
+    path = tmp_path / "quadruplet_phi0.062_h0.nc"
+    ds.to_netcdf(path)
+    row = tables.case_row(str(path))
+    assert row["stationary"].startswith("drifting: mean")
 
 
 def test_trends_find_the_seed_in_a_world_built_to_hold_it(grid, tmp_path):
     df = tables.summary(grid)
-    tr = tables.trends(df)
-    verdict = dict(zip(tr.finding, tr.reproduced))
-    assert list(verdict.values())[:3] == ["yes", "yes", "yes"], tr.to_string()
-    assert tr.reproduced.iloc[3] in ("yes", "partly")
+    det = tables.trend_details(df)
+    body = det[det.kind == "body"]
+    # every body comparison of the three width findings resolved in the seed's direction
+    assert (body.verdict == "yes").all(), body[body.verdict != "yes"].to_string()
+    assert not det.in_seed[det.comparison.str.contains("phi=0.093: h/H")].any()
+    assert det.in_seed[det.comparison.str.contains("phi=0.062: h/H")].all()
+    shape = det[det.kind == "shape"]
+    assert len(shape) == 12 and (shape.verdict == "yes").mean() >= 0.5  # Laplace at h/H = 0.3
+    assert set(det.verdict) <= {"yes", "no", "unresolved"}
+    assert (det.note != "").sum() == 5  # the seed's exception: doublets at h/H = 0.3, compressive tails
+    tr = tables.trends(df, det)
+    assert tr[tr.kind == "body"].verdict.tolist() == ["yes"] * 6
     peaks = df.copy()
     peaks["Fn_max"], peaks["Fn_min"] = 48.0, -30.0
     assert tables.trend_peak_level(peaks)[1] == "yes"
     peaks["Fn_max"], peaks["Fn_min"] = 12.0, -9.0
     assert tables.trend_peak_level(peaks)[1] == "no"
-    out = {k: str(tmp_path / f"{k}.{k.split('_')[1]}") for k in ("summary_csv", "summary_md", "trends_csv", "trends_md")}
+    out = {k: str(tmp_path / f"{k}.{k.split('_')[-1]}")
+           for k in ("summary_csv", "summary_md", "trends_csv", "trends_md", "trends_detail_csv")}
     tables.main(grid, out)
-    assert pd.read_csv(out["trends_csv"]).shape[0] == 5
+    assert pd.read_csv(out["trends_csv"]).shape[0] == len(tr) == 1 + sum(len(m) for _, _, m in tables.FINDINGS)
+    assert pd.read_csv(out["trends_detail_csv"]).shape[0] == len(det)
     assert open(out["summary_md"]).read().count("\n") >= 29
+
+
+def test_trends_turn_unresolved_when_the_noise_grows(tmp_path):
+    """The same widths as the world above for quadruplets at phi 0.031 and 0.062, the scale of each
+    block modulated at random: the body verdicts go from yes to mostly unresolved."""
+    verdicts = {}
+    for noise in (0.0, 1.0):
+        paths = [str(synth.write(tmp_path / f"{study.case_id('quadruplet', phi, 0.0)}_{noise}.nc", agglomerate="quadruplet",
+                                 phi=phi, width=width_of("quadruplet", phi, 0.0), seed=i, block_noise=noise))
+                 for i, phi in enumerate(PHIS)]
+        det = tables.trend_details(tables.summary(paths))
+        verdicts[noise] = det[det.kind == "body"].verdict.tolist()
+    assert verdicts[0.0] == ["yes"] * 4
+    assert verdicts[1.0].count("unresolved") >= 3, verdicts
 
 
 def test_trends_say_no_where_the_finding_is_absent(grid):
     df = tables.summary(grid)
     flipped = df.copy()
-    flipped["Fn_p99"] = df.Fn_p99.max() - df.Fn_p99 + 1  # widths now shrink with phi
-    flipped["Fn_p01"] = 0.0
-    tr = tables.trends(flipped)
-    assert tr.reproduced.iloc[0] == "no"
-    assert tables.trends(df.iloc[:0]).reproduced.iloc[0].startswith("not tested")
+    for c in ("Fn_std", "Fn_std_lo", "Fn_std_hi"):  # widths now shrink with phi
+        flipped[c] = 100.0 - df[c]
+    det = tables.trend_details(flipped)
+    std_phi = det[(det.measure == "std") & det.finding.str.startswith("tails")]
+    assert (std_phi.verdict == "no").all()
+    assert tables.trends(df.iloc[:0]).verdict.iloc[0].startswith("not tested")
 
 
 def test_breakage_rates():

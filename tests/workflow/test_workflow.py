@@ -164,7 +164,10 @@ def test_smoke_workflow_end_to_end(tmp_path):
     assert len(summary) == 27 and (summary.status == "complete").all()
     assert (summary.n_agglomerates >= 1).all() and (summary.samples > 0).all()
     assert (summary.Fn_min <= summary.Fn_p01).all() and (summary.Fn_p99 <= summary.Fn_max).all()
-    assert pd.read_csv(res / "tables" / "trends.csv").shape[0] == 5
+    trends = pd.read_csv(res / "tables" / "trends.csv")
+    assert trends.finding.nunique() == 5 and set(trends.verdict) <= {"yes", "no", "unresolved", "mixed", "partly"}
+    assert len(pd.read_csv(res / "tables" / "trends_detail.csv")) > 0
+    assert {"Fn_std_lo", "Fn_std_hi", "P_gt10_lo", "tau_int", "n_batches", "stationary"} <= set(summary.columns)
     assert (res / "tables" / "breakage.csv").exists()
     single = pd.read_csv(res / "tables" / "summary_single_phase.csv")
     assert list(single.case) == ["smoke_uniform", "smoke_h0.3"] and single.u_bulk[1] < single.u_bulk[0]

@@ -19,6 +19,7 @@ rule tables:
         summary_md="results/tables/summary.md",
         trends_csv=report("results/tables/trends.csv", caption="../report/trends.rst", category="Tables"),
         trends_md="results/tables/trends.md",
+        trends_detail_csv="results/tables/trends_detail.csv",
     log:
         "results/logs/tables.log",
     conda:

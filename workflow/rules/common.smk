@@ -61,6 +61,7 @@ TARGETS = [
     "results/tables/summary.md",
     "results/tables/trends.csv",
     "results/tables/trends.md",
+    "results/tables/trends_detail.csv",
     "results/tables/breakage.csv",
     "results/tables/breakage.md",
     "results/figures/breakage_rate.pdf",

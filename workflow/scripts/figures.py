@@ -2,8 +2,9 @@
 Fig. 2 centre-plane velocity vectors with the sphere sections, Fig. 3 velocity magnitude and
 deformation rate of the same snapshot, Fig. 4 the same for the contracted channels, Fig. 5 the
 normal force of one traced contact against time (three comparisons, one ordinate), Fig. 6 the
-PDFs of F_n* (shape x geometry grid, one curve per phi). Which point feeds which panel comes
-from the workflow config (``figures:``); a panel whose case is missing says so."""
+PDFs of F_n* (shape x geometry grid, one curve per phi, each with its pointwise 95 % batch-means
+band, drawn where its lower bound is positive: beyond it a bin's density is not resolved). Which point feeds which panel comes from
+the workflow config (``figures:``); a panel whose case is missing says so."""
 import os
 import sys
 
@@ -15,6 +16,7 @@ import numpy as np  # noqa: E402
 
 import ncread  # noqa: E402
 import study  # noqa: E402
+from solver import statistics  # noqa: E402
 
 FN_LABEL = r"$F_n^* = F_n/(\mu\dot\gamma_w a^2)$"
 
@@ -163,6 +165,17 @@ def fig5(groups, stem):
 
 
 # -- Fig. 6: PDF grid -------------------------------------------------------------------------
+def pdf_band(ds):
+    """Pointwise 95 % interval (lo, hi) of the PDF from the time blocks, batched as in the summary
+    (``solver.statistics.density_band``); None for a file without blocks or with one batch."""
+    parts = ncread.block_parts(ds)
+    _, _, m, k = ncread.batching(ds)
+    if parts is None or k < 2:
+        return None
+    iv = statistics.density_band(ds["Fn_star_bin_edges"].values.astype(float), parts, m)
+    return iv.lo, iv.hi
+
+
 def fig6(axes_cfg, paths, stem):
     shapes, phis, geoms = axes_cfg["agglomerate"], axes_cfg["phi"], axes_cfg["h_over_H"]
     colours = phi_colours(phis)
@@ -182,8 +195,14 @@ def fig6(axes_cfg, paths, stem):
                         missing.append(f"phi={phi:g} (no contacts)")
                         continue
                     x, dens = ncread.pdf(ds)
+                    band = pdf_band(ds)
                 keep = dens > 0
                 ax.semilogy(x[keep], dens[keep], lw=0.9, color=colours[phi], label=f"phi={phi:g}")
+                if band is not None:
+                    lo, hi = band
+                    ok = keep & np.isfinite(hi) & (lo > 0)  # where the bin's density is resolved
+                    ax.fill_between(x, np.where(ok, lo, np.nan), np.where(ok, hi, np.nan), color=colours[phi],
+                                    alpha=0.3, lw=0)
             if len(missing) == len(phis):
                 absent(ax, ", ".join(missing))
             elif missing:

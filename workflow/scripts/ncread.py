@@ -5,7 +5,9 @@ import os
 import numpy as np
 import xarray as xr
 import yaml
+from solver import statistics
 from solver.statistics import histogram_percentiles as percentiles  # noqa: F401  (used by the scripts)
+from solver import uncertainty
 
 
 def name_of(path):
@@ -95,6 +97,53 @@ def tail_fit(centres, dens, start, side, centre):
         fits[kind] = (rms, scale)
     better = "gaussian" if fits["gaussian"][0] <= fits["exponential"][0] else "exponential"
     return better, fits[better][1], fits["gaussian"][0], fits["exponential"][0]
+
+
+def has_blocks(ds):
+    return "Fn_star_block_counts" in ds and ds.sizes.get("block", 0) > 0
+
+
+def block_parts(ds):
+    """Per-block sufficient sums of the F_n* statistics (``solver.statistics.block_parts``), the
+    blocks that hold steps only; None for a file without time blocks."""
+    if not has_blocks(ds):
+        return None
+    parts = statistics.block_parts(*(ds[v].values for v in (
+        "Fn_star_block_counts", "Fn_star_block_count", "Fn_star_block_sum", "Fn_star_block_sum_sq",
+        "collisions_block", "block_steps")))
+    return parts[ds["block_steps"].values > 0]
+
+
+def block_length(ds):
+    """Length of the time blocks, 1/gamma_w (NaN without blocks)."""
+    if not has_blocks(ds):
+        return float("nan")
+    return float(ds.attrs.get("case_statistics_block", case_of(ds).get("statistics", {}).get("block", np.nan)))
+
+
+def samples_integral_time(ds):
+    """Integral time of F_n* (1/gamma_w) from the samples of every contact after the spin-up
+    (``solver.statistics.samples_integral_time``); NaN with fewer than 4 samples."""
+    if "Fn_star" not in ds or ds.sizes.get("contact", 0) == 0:
+        return float("nan")
+    start, _ = window(ds)
+    t = ds["t_star"].values
+    keep = t > start + 1e-9
+    if keep.sum() < 4:
+        return float("nan")
+    dt = float(np.median(np.diff(t[keep])))
+    return statistics.samples_integral_time(ds["Fn_star"].values[keep], dt)
+
+
+def batching(ds):
+    """(integral time, block length, blocks per batch, number of batches) of a run: batches of at
+    least ``solver.uncertainty.BATCH_FACTOR`` integral times (``solver.uncertainty.blocks_per_batch``)."""
+    parts = block_parts(ds)
+    if parts is None:
+        return float("nan"), float("nan"), 0, 0
+    tau, block = samples_integral_time(ds), block_length(ds)
+    m = uncertainty.blocks_per_batch(tau, block)
+    return tau, block, m, max(1, parts.shape[0] // m)
 
 
 def window(ds):
