@@ -186,48 +186,60 @@ _QUANTILE_OF = {**{f"p{q:g}".replace(".", "_"): (q,) for q in PERCENTILES},
                 "width_1_99": (1.0, 99.0), "width_0_1_99_9": (0.1, 99.9)}
 
 
-def _named(iv, batched, nb, cut_at_zero=True):
-    """{name: Interval} from a vector Interval; the quantile statistics without an interval where
-    a batch holds fewer than MIN_BEYOND values beyond the percentile; the lower bound of a tail
-    mass or rate cut at zero (``cut_at_zero``: not for differences)."""
+def _named(iv, batched, nb, n_agglomerates, steps_per_shear_time, level):
+    """{name: Interval} from the vector Interval of the jackknife: a percentile without an interval
+    where a batch holds fewer than MIN_BEYOND values beyond it; a tail mass and the collision rate
+    with at least the Poisson error of their count, sqrt(max(count, 1)) (events cluster in time,
+    so their variance is at least Poisson's; a rare or absent event keeps an error of one event)."""
     n_min = float(batched[:, nb].min()) if batched.shape[0] else 0.0
+    n_tot, coll, steps = batched[:, nb].sum(), batched[:, nb + 3].sum(), batched[:, nb + 4].sum()
+    exposure = n_agglomerates * steps / steps_per_shear_time if steps > 0 else np.nan
     out = {}
     for i, k in enumerate(STAT_NAMES):
-        dof = iv.dof[i] if np.ndim(iv.dof) else iv.dof
-        se, lo, hi = iv.se[i], iv.lo[i], iv.hi[i]
+        one = uncertainty.Interval(iv.value[i], iv.se[i], iv.dof, iv.lo[i], iv.hi[i])
         if any(n_min * min(q, 100.0 - q) / 100.0 < MIN_BEYOND for q in _QUANTILE_OF.get(k, ())):
-            se = lo = hi = float("nan")
-        elif cut_at_zero and (k.startswith("P_") or k == "collision_rate"):
-            lo = max(lo, 0.0)  # a probability or rate: the interval is cut at zero
-        out[k] = uncertainty.Interval(iv.value[i], se, dof, lo, hi)
+            one = one._replace(se=np.nan, lo=np.nan, hi=np.nan)
+        elif k.startswith("P_") and n_tot > 0:
+            one = uncertainty.with_floor(one, math.sqrt(max(one.value * n_tot, 1.0)) / n_tot, level)
+        elif k == "collision_rate" and exposure > 0:
+            one = uncertainty.with_floor(one, math.sqrt(max(coll, 1.0)) / exposure, level)
+        out[k] = one
     return out
 
 
-def estimates(edges, parts, m, n_agglomerates, steps_per_shear_time, level=uncertainty.LEVEL):
+def estimates(edges, parts, m, n_agglomerates, steps_per_shear_time, level=uncertainty.LEVEL, tail_starts=None):
     """{name: :class:`~solver.uncertainty.Interval`} of every statistic of :data:`STAT_NAMES` from the
     time blocks ``parts`` (:func:`block_parts`) merged into batches of ``m`` blocks: batch means with
     the delete-one-batch jackknife (``solver/uncertainty.py``). The collision rate is per agglomerate
     per 1/gamma_w; the widths are p99 - p1 (the body) and p99.9 - p0.1 (the tails); the tail shapes
-    (:func:`tail_shape`) start at the pooled 90th / 10th percentiles. A percentile gets no interval
-    (NaN) where a batch holds fewer than :data:`MIN_BEYOND` values beyond it."""
+    (:func:`tail_shape`) start at the pooled 90th / 10th percentiles (or at ``tail_starts``). A
+    percentile gets no interval (NaN) where a batch holds fewer than :data:`MIN_BEYOND` values
+    beyond it; tail masses and the collision rate keep at least their Poisson error, and their
+    intervals are cut at zero."""
     edges = np.asarray(edges, dtype=float)
-    u = _tail_starts(edges, parts)
+    u = _tail_starts(edges, parts) if tail_starts is None else tail_starts
     batched = uncertainty.batches(parts, m)
     iv = uncertainty.jackknife(lambda t: _statistics(edges, t, n_agglomerates, steps_per_shear_time, *u),
                                batched, level)
-    return _named(iv, batched, edges.size - 1)
+    out = _named(iv, batched, edges.size - 1, n_agglomerates, steps_per_shear_time, level)
+    for k, one in out.items():
+        if k.startswith("P_") or k == "collision_rate":
+            out[k] = one._replace(lo=max(one.lo, 0.0))  # a probability or rate
+    return out
 
 
 def drift(edges, parts, m, n_agglomerates, steps_per_shear_time, level=uncertainty.LEVEL):
-    """{name: Interval} of (second half - first half) of the window for every statistic of
-    :data:`STAT_NAMES` (:func:`solver.uncertainty.halves`, same tail starts and the same rule for
-    the percentiles as :func:`estimates`, applied to the batches of a half)."""
+    """Stationarity: {name: Interval} of (second half - first half) of the window for every
+    statistic of :data:`STAT_NAMES`: each half (the middle block of an odd count left out) batched
+    by ``m`` blocks on its own through :func:`estimates` (the tail shapes from the same starts),
+    then :func:`solver.uncertainty.difference`. The halves agree where the interval holds zero."""
     edges = np.asarray(edges, dtype=float)
+    parts = np.asarray(parts)
     u = _tail_starts(edges, parts)
-    iv = uncertainty.halves(lambda t: _statistics(edges, t, n_agglomerates, steps_per_shear_time, *u),
-                            parts, m, level)
-    half = uncertainty.batches(np.asarray(parts)[:np.asarray(parts).shape[0] // 2], m)
-    return _named(iv, half, edges.size - 1, cut_at_zero=False)
+    h = parts.shape[0] // 2
+    first, second = (estimates(edges, p, m, n_agglomerates, steps_per_shear_time, level, u)
+                     for p in (parts[:h], parts[parts.shape[0] - h:]))
+    return {k: uncertainty.difference(second[k], first[k], level) for k in STAT_NAMES}
 
 
 def density_band(edges, parts, m, level=uncertainty.LEVEL):

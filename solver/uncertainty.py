@@ -184,15 +184,15 @@ def verdict(diff, direction=1):
     return "yes" if lo > 0 else ("no" if hi < 0 else "unresolved")
 
 
-def halves(stat, blocks, m, level=LEVEL):
-    """Stationarity: :class:`Interval` of stat(second half) - stat(first half) of a window of time
-    ``blocks`` (n, ...), each half batched by ``m`` blocks on its own (the middle block of an odd
-    count left out). The halves agree when the interval holds zero."""
-    blocks = np.asarray(blocks)
-    h = blocks.shape[0] // 2
-    first = jackknife(stat, batches(blocks[:h], m), level)
-    second = jackknife(stat, batches(blocks[blocks.shape[0] - h:], m), level)
-    return difference(second, first, level)
+def with_floor(iv, se_floor, level=LEVEL):
+    """``iv`` with its standard error raised to at least ``se_floor`` (the interval widened to
+    match; degrees of freedom kept): for counts of rare events, whose batch-to-batch spread can be
+    zero when they are absent or in one batch only."""
+    se = float(np.fmax(iv.se, se_floor))
+    if not np.isfinite(iv.se):
+        return iv
+    t = t_quantile(level, iv.dof)
+    return Interval(iv.value, se, iv.dof, iv.value - t * se, iv.value + t * se)
 
 
 def _out(v):

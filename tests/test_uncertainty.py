@@ -150,7 +150,12 @@ def test_tail_masses_and_estimates_of_known_blocks():
     parts[:, -2] = 3  # three collisions per block of 100 steps
     est = statistics.estimates(edges, parts, 2, 10, 50.0)
     assert est["collision_rate"].value == pytest.approx(3 / (10 * 2.0))
-    assert est["collision_rate"].se == pytest.approx(0.0)
+    # the same count in every batch: no spread, the Poisson error of the 60 collisions remains
+    assert est["collision_rate"].se == pytest.approx(np.sqrt(60) / (10 * 2000 / 50.0))
+    # no value beyond 40: a tail mass of zero keeps the error of one event; two such cases: unresolved
+    n = parts[:, statistics.FN_EDGES.size - 1].sum()
+    assert est["P_gt40"].value == 0 and est["P_gt40"].se == pytest.approx(1 / n) and est["P_gt40"].lo == 0
+    assert unc.verdict(unc.difference(est["P_gt40"], est["P_gt40"]), +1) == "unresolved"
     assert est["std"].lo < 5.0 < est["std"].hi
     assert est["P_gt10"].lo < 1 - NormalDist().cdf(2.0) < est["P_gt10"].hi
     assert est["p99"].lo < NormalDist().inv_cdf(0.99) * 5 < est["p99"].hi

@@ -259,8 +259,11 @@ SUMMARY_NOTE = (f"Values [{uncertainty.LEVEL:.0%} interval]: batch means over ti
                 f"merged into batches of at least {uncertainty.BATCH_FACTOR:g} integral times `tau_int` of F_n*, "
                 "measured from the samples; delete-one-batch jackknife, Student t). `stationary`: the two halves "
                 f"of the window agree on every statistic at the family-wise level {DRIFT_LEVEL:.4f} (Bonferroni), "
-                "else the drifting statistics. Tail shape: E[Y^2]/(2 E[Y]^2) of the excess over the 90th (10th) "
-                f"percentile, 1 for an exponential tail, {statistics.gaussian_tail_shape():.3f} for a Gaussian.")
+                "else the drifting statistics. Tail masses and the collision rate keep at least the Poisson error "
+                "of their count; a percentile has no interval where a batch holds fewer than "
+                f"{statistics.MIN_BEYOND:g} values beyond it. Tail shape: E[Y^2]/(2 E[Y]^2) of the excess over "
+                f"the 90th (10th) percentile, 1 for an exponential tail, {statistics.gaussian_tail_shape():.3f} "
+                "for a Gaussian.")
 
 
 def main(inputs, out):
