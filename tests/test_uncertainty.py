@@ -169,4 +169,4 @@ def test_integral_time_of_white_noise_and_of_a_constant():
     assert unc.integral_time(rng.normal(size=20000), dt=0.1) == pytest.approx(0.1, rel=0.1)
     assert np.isnan(unc.integral_time(np.ones(100)))
     assert unc.blocks_per_batch(float("nan"), 1.0) == 1
-    assert unc.blocks_per_batch(0.5, 1.0) == 3  # 5 x 0.5 = 2.5 -> 3 blocks
+    assert unc.blocks_per_batch(0.3, 1.0) == 3  # 8 x 0.3 = 2.4 -> 3 blocks

@@ -30,7 +30,7 @@ def blocks(fn, block_steps, collisions, rng):
 
 
 def dataset(agglomerate="quadruplet", phi=0.062, h_over_H=0.0, n_agg=10, width=5.0, tail="gaussian",
-            spinup=1.0, stats=20.0, T=50, H=12, seed=0, block_noise=0.0, every=0.1):
+            spinup=1.0, stats=20.0, T=50, H=12, seed=0, block_noise=0.0, every=0.05):
     """One case: F_n* drawn from a Gaussian or Laplace law of scale ``width`` (mean 1) at every step,
     the scale of each time block of 1/gamma_w multiplied by exp(``block_noise`` N(0, 1)) (a slow
     modulation: noise between blocks); samples every ``every``."""

@@ -70,7 +70,7 @@ def test_summary_rows(grid):
     assert df[df.case == "quadruplet_phi0.093_h0.3"].iloc[0].tensile_tail == "exponential"
     # intervals: independent draws, so one block per batch, 20 batches; each holds its value
     assert row.block == 1.0 and row.n_batches == 20 and row.interval_dof == 19 and row.batch == 1.0
-    assert row.tau_int == pytest.approx(0.1, rel=0.5)  # white samples every 0.1 / gamma_w
+    assert row.tau_int == pytest.approx(0.05, rel=0.5)  # white samples every 0.05 / gamma_w
     for name in statistics.STAT_NAMES:
         c = tables.column(name)
         if name in ("p0_1", "p99_9", "width_0_1_99_9"):  # 3000 values per batch: 3 beyond 0.1 %
