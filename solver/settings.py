@@ -63,9 +63,11 @@ class Sampling:
 
 @dataclass(frozen=True)
 class Statistics:
-    """``statistics``: thresholds of the first-passage and crossing counts (units mu gamma_w a^2)."""
+    """``statistics``: thresholds of the first-passage and crossing counts (units mu gamma_w a^2)
+    and the length of the time blocks of the per-block statistics (1/gamma_w)."""
 
     thresholds: tuple
+    block: float
 
 
 @dataclass(frozen=True)
@@ -251,7 +253,7 @@ def build(case):
         time=Schedule(float(case["time"]["spinup"]), float(case["time"]["stats"])),
         sampling=Sampling(float(case["sampling"]["every"]), tuple(float(t) for t in case["sampling"]["snapshots"]),
                           int(case["sampling"]["trace_agglomerates"]), int(case["sampling"]["trace_every"])),
-        statistics=Statistics(tuple(float(t) for t in case["statistics"]["thresholds"])),
+        statistics=Statistics(tuple(float(t) for t in case["statistics"]["thresholds"]), float(case["statistics"]["block"])),
         checkpoint=Checkpoint(float(case["checkpoint"]["wall_interval"]), bool(case["checkpoint"]["keep"])),
         ibm=IBM(forcing, bool(s["calibrated"]), a_input),
         interactions=Interactions(

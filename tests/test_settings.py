@@ -132,8 +132,10 @@ def test_cost_counts_the_agglomerates_the_run_places():
     assert est["spheres"] == 2 * n and est["steps"] == s.time.steps(s.units.steps_per_shear_time)[1]
 
 
-def _imports(path, module):
-    """The solver modules ``module`` imports (module level and inside functions)."""
+def _imports(path, module, modules):
+    """The solver modules ``module`` imports (module level and inside functions): ``from X import
+    y`` counts the module X.y where there is one, else X; a package a module sits in is not
+    counted (Python initialises it first anyway)."""
     pkg = module if path.endswith("__init__.py") else module.rsplit(".", 1)[0]
     out = set()
     for node in ast.walk(ast.parse(open(path).read())):
@@ -141,11 +143,10 @@ def _imports(path, module):
             base = pkg.split(".")[: len(pkg.split(".")) - (node.level - 1)] if node.level else []
             mod = ".".join(base + ([node.module] if node.module else [])) if node.level else node.module
             for a in node.names:
-                out.add(f"{mod}.{a.name}")
-                out.add(mod)
+                out.add(f"{mod}.{a.name}" if f"{mod}.{a.name}" in modules else mod)
         elif isinstance(node, ast.Import):
             out.update(a.name for a in node.names)
-    return out
+    return {m for m in out if not module.startswith(m + ".")}
 
 
 def test_the_import_graph_of_the_solver_has_no_cycle():
@@ -156,7 +157,7 @@ def test_the_import_graph_of_the_solver_has_no_cycle():
                 p = os.path.join(dirpath, f)
                 m = os.path.relpath(p, ROOT)[:-3].replace(os.sep, ".").removesuffix(".__init__")
                 mods[m] = p
-    graph = {m: {d for d in _imports(p, m) if d in mods and d != m} for m, p in mods.items()}
+    graph = {m: {d for d in _imports(p, m, mods) if d in mods and d != m} for m, p in mods.items()}
     state, stack, cycles = {}, [], []
 
     def visit(u):

@@ -1,0 +1,61 @@
+"""The resolution check (target ``resolution``): its cases (every point at every radius, the Mach
+number of a = 3) and its report on synthetic files whose contraction effect is there at a = 3 and
+gone at a = 6."""
+import os
+import sys
+
+import pandas as pd
+import yaml
+
+from solver import settings
+from tests.workflow import synth
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.join(ROOT, "workflow", "scripts"))
+import resolution  # noqa: E402
+import study  # noqa: E402
+
+with open(os.path.join(ROOT, "config", "resolution.yaml")) as fh:
+    CONFIG = yaml.safe_load(fh)
+
+
+def test_every_point_at_every_radius_with_the_mach_number_of_a3():
+    cases = study.resolution_cases(CONFIG)
+    assert len(cases) == len(CONFIG["points"]) * len(CONFIG["radii"]) >= 12
+    assert {"res_a3_quadruplet_phi0.062_h0", "res_a6_quadruplet_phi0.062_h0.3", "res_a6_doublet_phi0.031_h0"} <= set(cases)
+    machs = set()
+    for name, (raw, threads) in cases.items():
+        s = settings.from_case(raw)  # valid, calibrated radius included
+        assert s.time.spinup == CONFIG["profile"]["time"]["spinup"] and s.time.stats == CONFIG["profile"]["time"]["stats"]
+        machs.add(round(s.units.mach_expected, 3))
+        assert s.sampling.snapshots == (s.time.spinup + s.time.stats,) and threads == CONFIG["threads"]
+    assert len(machs) == 1  # the same Mach number at every radius
+    raw6 = cases["res_a6_quadruplet_phi0.062_h0"][0]
+    assert raw6["resolution"] == {"a": 6, "steps_per_shear_time": 1000}
+
+
+def test_the_report_says_where_a_verdict_changes_between_radii(tmp_path):
+    paths = []
+    for a, widened in ((3, 9.0), (6, 5.0)):  # the contraction widens the PDFs at a = 3 only
+        for k, (agg, phi) in enumerate((("quadruplet", 0.062), ("doublet", 0.031))):
+            for h in (0.0, 0.3):
+                ds = synth.dataset(agglomerate=agg, phi=phi, h_over_H=h, width=5.0 if h == 0 else widened,
+                                   seed=100 * a + 10 * k, stats=20.0)  # the same draws at both h
+                ds.attrs["a"] = float(a)
+                p = tmp_path / f"res_a{a}_{study.case_id(agg, phi, h)}.nc"
+                ds.to_netcdf(p)
+                paths.append(str(p))
+    out = {"doc": str(tmp_path / "resolution.md"), "csv": str(tmp_path / "r.csv"),
+           "verdicts_csv": str(tmp_path / "v.csv"), "pdfs": str(tmp_path / "f" / "pdfs.png"),
+           "statistics": str(tmp_path / "f" / "statistics.png")}
+    resolution.main(paths, out, CONFIG)
+    det = pd.read_csv(out["verdicts_csv"])
+    for shape in ("quadruplet", "doublet"):
+        std = det[(det.measure == "std") & det.comparison.str.startswith(shape)].iloc[0]
+        assert std.verdict_a3 == "yes" and std.verdict_a6 == "unresolved" and bool(std.changes)
+    df = pd.read_csv(out["csv"])
+    assert sorted(df.a.unique()) == [3.0, 6.0] and len(df) == 8
+    doc = open(out["doc"]).read()
+    assert "change verdict between a = 3 and a = 6" in doc and "![PDFs at every radius]" in doc
+    for f in ("pdfs", "statistics"):
+        assert open(out[f], "rb").read(8) == b"\x89PNG\r\n\x1a\n"
