@@ -3,6 +3,7 @@ small (at a = 3, so that they run in seconds): a dense random suspension, an agg
 the corner between the ridge and the wall, a contact across the periodic boundary, a light solid,
 and dense quadruplets in the ridge corner with the calibrated lubrication law."""
 import numpy as np
+import pytest
 import xarray as xr
 
 from solver import settings as settings_mod
@@ -86,6 +87,7 @@ def test_light_solids_density_ratio_1p5(tmp_path):
     print(f"\n[rho_s/rho = 1.5] collisions {run.susp.collisions}, max overlap {ov:.4f} a")
 
 
+@pytest.mark.slow  # the calibrated law also runs through the CLI (tests/test_cli_scenes.py) and in tests/particles
 def test_calibrated_lubrication_quadruplets_in_ridge_corner(tmp_path):
     """phi = 0.15 quadruplets in the ridge channel (h/H = 0.3) with ``prefactor: calibrated``
     (its negative part, where the immersed boundaries over-resolve, limited in the implicit step),

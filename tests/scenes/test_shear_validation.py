@@ -1,8 +1,9 @@
 """Resolved agglomerates in simple shear (scene couette) against creeping-flow results:
 a free sphere and a tetrahedral quadruplet rotate at gamma/2; a touching doublet follows Jeffery's
 orbit with Bretherton constant B = 0.592 (half-turn period 7.80/gamma) and carries the normal force
-F_n = 19.2 mu gamma a^2 sin(2 phi) (physics sheet section 4c). Fast versions at a = 3; the a = 6
-versions are marked slow (``pytest -m slow``).
+F_n = 19.2 mu gamma a^2 sin(2 phi) (physics sheet section 4c). Fast versions at a = 3 (the doublet
+at the default profile's time step; at the seed's it is marked slow); the a = 4, 6, 8 versions are
+marked slow (``pytest -m slow``).
 
 Tolerances on the half-turn period and the peak |F_n*| come from the resolution study
 (docs/validation.md; errors at a = 3, 4, 6, 8: period +4.8, +3.8, +2.6, +2.6%; peak -1.8, -1.0,
@@ -44,7 +45,7 @@ def test_sphere_and_tetrahedron_rotate_at_half_the_shear_rate(tmp_path, kind):
     assert abs(2 * w.mean() - 1) < 0.02
 
 
-@pytest.mark.parametrize("T,n_iter", [(650, 3), (500, 1)])  # the seed's time step; the default profile's
+@pytest.mark.parametrize("T,n_iter", [pytest.param(650, 3, marks=pytest.mark.slow), (500, 1)])  # the seed's time step (slow); the default profile's
 def test_doublet_in_shear_a3(tmp_path, T, n_iter):
     ds, _ = shear_run("doublet", 3, T, 8.8, axis=(1.0, 0.0, 0.0), n_iter=n_iter, out_dir=str(tmp_path))
     B, C, t_half, peak = doublet_analysis(ds)

@@ -115,7 +115,7 @@ def test_bad_knobs_are_refused_before_any_compute(tmp_path, cli, args, words):
 def test_target_end_to_end_on_tiny_problems(tmp_path):
     """``snakemake speed_vs_error`` with a tiny configuration: every run is a job, and the report
     writes the table, one figure per problem and the Markdown page."""
-    from test_workflow import smoke_config, snakemake
+    from tests.workflow.test_workflow import smoke_config, snakemake
 
     sve_file = tmp_path / "sve.yaml"
     sve_file.write_text(yaml.safe_dump({"variant": "quick", "variants": {
