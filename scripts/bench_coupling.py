@@ -105,9 +105,6 @@ def main(argv=None):
                     help="forced fluid step reads the whole (3, N) force field, not just the IBM's forced x-runs")
     ap.add_argument("--ab", type=int, default=0, metavar="N",
                     help="also time N interleaved rounds of fluid-only / forced (runs) / forced (dense) steps")
-    ap.add_argument("--split-share", type=float, default=None,
-                    help="IBM.SPLIT_SHARE: clusters above this share of nsph / threads have their setup "
-                         "shared out among the threads (inf: never)")
     ap.add_argument("--json", default=None, help="write the results to this file")
     args = ap.parse_args(argv)
 
@@ -120,8 +117,6 @@ def main(argv=None):
     t_build = time.perf_counter() - t0
     fl, sp = cr.fluid, cr.susp
     b, ib = sp.bodies, sp.ibm
-    if args.split_share is not None:
-        ib.SPLIT_SHARE = args.split_share
     geo = cr.geometry
     print(f"channel {geo.nx}x{geo.ny}x{geo.nz} {args.precision}, {b.n} {args.kind}s = {b.r.shape[0]} spheres, "
           f"{ib.n_markers} markers each, n_iter {ib.n_iter}, {args.threads} threads, "

@@ -38,7 +38,7 @@ def _components(parent, label):
 
 
 @jit.kernel
-def _group(label, ngroup, first, members):
+def group(label, ngroup, first, members):
     """The elements of each group in increasing order: ``members[first[k]:first[k + 1]]``."""
     n = label.size
     for k in range(ngroup + 1):
@@ -76,7 +76,7 @@ def clusters(pairs, c, cut_nb, sph_agg, n_agg, implicit, cl, nb):
             else:
                 _union(parent, first[a], i)
     ncl = _components(parent, cl_of[:n])
-    _group(cl_of[:n], ncl, cl_first, cl_sph)
+    group(cl_of[:n], ncl, cl_first, cl_sph)
     _neighbours(pairs, c, cut_nb, nb)
     return ncl
 

@@ -1,5 +1,5 @@
 """Multi-direct forcing of one step (Luo et al. 2007; Breugem 2012; Kempe & Froehlich 2012):
-interpolation and spreading passes on the slots, cluster by cluster.
+interpolation and spreading passes on the slots, in parallel over the whole suspension.
 
 Before a fluid step, with the pre-collision density and momentum ``rho, j`` of the stencil nodes,
 ``u = (j + g/2) / rho`` (Guo velocity with the uniform body force g only). Then ``n_iter`` passes:
@@ -21,15 +21,19 @@ shell, and a free sphere sees a drag a few percent different from a held one.
 How the work is laid out (docs/performance-coupling.md has the measurements): interpolation and
 spreading work on the 4-wide (x, y, z, h) slots with explicit vector instructions
 (``solver/jit.py``), with the separable stencil weights of ``setup.py`` reused by every pass.
-Each cluster (``clusters.py``) runs its whole step (per-sphere setup, warm start, all passes, the
-per-agglomerate 6x6 solves) alone, on one thread, on data that stays in cache; the slots are
-numbered cluster by cluster. Threads take the clusters, largest first, from a shared work queue
-(an atomic counter), each as soon as it is free. A cluster too large to share out (at a = 3 the
-spheres' reach joins most of a dense suspension into one) has its per-sphere setup done first by
-all threads, a few spheres at a time from a second queue; that setup writes only its own sphere's
-entries, so nothing changes but who computes them. Results do not depend on the thread count or on
-which thread takes which cluster (tested). Spreading needs no atomics: no two threads touch the
-same node (but the dummy slot of the nodes outside the fluid, which only ever receives zeros).
+Within a pass the work is Jacobi across spheres (every interpolation before any spreading), so
+the whole suspension runs in parallel in phases separated by barriers (one ``prange`` each; see
+:func:`forcing`). The planes of constant z are cut into one slab per worker
+(:func:`plan_owners`, balanced by the number of sphere centres): a worker does the per-sphere
+work of the spheres centred in its slab, and the spreading by owner-computes: it walks every
+sphere whose box reaches its slab, in global order, and writes only the stencil rows of its own
+planes, so every node sums its contributions in the same order (sphere by sphere, marker by
+marker) at any thread count, without atomics. The per-agglomerate work (6x6 solves, the load
+increments that move the end-of-step velocities) runs per agglomerate, its spheres in order.
+Which worker computes what never enters the arithmetic: the results are bitwise the same at any
+thread count (tested at 1, 2 and 3 threads), and bitwise those of the cluster-by-cluster driver
+this replaced (commit 8dd4055: each cluster of spheres that may share nodes ran on one thread,
+which at a = 3 left one cluster of 292 of 356 spheres on one thread).
 """
 import math
 
@@ -37,8 +41,10 @@ import numba
 import numpy as np
 
 from .. import jit
-from ..jit import prange, take_next, vfma, vspread
+from ..jit import prange, vfma, vspread
 from .bodies import add_force_moment, apply_loads, assemble_body, push_body, solve_body
+from .clusters import group
+from .footprints import padded_index
 from .setup import cross_sphere, setup_sphere
 
 
@@ -83,27 +89,24 @@ def _gather_any(Uf, Tb, W, m, t0, B, S1):
 
 
 @jit.inline
-def _scatter3(Uf, Tb, W, m, t0, B, f4):
-    """Roma kernel: U += w h f at the 27 stencil nodes (h = U[3] = 1 / (2 rho))."""
-    wx0, wx1, wx2 = W[m, 0], W[m, 1], W[m, 2]
-    u4 = np.uint64(4)
-    for cc in range(3):
-        for bb in range(3):
-            wzy, r = _stencil_row(W, m, t0, B, 3, cc, bb)
-            r = np.uint64(r)
-            vspread(Uf, np.uint64(Tb[r]) * u4, wzy * wx0, f4)
-            vspread(Uf, np.uint64(Tb[r + np.uint64(1)]) * u4, wzy * wx1, f4)
-            vspread(Uf, np.uint64(Tb[r + np.uint64(2)]) * u4, wzy * wx2, f4)
-
-
-@jit.inline
-def _scatter_any(Uf, Tb, W, m, t0, B, S1, f4):
-    """Any kernel: U += w h f at the S1^3 stencil nodes."""
+def _scatter_rows(Uf, Tb, W, m, t0, B, S1, zo, t, f4):
+    """U += w h f at the stencil nodes of marker m (box-local origin t0, width S1) that lie in the
+    box planes dz with ``zo[dz] == t`` (the planes worker t owns)."""
+    bz = t0 // (B * B)
     for cc in range(S1):
+        if zo[bz + cc] != t:
+            continue
         for bb in range(S1):
             wzy, r = _stencil_row(W, m, t0, B, S1, cc, bb)
-            for a in range(S1):
-                vspread(Uf, np.int64(Tb[r + a]) * 4, wzy * W[m, a], f4)
+            if S1 == 3:
+                ru = np.uint64(r)
+                u4 = np.uint64(4)
+                vspread(Uf, np.uint64(Tb[ru]) * u4, wzy * W[m, 0], f4)
+                vspread(Uf, np.uint64(Tb[ru + np.uint64(1)]) * u4, wzy * W[m, 1], f4)
+                vspread(Uf, np.uint64(Tb[ru + np.uint64(2)]) * u4, wzy * W[m, 2], f4)
+            else:
+                for a in range(S1):
+                    vspread(Uf, np.int64(Tb[r + a]) * 4, wzy * W[m, a], f4)
 
 
 @jit.kernel
@@ -166,19 +169,17 @@ def interp_sphere(i, B, Tb, Uf, target, want_slip, first, prm, mk, ps):
 
 
 @jit.kernel
-def spread_sphere(i, warm, B, Tb, Uf, X, arm, prm, mk, ps):
-    """Add this pass's force increments dF of the markers of sphere i into ``mk.Fm`` (``warm``:
-    the previous step's marker forces Fm0; else 2 rho_m (e + the body's response ``X`` (6,) at
-    the marker, arm ``arm`` + offset)) and spread them into the node velocities,
-    U += w dF dV h. ps.sums[i]: (sum dF, sum off x dF, sum gam dF, sum gam_vec x dF) for the load
-    increments."""
-    offs, W, T0, rm, e, Fm0, Fm, dFm, gam = mk.offs, mk.W, mk.T0, mk.rm, mk.e, mk.Fm0, mk.Fm, mk.dFm, mk.gam
-    kid, dV = prm.kid, prm.dV
+def marker_forces(i, warm, X, arm, prm, mk, ps):
+    """This pass's force increments dF of the markers of sphere i into ``mk.dFm``, added to
+    ``mk.Fm`` (``warm``: the previous step's marker forces Fm0; else 2 rho_m (e + the body's
+    response ``X`` (6,) at the marker, arm ``arm`` + offset)). ps.sums[i]: (sum dF, sum off x dF,
+    sum gam dF, sum gam_vec x dF) for the load increments. The spreading is
+    :func:`spread_owned`."""
+    offs, rm, e, Fm0, Fm, dFm, gam = mk.offs, mk.rm, mk.e, mk.Fm0, mk.Fm, mk.dFm, mk.gam
     sums = ps.sums
     X0, X1, X2, X3, X4, X5 = X
     ax, ay, az = arm
     NL = offs.shape[0]
-    S1 = 3 if kid == 0 else 4
     own = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # sum dF, sum off x dF
     inner = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # sum gam dF, sum gam_vec x dF
     for j in range(NL):
@@ -203,81 +204,59 @@ def spread_sphere(i, warm, B, Tb, Uf, X, arm, prm, mk, ps):
         dFm[m, 2] = fz
         own = add_force_moment(own, (1.0, ox, oy, oz), fx, fy, fz)
         inner = add_force_moment(inner, gam[m], fx, fy, fz)
-        f4 = (dV * fx, dV * fy, dV * fz, 0.0)
-        if kid == 0:
-            _scatter3(Uf, Tb, W, m, T0[m], B, f4)
-        else:
-            _scatter_any(Uf, Tb, W, m, T0[m], B, S1, f4)
     sums[i, 0], sums[i, 1], sums[i, 2], sums[i, 3], sums[i, 4], sums[i, 5] = own
     sums[i, 6], sums[i, 7], sums[i, 8], sums[i, 9], sums[i, 10], sums[i, 11] = inner
 
 
-@jit.inline
-def _setup_one(i, sph, fp, nodes, prm, box, arow, cross, mk, inn):
-    """Sphere i's setup (``setup.setup_sphere``) and, with the inner fluid, its cross entries
-    (``setup.cross_sphere``, on the box just filled). Writes only sphere i's entries."""
-    setup_sphere(i, sph, fp, nodes, prm, mk, box, arow, inn)
-    if prm.inner:
-        cross_sphere(i, sph, fp, arow, prm, box, cross, mk.offs)
+@jit.kernel
+def spread_owned(i, t, B, Tb, Uf, zo, prm, mk):
+    """Owner-computes spreading: the increments ``mk.dFm`` of the markers of sphere i into the
+    node velocities, U += w dF dV h, at the stencil nodes of the box planes that worker t owns
+    (``zo[dz] == t``, sphere i's row of ``Owners.zown``), marker by marker."""
+    W, T0, dFm = mk.W, mk.T0, mk.dFm
+    dV = prm.dV
+    NL = mk.offs.shape[0]
+    S1 = 3 if prm.kid == 0 else 4
+    for j in range(NL):
+        m = i * NL + j
+        f4 = (dV * dFm[m, 0], dV * dFm[m, 1], dV * dFm[m, 2], 0.0)
+        _scatter_rows(Uf, Tb, W, m, T0[m], B, S1, zo, t, f4)
 
 
 @jit.kernel
-def _setup_cluster(members, done, sph, fp, nodes, prm, box, arow, cross, mk, inn):
-    """Per-sphere setup of the spheres ``members`` of one cluster (:func:`_setup_one`; skipped
-    when ``done``: set up already, sphere by sphere, by :func:`forcing`), then the cross entries
-    normalised with their markers' norms and subtracted from the markers' outside share
-    ``beta`` (in member order)."""
-    if not done:
-        for i in members:
-            _setup_one(i, sph, fp, nodes, prm, box, arow, cross, mk, inn)
-    x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
-    for i in members:
-        for q in range(x_first[i], x_first[i + 1]):
-            m = x_m[q]
-            nm = mk.mnorm[m]
-            for k in range(4):
-                x_g[q, k] *= nm
-            mk.beta[m] -= x_g[q, 0]
-
-
-@jit.kernel
-def _start_loads(members, prm, inn, bd, loads):
-    """The loads of a cluster's spheres before the passes: the explicit part of the inner-fluid
-    correction (P0 - P_prev, L0 - L_prev), and its effect on the bodies."""
-    Fsph, Tsph, Fibm, Tibm, Fin, Tin = loads
-    prev = prm.inner and prm.have_prev
-    for i in members:
-        for k in range(3):
-            Fsph[i, k] = inn.P0[i, k] - inn.Pp[i, k] if prev else 0.0
-            Tsph[i, k] = inn.L0[i, k] - inn.Lp[i, k] if prev else 0.0
-            Fibm[i, k] = 0.0
-            Tibm[i, k] = 0.0
-            Fin[i, k] = 0.0
-            Tin[i, k] = 0.0
-        if prm.implicit:
-            push_body(bd, i, Fsph[i, 0], Fsph[i, 1], Fsph[i, 2], Tsph[i, 0], Tsph[i, 1], Tsph[i, 2])
-
-
-@jit.kernel
-def _start_forces(members, Uf, fp, prm, mk, ps, cross, bd, loads):
-    """The marker forces of a cluster before the passes: with warm start the previous step's,
-    spread and applied as a first increment; else zero."""
-    B = fp.xa.shape[1]
-    z3 = (0.0, 0.0, 0.0)
-    z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    if prm.warm:
-        for i in members:
-            spread_sphere(i, True, B, fp.Tbox[i], Uf, z6, z3, prm, mk, ps)
-        for i in members:
-            apply_loads(i, prm, ps, cross, mk.dFm, bd, loads)
-    else:
-        NL = mk.offs.shape[0]
-        for i in members:
-            for j in range(NL):
-                m = i * NL + j
-                mk.Fm[m, 0] = 0.0
-                mk.Fm[m, 1] = 0.0
-                mk.Fm[m, 2] = 0.0
+def plan_owners(c, o, B, nz, per_z, nwork, implicit, agg_first, ow):
+    """Fill ``ow`` (:class:`state.Owners`) for spheres at ``c`` with box origins ``o``: the
+    padded planes 1..nz cut into ``nwork`` slabs of consecutive planes holding about nsph / nwork
+    sphere centres each, the spheres of each worker, the worker of every plane of every box
+    (``per_z``: z periodic, planes wrapped), and the units of the load updates (the agglomerates
+    ``agg_first`` with ``implicit``, else the spheres)."""
+    nsph = c.shape[0]
+    home_first, home_list, home_of, zown, unit_first = ow
+    cnt = np.zeros(nz + 2, dtype=np.int64)
+    for i in range(nsph):
+        p = int(math.floor(c[i, 2] + 0.5))
+        p, inside = padded_index(p, nz, per_z)
+        cnt[min(max(p, 1), nz)] += 1
+    slab = np.full(nz + 2, -1, dtype=np.int64)
+    before = 0
+    for p in range(1, nz + 1):
+        slab[p] = min(nwork - 1, (before * nwork) // max(nsph, 1))
+        before += cnt[p]
+    for i in range(nsph):
+        p = int(math.floor(c[i, 2] + 0.5))
+        p, inside = padded_index(p, nz, per_z)
+        home_of[i] = slab[min(max(p, 1), nz)]
+        for dz in range(B):
+            pz, ok = padded_index(o[i, 2] + dz, nz, per_z)
+            zown[i, dz] = slab[pz] if ok else -1
+    group(home_of, nwork, home_first, home_list)
+    if implicit:
+        for a in range(agg_first.size):
+            unit_first[a] = agg_first[a]
+        return agg_first.size - 1
+    for i in range(nsph + 1):
+        unit_first[i] = i
+    return nsph
 
 
 @jit.inline
@@ -297,89 +276,126 @@ def _target(i, prm, sph, bd):
 
 
 @jit.kernel
-def _solve_bodies(members, it, bd, ps):
-    """The body responses of this pass for the agglomerates of a cluster (each solved once, at
-    its first sphere; its matrix assembled on the first pass)."""
-    for i in members:
-        a = bd.sph_agg[i]
-        if i == bd.first[a]:
-            if it == 0:
-                assemble_body(a, bd, ps.csum)
-            solve_body(a, bd, ps.esum)
-
-
-@jit.kernel
-def _passes(members, Uf, sph, fp, prm, mk, ps, cross, bd, loads):
-    """The ``n_iter`` passes of a cluster: interpolate the slip, solve the bodies' response
-    (implicit coupling), spread the force increments, apply the load increments; then, with
-    ``final_slip``, one more interpolation for the slip after the last pass."""
-    B = fp.xa.shape[1]
-    n_iter = prm.n_iter
-    z3 = (0.0, 0.0, 0.0)
-    z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    for it in range(n_iter + 1):
-        want_slip = it == n_iter or (it == n_iter - 1 and not prm.final_slip)
-        for i in members:
-            interp_sphere(i, B, fp.Tbox[i], Uf, _target(i, prm, sph, bd), want_slip, it == 0, prm, mk, ps)
-        if it == n_iter:
-            break
-        if prm.implicit:
-            _solve_bodies(members, it, bd, ps)
-        for i in members:
-            if prm.implicit:
-                a = bd.sph_agg[i]
-                xs, arm = bd.xs, bd.arm
-                spread_sphere(i, False, B, fp.Tbox[i], Uf, (xs[a, 0], xs[a, 1], xs[a, 2], xs[a, 3], xs[a, 4],
-                              xs[a, 5]), (arm[i, 0], arm[i, 1], arm[i, 2]), prm, mk, ps)
-            else:
-                spread_sphere(i, False, B, fp.Tbox[i], Uf, z6, z3, prm, mk, ps)
-        for i in members:
-            apply_loads(i, prm, ps, cross, mk.dFm, bd, loads)
-        if it == n_iter - 1 and not prm.final_slip:
-            break
-
-
-#: spheres per item of the work queue of the per-sphere setup of split clusters
-SETUP_CHUNK = 4
+def _start_loads(i, prm, inn, bd, loads):
+    """Sphere i's loads before the passes: the explicit part of the inner-fluid correction
+    (P0 - P_prev, L0 - L_prev), and its effect on its body."""
+    Fsph, Tsph, Fibm, Tibm, Fin, Tin = loads
+    prev = prm.inner and prm.have_prev
+    for k in range(3):
+        Fsph[i, k] = inn.P0[i, k] - inn.Pp[i, k] if prev else 0.0
+        Tsph[i, k] = inn.L0[i, k] - inn.Lp[i, k] if prev else 0.0
+        Fibm[i, k] = 0.0
+        Tibm[i, k] = 0.0
+        Fin[i, k] = 0.0
+        Tin[i, k] = 0.0
+    if prm.implicit:
+        push_body(bd, i, Fsph[i, 0], Fsph[i, 1], Fsph[i, 2], Tsph[i, 0], Tsph[i, 1], Tsph[i, 2])
 
 
 @jit.parallel
-def forcing(nwork, queue, split, sph, fp, nodes, prm, scratch, cross, mk, inn, bd, ps, loads):
-    """The whole multi-direct forcing of one step, cluster by cluster (clusters share no stencil
-    node, so each runs its setup and all its passes alone, on one thread, on data that stays in
-    cache). ``nwork`` workers take the clusters in the order ``queue.order`` (largest first) from
-    a shared queue (``queue.next[0]``, zero on entry), each as soon as it is free. The arguments
-    are the NamedTuples of ``state.py``.
+def forcing(nwork, ow, nunit, sph, fp, nodes, prm, scratch, cross, mk, inn, bd, ps, loads):
+    """The whole multi-direct forcing of one step on ``nwork`` workers (the arguments are the
+    NamedTuples of ``state.py``; ``ow`` from :func:`plan_owners`, ``nunit`` units of the load
+    updates), in phases separated by barriers (each ``prange`` loop ends in one):
 
-    ``split = (flag, spheres, next)``: clusters too large to share out (``flag[k] != 0``) have
-    their per-sphere setup done first by all workers, ``SETUP_CHUNK`` spheres of ``spheres`` at a
-    time from the shared counter ``next`` (zero on entry): that setup writes only the sphere's
-    own entries, so the results are bitwise those of the cluster-by-cluster setup, whichever
-    worker does it."""
+    1. the per-sphere setup (``setup.setup_sphere``, ``setup.cross_sphere``; without warm start
+       also zero marker forces), each sphere by its home worker, in a thread-private box;
+    2. the cross entries normalised with their markers' norms (by the home worker of their
+       sphere), then subtracted from the markers' outside share ``beta`` (by the home worker of
+       the marker's sphere, walking the entries in global order);
+    3. the loads before the passes, per unit;
+    4. with warm start a first spreading of the previous step's marker forces (pass -1); then
+       ``n_iter`` passes: interpolation (home workers), the bodies' 6x6 solves
+       (per agglomerate), the marker force increments (home workers), the owner-computes
+       spreading (every worker into its own planes, spheres and markers in global order), the
+       load increments (per unit, its spheres in order); with ``final_slip`` one more
+       interpolation.
+
+    Every value is computed by exactly one worker, in an order that does not depend on which, and
+    every node receives its contributions in global sphere and marker order: bitwise the same at
+    any thread count."""
     Uf = nodes.U.reshape(-1)
-    order = queue.order
-    flag, pre, pnext = split
-    nchunk = (pre.size + SETUP_CHUNK - 1) // SETUP_CHUNK
-    if nchunk > 0:
-        for b in prange(nwork):
-            box = scratch.box[numba.get_thread_id()]
-            arow = scratch.rows[numba.get_thread_id()]
-            for _ in range(nchunk):
-                q = take_next(pnext)
-                if q >= nchunk:
-                    break
-                for t in range(q * SETUP_CHUNK, min(pre.size, (q + 1) * SETUP_CHUNK)):
-                    _setup_one(pre[t], sph, fp, nodes, prm, box, arow, cross, mk, inn)
-    for b in prange(nwork):
-        box = scratch.box[numba.get_thread_id()]
-        arow = scratch.rows[numba.get_thread_id()]
-        for _ in range(order.size):
-            cq = take_next(queue.next)
-            if cq >= order.size:
+    home_first, home_list, home_of, zown, unit_first = ow
+    nsph = zown.shape[0]
+    B = fp.xa.shape[1]
+    NL = mk.offs.shape[0]
+    # arrays written inside the prange loops are bound here: numba 0.68 drops a store
+    # ``tuple.field[i] = v`` written directly (or inlined) in a prange body; calls into
+    # kernels are fine
+    Fm, beta, mnorm = mk.Fm, mk.beta, mk.mnorm
+    z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    z3 = (0.0, 0.0, 0.0)
+    # 1. setup
+    for t in prange(nwork):
+        tid = numba.get_thread_id()
+        box = scratch.box[tid]
+        arow = scratch.rows[tid]
+        for s in range(home_first[t], home_first[t + 1]):
+            i = home_list[s]
+            setup_sphere(i, sph, fp, nodes, prm, mk, box, arow, inn)
+            if prm.inner:
+                cross_sphere(i, sph, fp, arow, prm, box, cross, mk.offs)
+            if not prm.warm:
+                for m in range(i * NL, (i + 1) * NL):
+                    Fm[m, 0] = 0.0
+                    Fm[m, 1] = 0.0
+                    Fm[m, 2] = 0.0
+    # 2. cross entries
+    if prm.inner:
+        x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
+        for t in prange(nwork):
+            for s in range(home_first[t], home_first[t + 1]):
+                i = home_list[s]
+                for q in range(x_first[i], x_first[i + 1]):
+                    nm = mnorm[x_m[q]]
+                    for k in range(4):
+                        x_g[q, k] *= nm
+        for t in prange(nwork):
+            for q in range(x_first[nsph]):
+                m = x_m[q]
+                if home_of[m // NL] == t:
+                    beta[m] -= x_g[q, 0]
+    # 3. loads before the passes
+    for u in prange(nunit):
+        for i in range(unit_first[u], unit_first[u + 1]):
+            _start_loads(i, prm, inn, bd, loads)
+    # 4. warm start (it = -1) and the passes
+    n_iter = prm.n_iter
+    for it in range(-1 if prm.warm else 0, n_iter + 1):
+        if it >= 0:
+            want_slip = it == n_iter or (it == n_iter - 1 and not prm.final_slip)
+            for t in prange(nwork):
+                for s in range(home_first[t], home_first[t + 1]):
+                    i = home_list[s]
+                    interp_sphere(i, B, fp.Tbox[i], Uf, _target(i, prm, sph, bd), want_slip, it == 0, prm, mk, ps)
+            if it == n_iter:
                 break
-            cl = order[cq]
-            members = queue.members[queue.first[cl]:queue.first[cl + 1]]
-            _setup_cluster(members, flag[cl] != 0, sph, fp, nodes, prm, box, arow, cross, mk, inn)
-            _start_loads(members, prm, inn, bd, loads)
-            _start_forces(members, Uf, fp, prm, mk, ps, cross, bd, loads)
-            _passes(members, Uf, sph, fp, prm, mk, ps, cross, bd, loads)
+            if prm.implicit:
+                for a in prange(bd.mass.size):
+                    if it == 0:
+                        assemble_body(a, bd, ps.csum)
+                    solve_body(a, bd, ps.esum)
+        for t in prange(nwork):
+            for s in range(home_first[t], home_first[t + 1]):
+                i = home_list[s]
+                if prm.implicit and it >= 0:
+                    a = bd.sph_agg[i]
+                    xs, arm = bd.xs, bd.arm
+                    marker_forces(i, False, (xs[a, 0], xs[a, 1], xs[a, 2], xs[a, 3], xs[a, 4], xs[a, 5]),
+                                  (arm[i, 0], arm[i, 1], arm[i, 2]), prm, mk, ps)
+                else:
+                    marker_forces(i, it < 0, z6, z3, prm, mk, ps)
+        for t in prange(nwork):
+            for i in range(nsph):
+                zo = zown[i]
+                mine = False
+                for dz in range(B):
+                    if zo[dz] == t:
+                        mine = True
+                if mine:
+                    spread_owned(i, t, B, fp.Tbox[i], Uf, zo, prm, mk)
+        for u in prange(nunit):
+            for i in range(unit_first[u], unit_first[u + 1]):
+                apply_loads(i, prm, ps, cross, mk.dFm, bd, loads)
+        if it == n_iter - 1 and not prm.final_slip:
+            break

@@ -601,20 +601,21 @@ def test_matches_the_golden_outputs(case):
         assert np.abs(v).max(initial=0.0) == pytest.approx(vmax, rel=1e-10, abs=1e-300), key
 
 
-def _two_coupled_steps(nthr, share=IBM.SPLIT_SHARE):
+def _two_coupled_steps(nthr, scene=None):
     """Two implicit coupled steps of the golden scene stretched along x on ``nthr`` threads, the
-    parallel path forced, large clusters split at ``share``: per step (F, T, node force, inner
-    momenta, marker forces), and the number of clusters."""
+    parallel path forced: per step (F, T, node force, inner momenta, marker forces), and the
+    number of clusters. ``scene``: (periodic, a) of the fluid and the spheres (default: x
+    periodic, a = 2.5)."""
     import numba
 
+    periodic, a = scene or ((True, False, False), 2.5)
     old = numba.get_num_threads()
     numba.set_num_threads(nthr)
     try:
-        (fl,) = _scene_fluids((True, False, False), None, n=1, nx=78)
-        agg = _scene_bodies(2.5, stretch=3.0)
-        ib = IBM(fl, 2.5)
+        (fl,) = _scene_fluids(periodic, None, n=1, nx=78)
+        agg = _scene_bodies(a, stretch=3.0)
+        ib = IBM(fl, a)
         ib.SERIAL_MARKERS = 0  # run the parallel path even on this small case
-        ib.SPLIT_SHARE = share
         out = []
         for _ in range(2):
             fl.prepare()
@@ -632,25 +633,39 @@ def _bitwise_equal(a, b):
     return all(np.array_equal(x, y) for sa, sb in zip(a, b) for x, y in zip(sa, sb))
 
 
-def test_result_does_not_depend_on_the_thread_count():
-    """Clusters of spheres are computed the same way whichever thread takes them: bitwise."""
+def _two_coupled_steps_at(nthr, scene, tmp_path):
+    """:func:`_two_coupled_steps` at ``nthr`` threads: in this process where numba has that many,
+    else in a child process started with ``NUMBA_NUM_THREADS=nthr`` (the kernels come from the
+    on-disk cache)."""
+    import numba
+    import subprocess
+
+    if nthr <= numba.config.NUMBA_NUM_THREADS:
+        return _two_coupled_steps(nthr, scene)[0]
+    out = tmp_path / f"steps{nthr}.npz"
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env = dict(os.environ, NUMBA_NUM_THREADS=str(nthr),
+               PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
+    subprocess.run([sys.executable, os.path.abspath(__file__), "--two-steps", str(nthr), str(out), repr(scene)],
+                   check=True, env=env)
+    rec = np.load(out)
+    return [tuple(rec[f"{s}/{k}"] for k in range(5)) for s in range(2)]
+
+
+@pytest.mark.parametrize("scene", [None, ((True, True, True), 3.0)])
+def test_result_does_not_depend_on_the_thread_count(scene, tmp_path):
+    """The owner-computes forcing (z-slabs per worker, spreading in global sphere order) gives
+    bitwise the same results at 1, 2 and 3 threads (3 in a child process where numba has fewer):
+    also with z periodic (the slabs wrap) and with the spheres' reach joining them into one
+    cluster (a = 3)."""
     import numba
 
     if numba.config.NUMBA_NUM_THREADS < 2:
-        pytest.skip("one thread only")
-    (one, _), (two, ncl) = _two_coupled_steps(1), _two_coupled_steps(2)
-    assert ncl >= 2
-    assert _bitwise_equal(one, two)
-
-
-def test_shared_setup_of_large_clusters_changes_no_bit():
-    """The per-sphere setup of a large cluster shared out among the threads (``IBM.SPLIT_SHARE``)
-    gives bitwise the results of the cluster-by-cluster setup."""
-    import numba
-
-    if numba.config.NUMBA_NUM_THREADS < 2:
-        pytest.skip("one thread only")
-    assert _bitwise_equal(_two_coupled_steps(2, math.inf)[0], _two_coupled_steps(2, 0.0)[0])
+        pytest.skip("one numba thread only (NUMBA_NUM_THREADS)")
+    one, ncl = _two_coupled_steps(1, scene)
+    assert ncl >= 1 and np.abs(one[-1][2]).max() > 0
+    for n in (2, 3):
+        assert _bitwise_equal(one, _two_coupled_steps_at(n, scene, tmp_path)), f"{n} threads"
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
@@ -705,7 +720,13 @@ def accuracy_against_n_iter(n_iters=(1, 2, 3), a=3.0):
 
 
 if __name__ == "__main__":
-    if sys.argv[1:] == ["--write-golden"]:
+    if sys.argv[1:2] == ["--two-steps"]:
+        # python tests/ibm/test_ibm.py --two-steps NTHR OUT.npz SCENE (for the thread-count test)
+        import ast
+
+        steps, _ = _two_coupled_steps(int(sys.argv[2]), ast.literal_eval(sys.argv[4]))
+        np.savez(sys.argv[3], **{f"{s}/{k}": v for s, st in enumerate(steps) for k, v in enumerate(st)})
+    elif sys.argv[1:] == ["--write-golden"]:
         write_golden()
         print(f"wrote {GOLDEN_FILE}")
     elif sys.argv[1:2] == ["--accuracy"]:
@@ -713,4 +734,5 @@ if __name__ == "__main__":
         rest = [float(v) for v in sys.argv[2:]]
         accuracy_against_n_iter(tuple(int(v) for v in rest[1:]) or (1, 2, 3), rest[0] if rest else 3.0)
     else:
-        raise SystemExit("usage: python tests/ibm/test_ibm.py --write-golden | --accuracy [a] [n_iter ...]")
+        raise SystemExit("usage: python tests/ibm/test_ibm.py --write-golden | --accuracy [a] [n_iter ...] | "
+                         "--two-steps NTHR OUT.npz SCENE")
