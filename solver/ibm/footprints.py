@@ -3,13 +3,13 @@
 Every sphere owns a box of B^3 padded nodes (origin ``o``) that holds its footprint: the stencil
 nodes of its markers and its inner cells, per (z, y) row of the box an x-interval. The intervals
 of all spheres are merged row by row into x-runs of distinct nodes; the runs number the local
-"slots" 0..K-1 in row order (slot K is a dummy that stands for nodes outside the fluid interior),
-so that the slots of a z-slab of the channel, which one thread spreads into (``forcing.py``), are
-contiguous. ``Fluid.moments_on_runs`` reads rho and j
-on the runs, each run as 19 contiguous rows of the population array (layout f[z][y][q][x]), once
-per step. ``Tbox`` maps a node of a sphere's box to its slot. Per slot the velocity and
-1/(2 rho) sit together (U = (ux, uy, uz, h)); solid nodes and nodes outside the fluid hold zeros,
-so they take no weight and get no force.
+"slots" 0..K-1 (slot K is a dummy that stands for nodes outside the fluid interior), cluster by
+cluster so that the data of a cluster is contiguous (within a cluster in row order, so that the
+slots of a z-slab of a large cluster, which one worker spreads into, are contiguous too).
+``Fluid.moments_on_runs`` reads rho and j on the runs, each run as 19 contiguous rows of the
+population array (layout f[z][y][q][x]), once per step. ``Tbox`` maps a node of a sphere's box to
+its slot. Per slot the velocity and 1/(2 rho) sit together (U = (ux, uy, uz, h)); solid nodes
+and nodes outside the fluid hold zeros, so they take no weight and get no force.
 
 The node force goes into a dense (3, N) field in the fluid dtype that the caller passes to
 ``Fluid.step``; only the nodes of the runs are written, so ``clear_runs`` resets just those, and
@@ -72,13 +72,13 @@ def footprints(c, ext, r_m, hw, R_in, B, dims, periodic, NY, o, row_id, xa, xb):
 
 
 @jit.kernel
-def _bucket_intervals(fp, nx, per_x, nrows, work, fill):
+def _bucket_intervals(fp, nx, per_x, nrows, sph_cl, work, fill):
     """The footprint intervals of all spheres, bucketed by row: those of row r are entries
-    ``cnt[r]..cnt[r + 1] - 1`` of (ent_s, ent_l) = (first padded x, length), with
-    ``work`` = (cnt, ent_s, ent_l); wrapped into 1..nx when x is periodic, clipped to it
+    ``cnt[r]..cnt[r + 1] - 1`` of (ent_s, ent_l, ent_c) = (first padded x, length, cluster), with
+    ``work`` = (cnt, ent_s, ent_l, ent_c); wrapped into 1..nx when x is periodic, clipped to it
     otherwise (length 0: beyond a wall). ``fill`` (nrows) is a work array."""
     row_id, xa, o = fp.row_id, fp.xa, fp.o
-    cnt, ent_s, ent_l = work
+    cnt, ent_s, ent_l, ent_c = work
     nsph, B = row_id.shape[0], row_id.shape[1]
     for r in range(nrows + 1):
         cnt[r] = 0
@@ -113,11 +113,12 @@ def _bucket_intervals(fp, nx, per_x, nrows, work, fill):
                 p = fill[r]
                 ent_s[p] = pa
                 ent_l[p] = ln
+                ent_c[p] = sph_cl[i]
                 fill[r] = p + 1
 
 
 @jit.kernel
-def _sort_row(lo, hi, ent_s, ent_l):
+def _sort_row(lo, hi, ent_s, ent_l, ent_c):
     """Drop the empty entries lo..hi - 1 (intervals entirely beyond a wall along x) and sort the
     rest by start (insertion sort); returns the new end."""
     q = lo
@@ -125,17 +126,20 @@ def _sort_row(lo, hi, ent_s, ent_l):
         if ent_l[p] > 0:
             ent_s[q] = ent_s[p]
             ent_l[q] = ent_l[p]
+            ent_c[q] = ent_c[p]
             q += 1
     hi = q
     for p in range(lo + 1, hi):
-        s, ln = ent_s[p], ent_l[p]
+        s, ln, cl = ent_s[p], ent_l[p], ent_c[p]
         q = p - 1
         while q >= lo and ent_s[q] > s:
             ent_s[q + 1] = ent_s[q]
             ent_l[q + 1] = ent_l[q]
+            ent_c[q + 1] = ent_c[q]
             q -= 1
         ent_s[q + 1] = s
         ent_l[q + 1] = ln
+        ent_c[q + 1] = cl
     return hi
 
 
@@ -143,7 +147,7 @@ def _sort_row(lo, hi, ent_s, ent_l):
 def _fold_periodic_row(first, nr, nx, runs):
     """The runs first..nr - 1 of a periodic row: fold those that the last run reaches past
     x = nx into it; returns the new number of runs."""
-    run_row, run_x0, run_len = runs.row, runs.x0, runs.length
+    run_row, run_x0, run_len, run_cl = runs.row, runs.x0, runs.length, runs.cl
     last = nr - 1
     while last > first and run_x0[last] + run_len[last] - 1 - nx >= run_x0[first] - 1:
         e = max(run_x0[last] + run_len[last] - 1, run_x0[first] + run_len[first] - 1 + nx)
@@ -152,6 +156,7 @@ def _fold_periodic_row(first, nr, nx, runs):
             run_row[q] = run_row[q + 1]
             run_x0[q] = run_x0[q + 1]
             run_len[q] = run_len[q + 1]
+            run_cl[q] = run_cl[q + 1]
         last -= 1
         nr -= 1
     if run_len[last] >= nx:  # the whole row
@@ -164,10 +169,11 @@ def _fold_periodic_row(first, nr, nx, runs):
 def _merge_row(r, lo, hi, work, nr, runs):
     """Merge the sorted intervals lo..hi - 1 of row r into runs from run ``nr`` on; returns the
     new number of runs."""
-    cnt, ent_s, ent_l = work
-    run_row, run_x0, run_len = runs.row, runs.x0, runs.length
+    cnt, ent_s, ent_l, ent_c = work
+    run_row, run_x0, run_len, run_cl = runs.row, runs.x0, runs.length, runs.cl
     s0 = ent_s[lo]
     e0 = s0 + ent_l[lo] - 1
+    c0 = ent_c[lo]
     for p in range(lo + 1, hi):
         s = ent_s[p]
         e = s + ent_l[p] - 1
@@ -177,21 +183,31 @@ def _merge_row(r, lo, hi, work, nr, runs):
             run_row[nr] = r
             run_x0[nr] = s0
             run_len[nr] = e0 - s0 + 1
+            run_cl[nr] = c0
             nr += 1
-            s0, e0 = s, e
+            s0, e0, c0 = s, e, ent_c[p]
     run_row[nr] = r
     run_x0[nr] = s0
     run_len[nr] = e0 - s0 + 1
+    run_cl[nr] = c0
     return nr + 1
 
 
 @jit.kernel
-def _number_slots(nr, runs):
-    """Slot bases of the runs 0..nr - 1 in run (row) order; returns the number of slots K."""
-    K = 0
+def _number_slots(nr, ncl, runs):
+    """Slot bases of the runs 0..nr - 1, cluster by cluster; returns the number of slots K."""
+    run_len, run_base, run_cl = runs.length, runs.base, runs.cl
+    start = np.zeros(ncl + 1, dtype=np.int64)
     for q in range(nr):
-        runs.base[q] = K
-        K += runs.length[q]
+        start[run_cl[q] + 1] += run_len[q]
+    for k in range(ncl):
+        start[k + 1] += start[k]
+    for q in range(nr):
+        run_base[q] = start[run_cl[q]]
+        start[run_cl[q]] += run_len[q]
+    K = start[ncl] if ncl > 0 else 0
+    for q in range(nr):
+        K = max(K, run_base[q] + run_len[q])
     return K
 
 
@@ -199,8 +215,8 @@ def _number_slots(nr, runs):
 def _merge_one_row(r, lo, hi, nx, per_x, work, tmp):
     """Sort and merge the intervals lo..hi - 1 of row r into runs written from ``tmp[lo]`` on
     (a row has no more runs than intervals); returns their number."""
-    cnt, ent_s, ent_l = work
-    hi = _sort_row(lo, hi, ent_s, ent_l)
+    cnt, ent_s, ent_l, ent_c = work
+    hi = _sort_row(lo, hi, ent_s, ent_l, ent_c)
     if hi == lo:
         return 0
     nr = _merge_row(r, lo, hi, work, lo, tmp)
@@ -216,21 +232,23 @@ def _copy_runs(src, dst, n, tmp, runs):
         runs.row[dst + q] = tmp.row[src + q]
         runs.x0[dst + q] = tmp.x0[src + q]
         runs.length[dst + q] = tmp.length[src + q]
+        runs.cl[dst + q] = tmp.cl[src + q]
 
 
 @jit.parallel
-def merge_runs(fp, nx, per_x, nrows, work, tmp, runs):
+def merge_runs(fp, nx, per_x, nrows, sph_cl, ncl, work, tmp, runs):
     """Merge the footprint intervals of all spheres into x-runs of distinct nodes, row by row
     (circularly when x is periodic), the rows in parallel. Returns (number of runs, number of
-    slots K). Runs are sorted by row; ``row_first`` (nrows + 1) indexes them per row; the slots
-    are numbered in run order. ``fp``: the footprints (:class:`state.Footprint`), ``work``:
-    (cnt, ent_s, ent_l) work arrays, ``tmp``: a :class:`state.Runs` of work arrays (row, x0,
-    length used) where each row is merged first, from its first interval on, ``runs``: the
-    :class:`state.Runs` to fill (capacity nsph B^2 each). The runs do not depend on the thread
-    count."""
+    slots K). Runs are sorted by row; ``row_first`` (nrows + 1) indexes them per row. The slots
+    are numbered cluster by cluster (``sph_cl``: cluster of each sphere; a run belongs to the
+    cluster of its first interval), so that the data of a cluster is contiguous. ``fp``: the
+    footprints (:class:`state.Footprint`), ``work``: (cnt, ent_s, ent_l, ent_c) work arrays,
+    ``tmp``: a :class:`state.Runs` of work arrays (row, x0, length, cl used) where each row is
+    merged first, from its first interval on, ``runs``: the :class:`state.Runs` to fill
+    (capacity nsph B^2 each). The runs do not depend on the thread count."""
     cnt = work[0]
     row_first = runs.row_first
-    _bucket_intervals(fp, nx, per_x, nrows, work, row_first)  # row_first: fill pointers
+    _bucket_intervals(fp, nx, per_x, nrows, sph_cl, work, row_first)  # row_first: fill pointers
     for r in prange(nrows):
         row_first[r] = _merge_one_row(r, cnt[r], cnt[r + 1], nx, per_x, work, tmp)
     nr = 0
@@ -241,7 +259,7 @@ def merge_runs(fp, nx, per_x, nrows, work, tmp, runs):
     row_first[nrows] = nr
     for r in prange(nrows):
         _copy_runs(cnt[r], row_first[r], row_first[r + 1] - row_first[r], tmp, runs)
-    return nr, _number_slots(nr, runs)
+    return nr, _number_slots(nr, ncl, runs)
 
 
 @jit.parallel

@@ -41,7 +41,7 @@ import numba
 import numpy as np
 
 from .. import jit
-from ..jit import prange, vfma, vspread
+from ..jit import prange, take_next, vfma, vspread
 from .bodies import add_force_moment, apply_loads, assemble_body, push_body, solve_body
 from .clusters import group
 from .footprints import padded_index
@@ -224,39 +224,52 @@ def spread_owned(i, t, B, Tb, Uf, zo, prm, mk):
 
 
 @jit.kernel
-def plan_owners(c, o, B, nz, per_z, nwork, implicit, agg_first, ow):
-    """Fill ``ow`` (:class:`state.Owners`) for spheres at ``c`` with box origins ``o``: the
-    padded planes 1..nz cut into ``nwork`` slabs of consecutive planes holding about nsph / nwork
-    sphere centres each, the spheres of each worker, the worker of every plane of every box
-    (``per_z``: z periodic, planes wrapped), and the units of the load updates (the agglomerates
-    ``agg_first`` with ``implicit``, else the spheres)."""
+def plan_owners(c, o, B, nz, per_z, nwork, implicit, sph_agg, big, ow):
+    """Fill ``ow`` (:class:`state.Owners`) for spheres at ``c`` with box origins ``o``, of which
+    those of ``big`` (ascending) are forced in parallel phases: the padded planes 1..nz cut into
+    ``nwork`` slabs of consecutive planes holding about len(big) / nwork of their centres each,
+    the spheres of each worker, the worker of every plane of their boxes (``per_z``: z periodic,
+    planes wrapped; the other spheres' planes get worker 0: one worker spreads all of them), and
+    the units of their load updates (their agglomerates ``sph_agg`` with ``implicit``, else the
+    spheres). Returns the number of units."""
     nsph = c.shape[0]
-    home_first, home_list, home_of, zown, unit_first = ow
+    nbig = big.size
+    home_first, home_list, home_of, zown, unit_first, _ = ow
     cnt = np.zeros(nz + 2, dtype=np.int64)
-    for i in range(nsph):
-        p = int(math.floor(c[i, 2] + 0.5))
-        p, inside = padded_index(p, nz, per_z)
+    for s in range(nbig):
+        p, inside = padded_index(int(math.floor(c[big[s], 2] + 0.5)), nz, per_z)
         cnt[min(max(p, 1), nz)] += 1
     slab = np.full(nz + 2, -1, dtype=np.int64)
     before = 0
     for p in range(1, nz + 1):
-        slab[p] = min(nwork - 1, (before * nwork) // max(nsph, 1))
+        slab[p] = min(nwork - 1, (before * nwork) // max(nbig, 1))
         before += cnt[p]
     for i in range(nsph):
-        p = int(math.floor(c[i, 2] + 0.5))
-        p, inside = padded_index(p, nz, per_z)
-        home_of[i] = slab[min(max(p, 1), nz)]
+        home_of[i] = -1
         for dz in range(B):
             pz, ok = padded_index(o[i, 2] + dz, nz, per_z)
-            zown[i, dz] = slab[pz] if ok else -1
-    group(home_of, nwork, home_first, home_list)
-    if implicit:
-        for a in range(agg_first.size):
-            unit_first[a] = agg_first[a]
-        return agg_first.size - 1
-    for i in range(nsph + 1):
-        unit_first[i] = i
-    return nsph
+            zown[i, dz] = 0 if ok else -1
+    for s in range(nbig):
+        i = big[s]
+        p, inside = padded_index(int(math.floor(c[i, 2] + 0.5)), nz, per_z)
+        home_of[i] = slab[min(max(p, 1), nz)]
+        for dz in range(B):
+            if zown[i, dz] == 0:
+                pz, ok = padded_index(o[i, 2] + dz, nz, per_z)
+                zown[i, dz] = slab[pz]
+    lab = np.empty(nbig, dtype=np.int64)
+    for s in range(nbig):
+        lab[s] = home_of[big[s]]
+    group(lab, nwork, home_first, home_list)
+    for k in range(nbig):
+        home_list[k] = big[home_list[k]]
+    nunit = 0
+    for s in range(nbig):
+        if not implicit or s == 0 or sph_agg[big[s]] != sph_agg[big[s - 1]]:
+            unit_first[nunit] = s
+            nunit += 1
+    unit_first[nunit] = nbig
+    return nunit
 
 
 @jit.inline
@@ -292,110 +305,193 @@ def _start_loads(i, prm, inn, bd, loads):
         push_body(bd, i, Fsph[i, 0], Fsph[i, 1], Fsph[i, 2], Tsph[i, 0], Tsph[i, 1], Tsph[i, 2])
 
 
-@jit.parallel
-def forcing(nwork, ow, nunit, sph, fp, nodes, prm, scratch, cross, mk, inn, bd, ps, loads):
-    """The whole multi-direct forcing of one step on ``nwork`` workers (the arguments are the
-    NamedTuples of ``state.py``; ``ow`` from :func:`plan_owners`, ``nunit`` units of the load
-    updates), in phases separated by barriers (each ``prange`` loop ends in one):
+@jit.kernel
+def _forces_of(i, it, prm, bd, mk, ps):
+    """The marker force increments of sphere i in pass ``it`` (:func:`marker_forces`; pass -1:
+    the warm start)."""
+    if prm.implicit and it >= 0:
+        a = bd.sph_agg[i]
+        xs, arm = bd.xs, bd.arm
+        marker_forces(i, False, (xs[a, 0], xs[a, 1], xs[a, 2], xs[a, 3], xs[a, 4], xs[a, 5]),
+                      (arm[i, 0], arm[i, 1], arm[i, 2]), prm, mk, ps)
+    else:
+        marker_forces(i, it < 0, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), prm, mk, ps)
 
-    1. the per-sphere setup (``setup.setup_sphere``, ``setup.cross_sphere``; without warm start
-       also zero marker forces), each sphere by its home worker, in a thread-private box;
+
+@jit.kernel
+def _setup_one(i, sph, fp, nodes, prm, box, arow, cross, mk, inn):
+    """Sphere i's setup (``setup.setup_sphere``), with the inner fluid its cross entries
+    (``setup.cross_sphere``, on the box just filled), without warm start zero marker forces.
+    Writes only sphere i's entries."""
+    setup_sphere(i, sph, fp, nodes, prm, mk, box, arow, inn)
+    if prm.inner:
+        cross_sphere(i, sph, fp, arow, prm, box, cross, mk.offs)
+    if not prm.warm:
+        NL = mk.offs.shape[0]
+        for m in range(i * NL, (i + 1) * NL):
+            mk.Fm[m, 0] = 0.0
+            mk.Fm[m, 1] = 0.0
+            mk.Fm[m, 2] = 0.0
+
+
+@jit.kernel
+def _normalise_cross(i, cross, mnorm):
+    """Sphere i's cross entries normalised with their markers' norms."""
+    x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
+    for q in range(x_first[i], x_first[i + 1]):
+        nm = mnorm[x_m[q]]
+        for k in range(4):
+            x_g[q, k] *= nm
+
+
+@jit.kernel
+def _solve(a, it, bd, ps):
+    """Agglomerate a's body response of pass ``it`` (its matrix assembled on the first pass)."""
+    if it == 0:
+        assemble_body(a, bd, ps.csum)
+    solve_body(a, bd, ps.esum)
+
+
+@jit.kernel
+def cluster_step(members, Uf, sph, fp, nodes, prm, box, arow, cross, mk, inn, bd, ps, loads, zown):
+    """The whole forcing of one cluster (spheres ``members``, ascending, that share no stencil
+    node with the others) on one thread, on data that stays in cache: setup, cross entries, start
+    loads, warm start and passes as in :func:`forcing`, sphere after sphere in member order
+    (``zown``: the spheres' planes, all of worker 0)."""
+    B = fp.xa.shape[1]
+    NL = mk.offs.shape[0]
+    x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
+    for i in members:
+        _setup_one(i, sph, fp, nodes, prm, box, arow, cross, mk, inn)
+    if prm.inner:
+        for i in members:
+            _normalise_cross(i, cross, mk.mnorm)
+            for q in range(x_first[i], x_first[i + 1]):
+                mk.beta[x_m[q]] -= x_g[q, 0]
+    for i in members:
+        _start_loads(i, prm, inn, bd, loads)
+    n_iter = prm.n_iter
+    for it in range(-1 if prm.warm else 0, n_iter + 1):
+        if it >= 0:
+            want_slip = it == n_iter or (it == n_iter - 1 and not prm.final_slip)
+            for i in members:
+                interp_sphere(i, B, fp.Tbox[i], Uf, _target(i, prm, sph, bd), want_slip, it == 0, prm, mk, ps)
+            if it == n_iter:
+                break
+            if prm.implicit:
+                for i in members:
+                    a = bd.sph_agg[i]
+                    if i == bd.first[a]:
+                        _solve(a, it, bd, ps)
+        for i in members:
+            _forces_of(i, it, prm, bd, mk, ps)
+            spread_owned(i, 0, B, fp.Tbox[i], Uf, zown[i], prm, mk)
+        for i in members:
+            apply_loads(i, prm, ps, cross, mk.dFm, bd, loads)
+        if it == n_iter - 1 and not prm.final_slip:
+            break
+
+
+@jit.parallel
+def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cross, mk, inn, bd, ps, loads):
+    """The whole multi-direct forcing of one step on ``nwork`` workers (the arguments are the
+    NamedTuples of ``state.py``). The spheres ``ow.big`` (those of the clusters too large to
+    leave to one worker; :func:`plan_owners` fills ``ow``, with ``nunit`` units of the load
+    updates) are forced together in phases separated by barriers (each ``prange`` loop ends in
+    one):
+
+    1. the per-sphere setup (:func:`_setup_one`), each sphere by its home worker, in a
+       thread-private box;
     2. the cross entries normalised with their markers' norms (by the home worker of their
        sphere), then subtracted from the markers' outside share ``beta`` (by the home worker of
        the marker's sphere, walking the entries in global order);
     3. the loads before the passes, per unit;
     4. with warm start a first spreading of the previous step's marker forces (pass -1); then
-       ``n_iter`` passes: interpolation (home workers), the bodies' 6x6 solves
-       (per agglomerate), the marker force increments (home workers), the owner-computes
-       spreading (every worker into its own planes, spheres and markers in global order), the
-       load increments (per unit, its spheres in order); with ``final_slip`` one more
-       interpolation.
+       ``n_iter`` passes: interpolation (home workers), the bodies' 6x6 solves (per
+       agglomerate), the marker force increments (home workers), the owner-computes spreading
+       (every worker into its own planes, spheres and markers in global order), the load
+       increments (per unit, its spheres in order); with ``final_slip`` one more interpolation.
+
+    Then the other clusters, each whole on one worker (:func:`cluster_step`), taken in the order
+    ``queue.order`` (largest first) from a shared counter ``queue.next`` (zero on entry) as soon
+    as a worker is free.
 
     Every value is computed by exactly one worker, in an order that does not depend on which, and
     every node receives its contributions in global sphere and marker order: bitwise the same at
-    any thread count."""
+    any thread count and whichever clusters are forced in phases."""
     Uf = nodes.U.reshape(-1)
-    home_first, home_list, home_of, zown, unit_first = ow
-    nsph = zown.shape[0]
+    home_first, home_list, home_of, zown, unit_first, big = ow
+    nbig = big.size
     B = fp.xa.shape[1]
     NL = mk.offs.shape[0]
     # arrays written inside the prange loops are bound here: numba 0.68 drops a store
     # ``tuple.field[i] = v`` written directly (or inlined) in a prange body; calls into
     # kernels are fine
-    Fm, beta, mnorm = mk.Fm, mk.beta, mk.mnorm
-    z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    z3 = (0.0, 0.0, 0.0)
-    # 1. setup
-    for t in prange(nwork):
-        tid = numba.get_thread_id()
-        box = scratch.box[tid]
-        arow = scratch.rows[tid]
-        for s in range(home_first[t], home_first[t + 1]):
-            i = home_list[s]
-            setup_sphere(i, sph, fp, nodes, prm, mk, box, arow, inn)
-            if prm.inner:
-                cross_sphere(i, sph, fp, arow, prm, box, cross, mk.offs)
-            if not prm.warm:
-                for m in range(i * NL, (i + 1) * NL):
-                    Fm[m, 0] = 0.0
-                    Fm[m, 1] = 0.0
-                    Fm[m, 2] = 0.0
-    # 2. cross entries
-    if prm.inner:
-        x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
+    beta, mnorm = mk.beta, mk.mnorm
+    if nbig > 0:
+        # 1. setup
         for t in prange(nwork):
+            tid = numba.get_thread_id()
             for s in range(home_first[t], home_first[t + 1]):
-                i = home_list[s]
-                for q in range(x_first[i], x_first[i + 1]):
-                    nm = mnorm[x_m[q]]
-                    for k in range(4):
-                        x_g[q, k] *= nm
-        for t in prange(nwork):
-            for q in range(x_first[nsph]):
-                m = x_m[q]
-                if home_of[m // NL] == t:
-                    beta[m] -= x_g[q, 0]
-    # 3. loads before the passes
-    for u in prange(nunit):
-        for i in range(unit_first[u], unit_first[u + 1]):
-            _start_loads(i, prm, inn, bd, loads)
-    # 4. warm start (it = -1) and the passes
-    n_iter = prm.n_iter
-    for it in range(-1 if prm.warm else 0, n_iter + 1):
-        if it >= 0:
-            want_slip = it == n_iter or (it == n_iter - 1 and not prm.final_slip)
+                _setup_one(home_list[s], sph, fp, nodes, prm, scratch.box[tid], scratch.rows[tid], cross, mk, inn)
+        # 2. cross entries
+        if prm.inner:
+            x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
             for t in prange(nwork):
                 for s in range(home_first[t], home_first[t + 1]):
-                    i = home_list[s]
-                    interp_sphere(i, B, fp.Tbox[i], Uf, _target(i, prm, sph, bd), want_slip, it == 0, prm, mk, ps)
-            if it == n_iter:
-                break
-            if prm.implicit:
-                for a in prange(bd.mass.size):
-                    if it == 0:
-                        assemble_body(a, bd, ps.csum)
-                    solve_body(a, bd, ps.esum)
-        for t in prange(nwork):
-            for s in range(home_first[t], home_first[t + 1]):
-                i = home_list[s]
-                if prm.implicit and it >= 0:
-                    a = bd.sph_agg[i]
-                    xs, arm = bd.xs, bd.arm
-                    marker_forces(i, False, (xs[a, 0], xs[a, 1], xs[a, 2], xs[a, 3], xs[a, 4], xs[a, 5]),
-                                  (arm[i, 0], arm[i, 1], arm[i, 2]), prm, mk, ps)
-                else:
-                    marker_forces(i, it < 0, z6, z3, prm, mk, ps)
-        for t in prange(nwork):
-            for i in range(nsph):
-                zo = zown[i]
-                mine = False
-                for dz in range(B):
-                    if zo[dz] == t:
-                        mine = True
-                if mine:
-                    spread_owned(i, t, B, fp.Tbox[i], Uf, zo, prm, mk)
+                    _normalise_cross(home_list[s], cross, mnorm)
+            for t in prange(nwork):
+                for s in range(nbig):
+                    i = big[s]
+                    for q in range(x_first[i], x_first[i + 1]):
+                        m = x_m[q]
+                        if home_of[m // NL] == t:
+                            beta[m] -= x_g[q, 0]
+        # 3. loads before the passes
         for u in prange(nunit):
-            for i in range(unit_first[u], unit_first[u + 1]):
-                apply_loads(i, prm, ps, cross, mk.dFm, bd, loads)
-        if it == n_iter - 1 and not prm.final_slip:
-            break
+            for s in range(unit_first[u], unit_first[u + 1]):
+                _start_loads(big[s], prm, inn, bd, loads)
+        # 4. warm start (it = -1) and the passes
+        n_iter = prm.n_iter
+        for it in range(-1 if prm.warm else 0, n_iter + 1):
+            if it >= 0:
+                want_slip = it == n_iter or (it == n_iter - 1 and not prm.final_slip)
+                for t in prange(nwork):
+                    for s in range(home_first[t], home_first[t + 1]):
+                        i = home_list[s]
+                        interp_sphere(i, B, fp.Tbox[i], Uf, _target(i, prm, sph, bd), want_slip, it == 0, prm, mk,
+                                      ps)
+                if it == n_iter:
+                    break
+                if prm.implicit:
+                    for u in prange(nunit):
+                        _solve(bd.sph_agg[big[unit_first[u]]], it, bd, ps)
+            for t in prange(nwork):
+                for s in range(home_first[t], home_first[t + 1]):
+                    _forces_of(home_list[s], it, prm, bd, mk, ps)
+            for t in prange(nwork):
+                for s in range(nbig):
+                    i = big[s]
+                    zo = zown[i]
+                    mine = False
+                    for dz in range(B):
+                        if zo[dz] == t:
+                            mine = True
+                    if mine:
+                        spread_owned(i, t, B, fp.Tbox[i], Uf, zo, prm, mk)
+            for u in prange(nunit):
+                for s in range(unit_first[u], unit_first[u + 1]):
+                    apply_loads(big[s], prm, ps, cross, mk.dFm, bd, loads)
+            if it == n_iter - 1 and not prm.final_slip:
+                break
+    # the other clusters, each on one worker
+    order = queue.order
+    for b in prange(nwork):
+        tid = numba.get_thread_id()
+        for _ in range(order.size):
+            cq = take_next(queue.next)
+            if cq >= order.size:
+                break
+            cl = order[cq]
+            cluster_step(queue.members[queue.first[cl]:queue.first[cl + 1]], Uf, sph, fp, nodes, prm,
+                         scratch.box[tid], scratch.rows[tid], cross, mk, inn, bd, ps, loads, zown)

@@ -8,14 +8,15 @@ Where the parts live (one job per module):
 * ``markers.py``: marker count, placement and volume (Uhlmann's rule, Fibonacci sphere);
 * ``delta.py``: the delta kernels (Roma 3-point, Peskin 4-point), stencils, plain interpolation
   and spreading;
-* ``clusters.py``: clusters of spheres that share no stencil node (counted), and the neighbours
-  whose markers reach a sphere's inner cells (on ``solver.particles.neighbours.pair_list``);
+* ``clusters.py``: clusters of spheres that share no stencil node, and the neighbours whose
+  markers reach a sphere's inner cells (on ``solver.particles.neighbours.pair_list``);
 * ``footprints.py``: the spheres' boxes and footprints, their x-runs and slots, the node state
   and the node force on the runs;
 * ``setup.py``: per sphere and step, the box, the inner cells' volume fractions and momentum,
   the markers' stencils and inner shares;
-* ``forcing.py``: the interpolation and spreading passes, in parallel over all spheres (z-slabs
-  owned by the workers, owner-computes spreading);
+* ``forcing.py``: the interpolation and spreading passes; clusters too large for one worker in
+  parallel phases (z-slabs owned by the workers, owner-computes spreading), the others cluster
+  by cluster;
 * ``bodies.py``: the 6x6 body systems of the implicit coupling and the load increments;
 * ``state.py``: the NamedTuples that group the arrays of each stage.
 
@@ -79,8 +80,8 @@ from .forcing import forcing, plan_owners
 from .markers import fibonacci_sphere, marker_count, marker_volume
 from .settings import (HALF_DIAG, INNER, KERNEL_DEFAULT, KERNEL_WIDTH, KERNELS, N_ITER_DEFAULT,
                        RETRACTION_DEFAULT, IBMError, kernel_id)
-from .state import (Bodies, Cross, Footprint, InnerFluid, Loads, MarkerSet, Nodes, Owners, Params, PassSums,
-                    Runs, Scratch, Spheres)
+from .state import (Bodies, ClusterQueue, Cross, Footprint, InnerFluid, Loads, MarkerSet, Nodes, Owners, Params,
+                    PassSums, Runs, Scratch, Spheres)
 
 __all__ = ["IBM", "IBMError", "KERNELS", "KERNEL_WIDTH", "KERNEL_DEFAULT", "INNER", "N_ITER_DEFAULT",
            "RETRACTION_DEFAULT", "HALF_DIAG", "marker_count", "fibonacci_sphere", "marker_volume", "delta_1d",
@@ -113,8 +114,7 @@ class IBM:
     ``omega_end`` (N, 3), and the angular momentum ``L_end`` (N, 3) that goes with them
     (``omega_end`` uses this step's orientation; advancing gives ``L_end`` exactly).
     ``Fm`` and ``slip`` are work buffers: valid until the call after next. ``n_clusters``: the
-    number of clusters of spheres that share no stencil node in the last call (for information:
-    the forcing runs over all spheres at once), ``n_cross``: the number of its
+    number of independent clusters of spheres of the last call, ``n_cross``: the number of its
     cross entries (markers of one sphere whose stencil reaches another's inner cells). ``timing``: set to a dict to
     collect the wall time of each stage of the step (seconds, accumulated under its name; for
     benchmarks).
@@ -328,17 +328,17 @@ class IBM:
             self._field = np.zeros((3, fl.N), dtype=fl.dtype)
         implicit = rig is not None
         bodies = self._bodies(rig)
-        # 1. the neighbours of every sphere (and the clusters of spheres that share no stencil
-        # node with the others, counted)
-        nb, ncl = self._clusters(c, bodies, implicit)
+        # 1. clusters of spheres that share no stencil node with the others
+        cl_first, cl_sph, nb, cl_of = self._clusters(c, bodies, implicit)
+        ncl = cl_first.size - 1
         t0 = self._tick("clusters", t0)
-        # 2. footprints, x-runs (slots numbered in row order), box -> slot maps
-        fp, runs, K = self._footprints(c)
+        # 2. footprints, x-runs (slots numbered cluster by cluster), box -> slot maps
+        fp, runs, K = self._footprints(c, cl_of, ncl)
         t0 = self._tick("runs", t0)
         # 3. moments on the runs, node velocities
         nodes = self._nodes(runs, K)
         t0 = self._tick("moments", t0)
-        # 4. the forcing, in parallel over all spheres
+        # 4. the forcing: the large clusters in parallel phases, the others cluster by cluster
         mk, warm = self._marker_set(nsph * self.n_markers)
         cross = self._cross(c, nb)
         self.n_cross = int(cross.x_first[-1])
@@ -349,9 +349,10 @@ class IBM:
                      have_prev, self.measure_slip)
         t0 = self._tick("setup", t0)
         nwork = max(1, numba.get_num_threads())
-        ow, nunit = self._owners(c, fp, nwork, bodies, implicit)
-        forcing(nwork, ow, nunit, Spheres(c, v, w), fp, nodes, prm, Scratch(self._scratch8, self._scratch_rows),
-                cross, mk, inn, bodies, ps, loads)
+        queue, big = self._share_out(cl_first, cl_sph, nwork)
+        ow, nunit = self._owners(c, fp, nwork, bodies, implicit, big)
+        forcing(nwork, queue, ow, nunit, Spheres(c, v, w), fp, nodes, prm,
+                Scratch(self._scratch8, self._scratch_rows), cross, mk, inn, bodies, ps, loads)
         t0 = self._tick("forcing", t0)
         # 5. the node force, loads and inner momenta after forcing (for the next step)
         self._finish(runs, nodes, mk, inn, bodies, loads, implicit, ncl)
@@ -382,9 +383,9 @@ class IBM:
         return Bodies(sph_agg, agg_first, arm, mass, Iw, Iinv, va, wa, np.zeros((NA, 6, 6)), np.zeros((NA, 6)))
 
     def _clusters(self, c, bodies, implicit):
-        """The neighbours of each sphere whose markers may reach its inner cells (from the pairs
-        of spheres that may share stencil nodes), and the number of clusters of spheres that
-        share no stencil node with the others."""
+        """The clusters of spheres that share no stencil node with the others (their spheres
+        ``cl_sph[cl_first[k]:cl_first[k + 1]]``), the neighbours of each sphere whose markers may
+        reach its inner cells, the cluster of each sphere."""
         nsph = c.shape[0]
         while True:
             cap = self._buf["pi"].shape[0] if "pi" in self._buf else 64 * nsph
@@ -403,21 +404,41 @@ class IBM:
         cut_nb = self._cut_nb if self.inner == "lattice" else -1.0
         ncl = clusters((npair, pi, pj, ps), c, cut_nb, bodies.sph_agg, bodies.mass.size, implicit,
                        (cl_of, cl_first, cl_sph), nb)
-        return nb, ncl
+        return cl_first[:ncl + 1], cl_sph, nb, cl_of
 
-    def _owners(self, c, fp, nwork, bodies, implicit):
-        """Who does what in the forcing (:class:`state.Owners`, ``forcing.plan_owners``): the
-        z-slab of each worker, its spheres, the worker of every plane of every box; and the
-        number of units of the load updates."""
+    #: with more than one worker, clusters of more than SPLIT_SHARE * nsph / nworkers spheres
+    #: are forced by all workers together (owner-computes), the others each by one worker
+    SPLIT_SHARE = 0.5
+
+    def _share_out(self, cl_first, cl_sph, nwork):
+        """The clusters left to one worker each (:class:`state.ClusterQueue`, largest first) and
+        the spheres of the others (ascending), which all workers force together: with more than
+        one worker, the clusters larger than ``SPLIT_SHARE * nsph / nwork``, which would keep one
+        worker busy while the others wait (at a = 3 the spheres' reach joins most of a dense
+        suspension into one cluster)."""
+        sizes = np.diff(cl_first)
+        share = sizes > self.SPLIT_SHARE * cl_sph.size / nwork if nwork > 1 else np.zeros(sizes.size, dtype=bool)
+        order = np.flatnonzero(~share)
+        order = np.ascontiguousarray(order[np.argsort(-sizes[order], kind="stable")], dtype=np.int64)
+        big = (np.sort(np.concatenate([cl_sph[cl_first[k]:cl_first[k + 1]] for k in np.flatnonzero(share)]))
+               if share.any() else np.zeros(0, dtype=np.int64))
+        return (ClusterQueue(order, np.zeros(1, dtype=np.int64), cl_first, cl_sph),
+                np.ascontiguousarray(big, dtype=np.int64))
+
+    def _owners(self, c, fp, nwork, bodies, implicit, big):
+        """Who does what in the phases of the forcing over the spheres ``big``
+        (:class:`state.Owners`, ``forcing.plan_owners``): the z-slab of each worker, its spheres,
+        the worker of every plane of every box; and the number of units of the load updates."""
         nsph = c.shape[0]
         geo = self.fluid.geometry
         ow = Owners(self._work("home_first", nwork + 1, (), np.int64), self._work("home_list", nsph, (), np.int64),
                     self._work("home_of", nsph, (), np.int64), self._work("zown", nsph, (self._B,), np.int64),
-                    self._work("unit_first", nsph + 1, (), np.int64))
-        nunit = plan_owners(c, fp.o, self._B, geo.nz, bool(geo.periodic[2]), nwork, implicit, bodies.first, ow)
+                    self._work("unit_first", nsph + 1, (), np.int64), big)
+        nunit = plan_owners(c, fp.o, self._B, geo.nz, bool(geo.periodic[2]), nwork, implicit, bodies.sph_agg, big,
+                            ow)
         return ow, nunit
 
-    def _footprints(self, c):
+    def _footprints(self, c, cl_of, ncl):
         """The footprints of the spheres at ``c``, their x-runs and the number of slots K."""
         nsph = c.shape[0]
         B = self._B
@@ -432,12 +453,14 @@ class IBM:
         nrows = NZ * NY
         cap = nsph * B * B
         work = tuple(self._work(name, n, (), np.int64) for name, n in
-                     (("cnt", nrows + 1), ("ent_s", cap), ("ent_l", cap)))
-        full = Runs(*(self._work(name, cap, (), np.int64) for name in ("run_row", "run_x0", "run_len", "run_base")),
+                     (("cnt", nrows + 1), ("ent_s", cap), ("ent_l", cap), ("ent_c", cap)))
+        full = Runs(*(self._work(name, cap, (), np.int64) for name in
+                      ("run_row", "run_x0", "run_len", "run_base", "run_cl")),
                     self._work("row_first", nrows + 1, (), np.int64))
-        tmp = Runs(*(self._work(name, cap, (), np.int64) for name in ("tmp_row", "tmp_x0", "tmp_len")), _EI, _EI)
-        nr, K = merge_runs(fp, nx, per_x, nrows, work, tmp, full)
-        runs = Runs(*(a[:nr] for a in full[:4]), full.row_first)
+        tmp = Runs(self._work("tmp_row", cap, (), np.int64), self._work("tmp_x0", cap, (), np.int64),
+                   self._work("tmp_len", cap, (), np.int64), _EI, self._work("tmp_cl", cap, (), np.int64), _EI)
+        nr, K = merge_runs(fp, nx, per_x, nrows, cl_of, ncl, work, tmp, full)
+        runs = Runs(*(a[:nr] for a in full[:5]), full.row_first)
         fill_boxes(fp, nx, per_x, runs, K)
         return fp, runs, K
 

@@ -31,12 +31,13 @@ class Footprint(NamedTuple):
 
 class Runs(NamedTuple):
     """The x-runs of distinct footprint nodes: run t covers ``length[t]`` nodes of padded row
-    ``row[t]`` from padded x ``x0[t]`` on, slots ``base[t]..``; ``row_first`` (nrows + 1) the
-    runs of each row."""
+    ``row[t]`` from padded x ``x0[t]`` on, slots ``base[t]..``; ``cl[t]`` its cluster;
+    ``row_first`` (nrows + 1) the runs of each row."""
     row: np.ndarray
     x0: np.ndarray
     length: np.ndarray
     base: np.ndarray
+    cl: np.ndarray
     row_first: np.ndarray
 
 
@@ -63,19 +64,32 @@ class Params(NamedTuple):
     final_slip: bool
 
 
+class ClusterQueue(NamedTuple):
+    """The clusters left to one worker each, in the order they are taken (``order``, largest
+    first), the shared counter of the work queue (``next`` (1,), zero on entry) and the spheres
+    of cluster k, ``members[first[k]:first[k + 1]]``."""
+    order: np.ndarray
+    next: np.ndarray
+    first: np.ndarray
+    members: np.ndarray
+
+
 class Owners(NamedTuple):
-    """Who does what in the forcing (``forcing.py``): the channel's planes of constant z are cut
-    into one slab per worker; worker t owns the spheres whose centre lies in its slab,
+    """Who does what in the phases of the forcing over the spheres ``big`` (ascending; the
+    clusters too large for one worker; ``forcing.py``): the channel's planes of constant z are
+    cut into one slab per worker; worker t owns the spheres whose centre lies in its slab,
     ``home_list[home_first[t]:home_first[t + 1]]`` (ascending; ``home_of`` the worker of each
-    sphere), and spreads into the nodes of its slab only: ``zown[i, dz]`` the worker of plane dz
-    of sphere i's box (-1 outside the fluid interior). ``unit_first``: the spheres of each unit
-    of the load updates, ``unit_first[u]..unit_first[u + 1] - 1`` (an agglomerate with implicit
-    coupling, else one sphere)."""
+    sphere, -1 for the others), and spreads into the nodes of its slab only: ``zown[i, dz]`` the
+    worker of plane dz of sphere i's box (-1 outside the fluid interior; 0 for the spheres that
+    are not in ``big``). ``unit_first``: the units of the load updates, spheres
+    ``big[unit_first[u]:unit_first[u + 1]]`` (an agglomerate with implicit coupling, else one
+    sphere)."""
     home_first: np.ndarray
     home_list: np.ndarray
     home_of: np.ndarray
     zown: np.ndarray
     unit_first: np.ndarray
+    big: np.ndarray
 
 
 class Scratch(NamedTuple):

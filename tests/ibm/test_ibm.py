@@ -601,11 +601,12 @@ def test_matches_the_golden_outputs(case):
         assert np.abs(v).max(initial=0.0) == pytest.approx(vmax, rel=1e-10, abs=1e-300), key
 
 
-def _two_coupled_steps(nthr, scene=None):
+def _two_coupled_steps(nthr, scene=None, share=IBM.SPLIT_SHARE):
     """Two implicit coupled steps of the golden scene stretched along x on ``nthr`` threads, the
-    parallel path forced: per step (F, T, node force, inner momenta, marker forces), and the
-    number of clusters. ``scene``: (periodic, a) of the fluid and the spheres (default: x
-    periodic, a = 2.5)."""
+    parallel path forced, clusters above ``share`` (``IBM.SPLIT_SHARE``) forced by all threads
+    together: per step (F, T, node force, inner momenta, marker forces), and the number of
+    clusters. ``scene``: (periodic, a) of the fluid and the spheres (default: x periodic,
+    a = 2.5)."""
     import numba
 
     periodic, a = scene or ((True, False, False), 2.5)
@@ -616,6 +617,7 @@ def _two_coupled_steps(nthr, scene=None):
         agg = _scene_bodies(a, stretch=3.0)
         ib = IBM(fl, a)
         ib.SERIAL_MARKERS = 0  # run the parallel path even on this small case
+        ib.SPLIT_SHARE = share
         out = []
         for _ in range(2):
             fl.prepare()
@@ -633,7 +635,7 @@ def _bitwise_equal(a, b):
     return all(np.array_equal(x, y) for sa, sb in zip(a, b) for x, y in zip(sa, sb))
 
 
-def _two_coupled_steps_at(nthr, scene, tmp_path):
+def _two_coupled_steps_at(nthr, scene, share, tmp_path):
     """:func:`_two_coupled_steps` at ``nthr`` threads: in this process where numba has that many,
     else in a child process started with ``NUMBA_NUM_THREADS=nthr`` (the kernels come from the
     on-disk cache)."""
@@ -641,12 +643,12 @@ def _two_coupled_steps_at(nthr, scene, tmp_path):
     import subprocess
 
     if nthr <= numba.config.NUMBA_NUM_THREADS:
-        return _two_coupled_steps(nthr, scene)[0]
+        return _two_coupled_steps(nthr, scene, share)[0]
     out = tmp_path / f"steps{nthr}.npz"
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ, NUMBA_NUM_THREADS=str(nthr),
                PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
-    subprocess.run([sys.executable, os.path.abspath(__file__), "--two-steps", str(nthr), str(out), repr(scene)],
+    subprocess.run([sys.executable, os.path.abspath(__file__), "--two-steps", str(nthr), str(out), repr(scene), repr(share)],
                    check=True, env=env)
     rec = np.load(out)
     return [tuple(rec[f"{s}/{k}"] for k in range(5)) for s in range(2)]
@@ -654,18 +656,20 @@ def _two_coupled_steps_at(nthr, scene, tmp_path):
 
 @pytest.mark.parametrize("scene", [None, ((True, True, True), 3.0)])
 def test_result_does_not_depend_on_the_thread_count(scene, tmp_path):
-    """The owner-computes forcing (z-slabs per worker, spreading in global sphere order) gives
-    bitwise the same results at 1, 2 and 3 threads (3 in a child process where numba has fewer):
-    also with z periodic (the slabs wrap) and with the spheres' reach joining them into one
-    cluster (a = 3)."""
+    """Bitwise the same results at 1 thread (every cluster on one worker), at 2 and 3 threads
+    (3 in a child process where numba has fewer) with the default share-out, and at 2 and 3
+    threads with every cluster forced by all workers together (``SPLIT_SHARE`` 0: z-slabs per
+    worker, owner-computes spreading): also with z periodic (the slabs wrap) and with the
+    spheres' reach joining most of them into one cluster (a = 3)."""
     import numba
 
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("one numba thread only (NUMBA_NUM_THREADS)")
     one, ncl = _two_coupled_steps(1, scene)
-    assert ncl >= 1 and np.abs(one[-1][2]).max() > 0
+    assert ncl >= 2 and np.abs(one[-1][2]).max() > 0
     for n in (2, 3):
-        assert _bitwise_equal(one, _two_coupled_steps_at(n, scene, tmp_path)), f"{n} threads"
+        for share in (IBM.SPLIT_SHARE, 0.0):
+            assert _bitwise_equal(one, _two_coupled_steps_at(n, scene, share, tmp_path)), (n, share)
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
@@ -721,10 +725,10 @@ def accuracy_against_n_iter(n_iters=(1, 2, 3), a=3.0):
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--two-steps"]:
-        # python tests/ibm/test_ibm.py --two-steps NTHR OUT.npz SCENE (for the thread-count test)
+        # python tests/ibm/test_ibm.py --two-steps NTHR OUT.npz SCENE SHARE (for the thread-count test)
         import ast
 
-        steps, _ = _two_coupled_steps(int(sys.argv[2]), ast.literal_eval(sys.argv[4]))
+        steps, _ = _two_coupled_steps(int(sys.argv[2]), ast.literal_eval(sys.argv[4]), float(sys.argv[5]))
         np.savez(sys.argv[3], **{f"{s}/{k}": v for s, st in enumerate(steps) for k, v in enumerate(st)})
     elif sys.argv[1:] == ["--write-golden"]:
         write_golden()
@@ -735,4 +739,4 @@ if __name__ == "__main__":
         accuracy_against_n_iter(tuple(int(v) for v in rest[1:]) or (1, 2, 3), rest[0] if rest else 3.0)
     else:
         raise SystemExit("usage: python tests/ibm/test_ibm.py --write-golden | --accuracy [a] [n_iter ...] | "
-                         "--two-steps NTHR OUT.npz SCENE")
+                         "--two-steps NTHR OUT.npz SCENE SHARE")
