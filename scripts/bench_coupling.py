@@ -14,9 +14,12 @@ the warm start of the forcing), then, in each repeat, times
     ``fluid.step(force, runs)`` (the fluid step with the IBM force field read on the IBM's forced
     x-runs, or at every node with ``--dense-force``; ``prepare`` included),
 and, apart, the particle update of a step with a contact within reach (the sub-stepped path,
-``Suspension._substep``, timed with the state restored), and with ``--ab N`` the forced fluid step
+``Suspension._substep``, timed with the state restored), with ``--ab N`` the forced fluid step
 with the force read on the forced runs and at every node against the fluid-only step, in N
-interleaved rounds,
+interleaved rounds, and with ``--ab-ibm N --reference DIR`` the IBM part of the step
+(``forces_for`` + ``clear``) of this checkout against that of another checkout ``DIR`` (its
+``solver`` package imported as ``solver_ref``, an IBM built with the same settings on the same
+fluid and bodies), with a fluid-only step, in N interleaved rounds,
 
 per step, and prints the median over all timed steps and the median of the per-repeat medians,
 with the ratios to the fluid-only step. The parts are timed by wrapping the methods of the
@@ -86,6 +89,55 @@ def build(args):
     return cr
 
 
+def reference_ibm_class(path):
+    """The ``IBM`` class of the checkout at ``path``: its ``solver`` package imported under the
+    name ``solver_ref`` (so that both versions live in one process)."""
+    import importlib
+    import importlib.util
+
+    if "solver_ref" not in sys.modules:
+        pkg = os.path.join(os.path.abspath(path), "solver")
+        spec = importlib.util.spec_from_file_location("solver_ref", os.path.join(pkg, "__init__.py"),
+                                                      submodule_search_locations=[pkg])
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules["solver_ref"] = mod
+        spec.loader.exec_module(mod)
+    return importlib.import_module("solver_ref.ibm.ibm").IBM
+
+
+def interleaved_ibm(args, cr):
+    """``--ab-ibm``: the IBM part of a step (``forces_for`` + ``clear``, on the bodies as they
+    are) of this checkout and of the reference one, and a fluid-only step, in ``args.ab_ibm``
+    interleaved rounds after 3 warm-up calls each; medians in ms and their ratio."""
+    fl, sp = cr.fluid, cr.susp
+    ib, b = sp.ibm, sp.bodies
+    ref = reference_ibm_class(args.reference)(fl, ib.a_input, n_iter=ib.n_iter, kernel=ib.kernel,
+                                              retraction=ib.retraction, inner=ib.inner, warm_start=ib.warm_start)
+    call = {"ibm": type(ib).forces_for, "ref_ibm": type(ref).forces_for}
+    clear = {"ibm": type(ib).clear, "ref_ibm": type(ref).clear}
+    objs = {"ibm": ib, "ref_ibm": ref}
+    ts = {"fluid": [], "ibm": [], "ref_ibm": []}
+    for r in range(args.ab_ibm + 3):
+        t = time.perf_counter()
+        type(fl).step(fl, None)
+        dt = time.perf_counter() - t
+        if r >= 3:
+            ts["fluid"].append(dt)
+        for k in ("ibm", "ref_ibm"):
+            fl.prepare()
+            t = time.perf_counter()
+            call[k](objs[k], b)
+            clear[k](objs[k])
+            dt = time.perf_counter() - t
+            if r >= 3:
+                ts[k].append(dt)
+    med = {f"{k}_ms": 1e3 * statistics.median(v) for k, v in ts.items()}
+    med["ibm_over_ref"] = med["ibm_ms"] / med["ref_ibm_ms"]
+    med["rounds"] = args.ab_ibm
+    med["reference"] = os.path.abspath(args.reference)
+    return med
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--phi", type=float, default=0.093)
@@ -105,6 +157,10 @@ def main(argv=None):
                     help="forced fluid step reads the whole (3, N) force field, not just the IBM's forced x-runs")
     ap.add_argument("--ab", type=int, default=0, metavar="N",
                     help="also time N interleaved rounds of fluid-only / forced (runs) / forced (dense) steps")
+    ap.add_argument("--ab-ibm", type=int, default=0, metavar="N",
+                    help="with --reference: also time N interleaved rounds of fluid-only step / this IBM / the reference IBM")
+    ap.add_argument("--reference", default=None, metavar="DIR",
+                    help="a checkout of another commit (e.g. git worktree add /tmp/ref COMMIT) whose IBM --ab-ibm times")
     ap.add_argument("--json", default=None, help="write the results to this file")
     args = ap.parse_args(argv)
 
@@ -215,6 +271,8 @@ def main(argv=None):
                     ts[k].append(time.perf_counter() - t)
         clock.take()
         ab = {k: statistics.median(v) / statistics.median(ts["fluid"]) for k, v in ts.items()}
+    ab_ibm = interleaved_ibm(args, cr) if args.ab_ibm and args.reference else {}
+    clock.take()
     med = {k: statistics.median(all_steps[k]) for k in keys}
     med_rep = {k: statistics.median(per_rep[k]) for k in keys}
     f = med["fluid"]
@@ -230,6 +288,10 @@ def main(argv=None):
     if ab:
         print(f"  interleaved ({args.ab} x 2 steps each): forced step / fluid-only step = "
               f"{ab['forced_runs']:.3f} (force read on the forced runs), {ab['forced_dense']:.3f} (at every node)")
+    if ab_ibm:
+        print(f"  interleaved ({args.ab_ibm} rounds, medians): fluid-only {ab_ibm['fluid_ms']:.2f} ms, IBM "
+              f"{ab_ibm['ibm_ms']:.2f} ms, reference IBM {ab_ibm['ref_ibm_ms']:.2f} ms ({args.reference}); "
+              f"IBM / reference {ab_ibm['ibm_over_ref']:.3f}")
     stages = {}
     if has_stages and ib.timing:
         stages = {k: 1e3 * v / coupled_steps for k, v in ib.timing.items()}
@@ -242,7 +304,7 @@ def main(argv=None):
         median_ms={k: 1e3 * v for k, v in med.items()}, median_of_repeats_ms={k: 1e3 * v for k, v in med_rep.items()},
         per_repeat_ms={k: [1e3 * v for v in per_rep[k]] for k in keys},
         ratio_to_fluid={k: med[k] / f for k in keys}, ibm_stages_mean_ms=stages,
-        forced_step_interleaved_ratio=ab, substep_ms=sub_ms, n_sub_contact=int(getattr(sp, "n_sub_contact", 0)))
+        forced_step_interleaved_ratio=ab, ibm_against_reference=ab_ibm, substep_ms=sub_ms, n_sub_contact=int(getattr(sp, "n_sub_contact", 0)))
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     res["populations_mb"] = cr.fluid.f.nbytes / 1e6
     print(f"  peak resident memory {res['peak_rss_mb']:.0f} MB = {res['peak_rss_mb'] / res['populations_mb']:.2f} x "

@@ -169,13 +169,13 @@ def interp_sphere(i, B, Tb, Uf, target, want_slip, first, prm, mk, ps):
 
 
 @jit.kernel
-def marker_forces(i, warm, X, arm, prm, mk, ps):
-    """This pass's force increments dF of the markers of sphere i into ``mk.dFm``, added to
+def marker_forces(i, warm, X, arm, prm, mk, ps, dFm):
+    """This pass's force increments dF of the markers of sphere i into ``dFm`` (M, 3), added to
     ``mk.Fm`` (``warm``: the previous step's marker forces Fm0; else 2 rho_m (e + the body's
     response ``X`` (6,) at the marker, arm ``arm`` + offset)). ps.sums[i]: (sum dF, sum off x dF,
     sum gam dF, sum gam_vec x dF) for the load increments. The spreading is
     :func:`spread_owned`."""
-    offs, rm, e, Fm0, Fm, dFm, gam = mk.offs, mk.rm, mk.e, mk.Fm0, mk.Fm, mk.dFm, mk.gam
+    offs, rm, e, Fm0, Fm, gam = mk.offs, mk.rm, mk.e, mk.Fm0, mk.Fm, mk.gam
     sums = ps.sums
     X0, X1, X2, X3, X4, X5 = X
     ax, ay, az = arm
@@ -209,11 +209,11 @@ def marker_forces(i, warm, X, arm, prm, mk, ps):
 
 
 @jit.kernel
-def spread_owned(i, t, B, Tb, Uf, zo, prm, mk):
-    """Owner-computes spreading: the increments ``mk.dFm`` of the markers of sphere i into the
+def spread_owned(i, t, B, Tb, Uf, zo, prm, mk, dFm):
+    """Owner-computes spreading: the increments ``dFm`` of the markers of sphere i into the
     node velocities, U += w dF dV h, at the stencil nodes of the box planes that worker t owns
     (``zo[dz] == t``, sphere i's row of ``Owners.zown``), marker by marker."""
-    W, T0, dFm = mk.W, mk.T0, mk.dFm
+    W, T0 = mk.W, mk.T0
     dV = prm.dV
     NL = mk.offs.shape[0]
     S1 = 3 if prm.kid == 0 else 4
@@ -226,49 +226,50 @@ def spread_owned(i, t, B, Tb, Uf, zo, prm, mk):
 @jit.kernel
 def plan_owners(c, o, B, nz, per_z, nwork, implicit, sph_agg, big, ow):
     """Fill ``ow`` (:class:`state.Owners`) for spheres at ``c`` with box origins ``o``, of which
-    those of ``big`` (ascending) are forced in parallel phases: the padded planes 1..nz cut into
-    ``nwork`` slabs of consecutive planes holding about len(big) / nwork of their centres each,
-    the spheres of each worker, the worker of every plane of their boxes (``per_z``: z periodic,
-    planes wrapped; the other spheres' planes get worker 0: one worker spreads all of them), and
-    the units of their load updates (their agglomerates ``sph_agg`` with ``implicit``, else the
-    spheres). Returns the number of units."""
+    those of ``big`` (ascending) are forced in parallel phases: their units (their agglomerates
+    ``sph_agg`` with ``implicit``, else the spheres), the padded planes 1..nz cut into ``nwork``
+    slabs of consecutive planes holding about 1 / nwork of the units' first centres each, the
+    units of each worker (by the slab of their first sphere's centre), the worker of every
+    sphere, and the worker of every plane of every box (``per_z``: z periodic, planes wrapped;
+    the other spheres' planes get worker 0: one worker spreads all of them). Returns the number
+    of units."""
     nsph = c.shape[0]
     nbig = big.size
     home_first, home_list, home_of, zown, unit_first, _ = ow
-    cnt = np.zeros(nz + 2, dtype=np.int64)
-    for s in range(nbig):
-        p, inside = padded_index(int(math.floor(c[big[s], 2] + 0.5)), nz, per_z)
-        cnt[min(max(p, 1), nz)] += 1
-    slab = np.full(nz + 2, -1, dtype=np.int64)
-    before = 0
-    for p in range(1, nz + 1):
-        slab[p] = min(nwork - 1, (before * nwork) // max(nbig, 1))
-        before += cnt[p]
-    for i in range(nsph):
-        home_of[i] = -1
-        for dz in range(B):
-            pz, ok = padded_index(o[i, 2] + dz, nz, per_z)
-            zown[i, dz] = 0 if ok else -1
-    for s in range(nbig):
-        i = big[s]
-        p, inside = padded_index(int(math.floor(c[i, 2] + 0.5)), nz, per_z)
-        home_of[i] = slab[min(max(p, 1), nz)]
-        for dz in range(B):
-            if zown[i, dz] == 0:
-                pz, ok = padded_index(o[i, 2] + dz, nz, per_z)
-                zown[i, dz] = slab[pz]
-    lab = np.empty(nbig, dtype=np.int64)
-    for s in range(nbig):
-        lab[s] = home_of[big[s]]
-    group(lab, nwork, home_first, home_list)
-    for k in range(nbig):
-        home_list[k] = big[home_list[k]]
     nunit = 0
     for s in range(nbig):
         if not implicit or s == 0 or sph_agg[big[s]] != sph_agg[big[s - 1]]:
             unit_first[nunit] = s
             nunit += 1
     unit_first[nunit] = nbig
+    plane = np.empty(nunit, dtype=np.int64)
+    cnt = np.zeros(nz + 2, dtype=np.int64)
+    for u in range(nunit):
+        p, inside = padded_index(int(math.floor(c[big[unit_first[u]], 2] + 0.5)), nz, per_z)
+        plane[u] = min(max(p, 1), nz)
+        cnt[plane[u]] += 1
+    slab = np.full(nz + 2, -1, dtype=np.int64)
+    before = 0
+    for p in range(1, nz + 1):
+        slab[p] = min(nwork - 1, (before * nwork) // max(nunit, 1))
+        before += cnt[p]
+    for i in range(nsph):
+        home_of[i] = -1
+        for dz in range(B):
+            pz, ok = padded_index(o[i, 2] + dz, nz, per_z)
+            zown[i, dz] = 0 if ok else -1
+    lab = np.empty(nunit, dtype=np.int64)
+    for u in range(nunit):
+        lab[u] = slab[plane[u]]
+        for s in range(unit_first[u], unit_first[u + 1]):
+            home_of[big[s]] = lab[u]
+    for s in range(nbig):
+        i = big[s]
+        for dz in range(B):
+            if zown[i, dz] == 0:
+                pz, ok = padded_index(o[i, 2] + dz, nz, per_z)
+                zown[i, dz] = slab[pz]
+    group(lab, nwork, home_first, home_list)
     return nunit
 
 
@@ -308,14 +309,16 @@ def _start_loads(i, prm, inn, bd, loads):
 @jit.kernel
 def _forces_of(i, it, prm, bd, mk, ps):
     """The marker force increments of sphere i in pass ``it`` (:func:`marker_forces`; pass -1:
-    the warm start)."""
+    the warm start) into ``mk.dFm[it & 1]`` (two buffers: a unit's load increments of pass
+    it - 1 read its neighbours' increments while they compute those of pass it)."""
+    dFm = mk.dFm[it & 1]
     if prm.implicit and it >= 0:
         a = bd.sph_agg[i]
         xs, arm = bd.xs, bd.arm
         marker_forces(i, False, (xs[a, 0], xs[a, 1], xs[a, 2], xs[a, 3], xs[a, 4], xs[a, 5]),
-                      (arm[i, 0], arm[i, 1], arm[i, 2]), prm, mk, ps)
+                      (arm[i, 0], arm[i, 1], arm[i, 2]), prm, mk, ps, dFm)
     else:
-        marker_forces(i, it < 0, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), prm, mk, ps)
+        marker_forces(i, it < 0, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), prm, mk, ps, dFm)
 
 
 @jit.kernel
@@ -385,11 +388,67 @@ def cluster_step(members, Uf, sph, fp, nodes, prm, box, arow, cross, mk, inn, bd
                         _solve(a, it, bd, ps)
         for i in members:
             _forces_of(i, it, prm, bd, mk, ps)
-            spread_owned(i, 0, B, fp.Tbox[i], Uf, zown[i], prm, mk)
+            spread_owned(i, 0, B, fp.Tbox[i], Uf, zown[i], prm, mk, mk.dFm[it & 1])
         for i in members:
-            apply_loads(i, prm, ps, cross, mk.dFm, bd, loads)
+            apply_loads(i, prm, ps, cross, mk.dFm[it & 1], bd, loads)
         if it == n_iter - 1 and not prm.final_slip:
             break
+
+
+@jit.kernel
+def _cross_owned(t, big, home_of, cross, mk):
+    """Worker t's share of the cross entries of the spheres ``big``: those of the markers whose
+    sphere it owns, in global order, normalised with their markers' norms and subtracted from
+    the markers' outside share ``beta``."""
+    x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
+    NL = mk.offs.shape[0]
+    for s in range(big.size):
+        i = big[s]
+        for q in range(x_first[i], x_first[i + 1]):
+            m = x_m[q]
+            if home_of[m // NL] == t:
+                nm = mk.mnorm[m]
+                for k in range(4):
+                    x_g[q, k] *= nm
+                mk.beta[m] -= x_g[q, 0]
+
+
+@jit.kernel
+def _spread_slab(t, k, big, B, Tbox, Uf, zown, prm, mk):
+    """Worker t's share of the spreading of pass k (owner-computes): every sphere of ``big``
+    whose box reaches its planes, in global order (:func:`spread_owned`)."""
+    dFm = mk.dFm[k & 1]
+    for s in range(big.size):
+        i = big[s]
+        zo = zown[i]
+        mine = False
+        for dz in range(B):
+            if zo[dz] == t:
+                mine = True
+        if mine:
+            spread_owned(i, t, B, Tbox[i], Uf, zo, prm, mk, dFm)
+
+
+@jit.kernel
+def _unit_pass(lo, hi, k, apply_prev, interp, advance, big, Uf, sph, fp, prm, mk, ps, cross, bd, loads):
+    """The per-unit part of pass k for the spheres ``big[lo:hi]`` of one unit (an agglomerate,
+    or a sphere), in sphere order: with ``apply_prev`` the load increments of the spreading
+    before (pass k - 1, or the warm start), with ``interp`` the interpolation of pass k, with
+    ``advance`` the body solve and the marker force increments of pass k."""
+    B = fp.xa.shape[1]
+    if apply_prev:
+        for s in range(lo, hi):
+            apply_loads(big[s], prm, ps, cross, mk.dFm[(k - 1) & 1], bd, loads)
+    if interp:
+        want_slip = k == prm.n_iter or (k == prm.n_iter - 1 and not prm.final_slip)
+        for s in range(lo, hi):
+            i = big[s]
+            interp_sphere(i, B, fp.Tbox[i], Uf, _target(i, prm, sph, bd), want_slip, k == 0, prm, mk, ps)
+    if advance:
+        if prm.implicit:
+            _solve(bd.sph_agg[big[lo]], k, bd, ps)
+        for s in range(lo, hi):
+            _forces_of(big[s], k, prm, bd, mk, ps)
 
 
 @jit.parallel
@@ -400,17 +459,20 @@ def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cross, mk, in
     updates) are forced together in phases separated by barriers (each ``prange`` loop ends in
     one):
 
-    1. the per-sphere setup (:func:`_setup_one`), each sphere by its home worker, in a
-       thread-private box;
-    2. the cross entries normalised with their markers' norms (by the home worker of their
-       sphere), then subtracted from the markers' outside share ``beta`` (by the home worker of
-       the marker's sphere, walking the entries in global order);
-    3. the loads before the passes, per unit;
-    4. with warm start a first spreading of the previous step's marker forces (pass -1); then
-       ``n_iter`` passes: interpolation (home workers), the bodies' 6x6 solves (per
-       agglomerate), the marker force increments (home workers), the owner-computes spreading
-       (every worker into its own planes, spheres and markers in global order), the load
-       increments (per unit, its spheres in order); with ``final_slip`` one more interpolation.
+    1. per unit (agglomerate, or sphere; by its home worker, in a thread-private box): the
+       per-sphere setup (:func:`_setup_one`), the loads before the passes, with warm start the
+       first force increments (the previous step's marker forces);
+    2. the cross entries (:func:`_cross_owned`, by the home worker of the marker), with warm
+       start the spreading of the first increments (:func:`_spread_slab`: owner-computes, every
+       worker into its own planes, spheres and markers in global order);
+    3. per pass k: per unit (:func:`_unit_pass`) the load increments of the spreading before,
+       the interpolation, the 6x6 solve and the force increments; then their spreading;
+    4. per unit the load increments of the last spreading (and with ``final_slip`` one more
+       interpolation).
+
+    A unit's own data (its end-of-step velocities, its spheres' sums, stencils and marker
+    forces) is written by its home worker only, in sphere order, so one barrier per spreading
+    and per unit phase suffices.
 
     Then the other clusters, each whole on one worker (:func:`cluster_step`), taken in the order
     ``queue.order`` (largest first) from a shared counter ``queue.next`` (zero on entry) as soon
@@ -423,67 +485,43 @@ def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cross, mk, in
     home_first, home_list, home_of, zown, unit_first, big = ow
     nbig = big.size
     B = fp.xa.shape[1]
-    NL = mk.offs.shape[0]
-    # arrays written inside the prange loops are bound here: numba 0.68 drops a store
-    # ``tuple.field[i] = v`` written directly (or inlined) in a prange body; calls into
-    # kernels are fine
-    beta, mnorm = mk.beta, mk.mnorm
+    # every store of the prange bodies is inside a kernel they call: numba 0.68 drops a store
+    # ``tuple.field[i] = v`` written directly (or inlined) in a prange body
     if nbig > 0:
-        # 1. setup
+        # 1. setup, loads before the passes, first increments (warm start)
         for t in prange(nwork):
             tid = numba.get_thread_id()
-            for s in range(home_first[t], home_first[t + 1]):
-                _setup_one(home_list[s], sph, fp, nodes, prm, scratch.box[tid], scratch.rows[tid], cross, mk, inn)
-        # 2. cross entries
-        if prm.inner:
-            x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
-            for t in prange(nwork):
-                for s in range(home_first[t], home_first[t + 1]):
-                    _normalise_cross(home_list[s], cross, mnorm)
-            for t in prange(nwork):
-                for s in range(nbig):
-                    i = big[s]
-                    for q in range(x_first[i], x_first[i + 1]):
-                        m = x_m[q]
-                        if home_of[m // NL] == t:
-                            beta[m] -= x_g[q, 0]
-        # 3. loads before the passes
-        for u in prange(nunit):
-            for s in range(unit_first[u], unit_first[u + 1]):
-                _start_loads(big[s], prm, inn, bd, loads)
-        # 4. warm start (it = -1) and the passes
-        n_iter = prm.n_iter
-        for it in range(-1 if prm.warm else 0, n_iter + 1):
-            if it >= 0:
-                want_slip = it == n_iter or (it == n_iter - 1 and not prm.final_slip)
-                for t in prange(nwork):
-                    for s in range(home_first[t], home_first[t + 1]):
-                        i = home_list[s]
-                        interp_sphere(i, B, fp.Tbox[i], Uf, _target(i, prm, sph, bd), want_slip, it == 0, prm, mk,
-                                      ps)
-                if it == n_iter:
-                    break
-                if prm.implicit:
-                    for u in prange(nunit):
-                        _solve(bd.sph_agg[big[unit_first[u]]], it, bd, ps)
-            for t in prange(nwork):
-                for s in range(home_first[t], home_first[t + 1]):
-                    _forces_of(home_list[s], it, prm, bd, mk, ps)
-            for t in prange(nwork):
-                for s in range(nbig):
-                    i = big[s]
-                    zo = zown[i]
-                    mine = False
-                    for dz in range(B):
-                        if zo[dz] == t:
-                            mine = True
-                    if mine:
-                        spread_owned(i, t, B, fp.Tbox[i], Uf, zo, prm, mk)
-            for u in prange(nunit):
+            for h in range(home_first[t], home_first[t + 1]):
+                u = home_list[h]
                 for s in range(unit_first[u], unit_first[u + 1]):
-                    apply_loads(big[s], prm, ps, cross, mk.dFm, bd, loads)
-            if it == n_iter - 1 and not prm.final_slip:
-                break
+                    _setup_one(big[s], sph, fp, nodes, prm, scratch.box[tid], scratch.rows[tid], cross, mk, inn)
+                for s in range(unit_first[u], unit_first[u + 1]):
+                    _start_loads(big[s], prm, inn, bd, loads)
+                if prm.warm:
+                    for s in range(unit_first[u], unit_first[u + 1]):
+                        _forces_of(big[s], -1, prm, bd, mk, ps)
+        # 2. cross entries, spreading of the first increments
+        for t in prange(nwork):
+            if prm.inner:
+                _cross_owned(t, big, home_of, cross, mk)
+            if prm.warm:
+                _spread_slab(t, -1, big, B, fp.Tbox, Uf, zown, prm, mk)
+        # 3. the passes
+        n_iter = prm.n_iter
+        for k in range(n_iter):
+            for t in prange(nwork):
+                for h in range(home_first[t], home_first[t + 1]):
+                    u = home_list[h]
+                    _unit_pass(unit_first[u], unit_first[u + 1], k, prm.warm or k > 0, True, True, big, Uf, sph, fp,
+                               prm, mk, ps, cross, bd, loads)
+            for t in prange(nwork):
+                _spread_slab(t, k, big, B, fp.Tbox, Uf, zown, prm, mk)
+        # 4. the last load increments (and the final slip)
+        for t in prange(nwork):
+            for h in range(home_first[t], home_first[t + 1]):
+                u = home_list[h]
+                _unit_pass(unit_first[u], unit_first[u + 1], n_iter, True, prm.final_slip, False, big, Uf, sph, fp,
+                           prm, mk, ps, cross, bd, loads)
     # the other clusters, each on one worker
     order = queue.order
     for b in prange(nwork):

@@ -485,7 +485,7 @@ class IBM:
         mk = MarkerSet(self.offsets, self._work("W", M, (3 * S1,)), self._work("T0", M, (), np.int64),
                        self._work("mnorm", M), self._work("rm", M), self._work("gam", M, (4,)),
                        self._work("beta", M), self._work("e", M, (3,)), slip, self._Fm_prev if warm else Fm, Fm,
-                       self._work("dFm", M, (3,)))
+                       self._work("dFm", 2 * M, (3,)).reshape(2, M, 3))
         return mk, warm
 
     def _cross(self, c, nb):

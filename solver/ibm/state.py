@@ -76,14 +76,13 @@ class ClusterQueue(NamedTuple):
 
 class Owners(NamedTuple):
     """Who does what in the phases of the forcing over the spheres ``big`` (ascending; the
-    clusters too large for one worker; ``forcing.py``): the channel's planes of constant z are
-    cut into one slab per worker; worker t owns the spheres whose centre lies in its slab,
-    ``home_list[home_first[t]:home_first[t + 1]]`` (ascending; ``home_of`` the worker of each
-    sphere, -1 for the others), and spreads into the nodes of its slab only: ``zown[i, dz]`` the
-    worker of plane dz of sphere i's box (-1 outside the fluid interior; 0 for the spheres that
-    are not in ``big``). ``unit_first``: the units of the load updates, spheres
-    ``big[unit_first[u]:unit_first[u + 1]]`` (an agglomerate with implicit coupling, else one
-    sphere)."""
+    clusters too large for one worker; ``forcing.py``). Their units (agglomerates with implicit
+    coupling, else spheres): spheres ``big[unit_first[u]:unit_first[u + 1]]``. The channel's
+    planes of constant z are cut into one slab per worker; worker t owns the units whose first
+    sphere's centre lies in its slab, ``home_list[home_first[t]:home_first[t + 1]]``
+    (``home_of``: the worker of each sphere, -1 for the others), and spreads into the nodes of
+    its slab only: ``zown[i, dz]`` the worker of plane dz of sphere i's box (-1 outside the fluid
+    interior; 0 for the spheres that are not in ``big``)."""
     home_first: np.ndarray
     home_list: np.ndarray
     home_of: np.ndarray
@@ -116,7 +115,8 @@ class MarkerSet(NamedTuple):
     """Per marker: offsets from the centre ``offs`` (NL, 3); stencil (1-D weights ``W``, box-local
     origin ``T0``, norm ``mnorm``), interpolated density ``rm``, inner share ``gam`` (4,) and the
     share outside the spheres ``beta``; slip ``e`` and its size ``slip``; forces per unit volume:
-    the previous step's ``Fm0``, this step's ``Fm`` and this pass's increment ``dFm``."""
+    the previous step's ``Fm0``, this step's ``Fm`` and the increments ``dFm`` (2, M, 3) of pass
+    k in ``dFm[k & 1]`` (pass -1: the warm start)."""
     offs: np.ndarray
     W: np.ndarray
     T0: np.ndarray

@@ -605,16 +605,16 @@ def _two_coupled_steps(nthr, scene=None, share=IBM.SPLIT_SHARE):
     """Two implicit coupled steps of the golden scene stretched along x on ``nthr`` threads, the
     parallel path forced, clusters above ``share`` (``IBM.SPLIT_SHARE``) forced by all threads
     together: per step (F, T, node force, inner momenta, marker forces), and the number of
-    clusters. ``scene``: (periodic, a) of the fluid and the spheres (default: x periodic,
-    a = 2.5)."""
+    clusters. ``scene``: (periodic, a, stretch, nx) of the fluid and the spheres (default: x
+    periodic, a = 2.5, stretched 3 times along x, nx = 78)."""
     import numba
 
-    periodic, a = scene or ((True, False, False), 2.5)
+    periodic, a, stretch, nx = scene or ((True, False, False), 2.5, 3.0, 78)
     old = numba.get_num_threads()
     numba.set_num_threads(nthr)
     try:
-        (fl,) = _scene_fluids(periodic, None, n=1, nx=78)
-        agg = _scene_bodies(a, stretch=3.0)
+        (fl,) = _scene_fluids(periodic, None, n=1, nx=nx)
+        agg = _scene_bodies(a, stretch=stretch)
         ib = IBM(fl, a)
         ib.SERIAL_MARKERS = 0  # run the parallel path even on this small case
         ib.SPLIT_SHARE = share
@@ -654,19 +654,20 @@ def _two_coupled_steps_at(nthr, scene, share, tmp_path):
     return [tuple(rec[f"{s}/{k}"] for k in range(5)) for s in range(2)]
 
 
-@pytest.mark.parametrize("scene", [None, ((True, True, True), 3.0)])
+@pytest.mark.parametrize("scene", [None, ((True, True, True), 3.0, 3.0, 78), ((True, False, False), 2.5, 1.0, 26)])
 def test_result_does_not_depend_on_the_thread_count(scene, tmp_path):
     """Bitwise the same results at 1 thread (every cluster on one worker), at 2 and 3 threads
     (3 in a child process where numba has fewer) with the default share-out, and at 2 and 3
     threads with every cluster forced by all workers together (``SPLIT_SHARE`` 0: z-slabs per
     worker, owner-computes spreading): also with z periodic (the slabs wrap) and with the
-    spheres' reach joining most of them into one cluster (a = 3)."""
+    spheres' reach joining most of them into one cluster (a = 3), and with the markers of one
+    agglomerate reaching another's inner cells (the golden scene unstretched)."""
     import numba
 
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("one numba thread only (NUMBA_NUM_THREADS)")
     one, ncl = _two_coupled_steps(1, scene)
-    assert ncl >= 2 and np.abs(one[-1][2]).max() > 0
+    assert ncl >= 1 and np.abs(one[-1][2]).max() > 0
     for n in (2, 3):
         for share in (IBM.SPLIT_SHARE, 0.0):
             assert _bitwise_equal(one, _two_coupled_steps_at(n, scene, share, tmp_path)), (n, share)
