@@ -163,6 +163,10 @@ def main(argv=None):
                     help="a checkout of another commit (e.g. git worktree add /tmp/ref COMMIT) whose IBM --ab-ibm times")
     ap.add_argument("--json", default=None, help="write the results to this file")
     args = ap.parse_args(argv)
+    if args.reference and "NUMBA_CACHE_DIR" not in os.environ:
+        # the reference's kernels are typed on solver_ref's classes: keep them out of the
+        # checkouts' own caches (a later plain run of the reference could not load them)
+        os.environ["NUMBA_CACHE_DIR"] = os.path.join(tempfile.gettempdir(), "bench_coupling_ab_cache")
 
     import numba
     import numpy as np
