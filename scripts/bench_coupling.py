@@ -157,10 +157,15 @@ def main(argv=None):
                     help="forced fluid step reads the whole (3, N) force field, not just the IBM's forced x-runs")
     ap.add_argument("--ab", type=int, default=0, metavar="N",
                     help="also time N interleaved rounds of fluid-only / forced (runs) / forced (dense) steps")
+    ap.add_argument("--split-share", type=float, default=None,
+                    help="IBM.SPLIT_SHARE: clusters above this share of nsph / threads are forced by all threads "
+                         "together (inf: every cluster on one thread; 0: every cluster by all threads)")
     ap.add_argument("--ab-ibm", type=int, default=0, metavar="N",
-                    help="with --reference: also time N interleaved rounds of fluid-only step / this IBM / the reference IBM")
+                    help="with --reference: also time N interleaved rounds of fluid-only step / this IBM / the "
+                         "reference IBM")
     ap.add_argument("--reference", default=None, metavar="DIR",
-                    help="a checkout of another commit (e.g. git worktree add /tmp/ref COMMIT) whose IBM --ab-ibm times")
+                    help="a checkout of another commit (e.g. git worktree add /tmp/ref COMMIT) whose IBM "
+                         "--ab-ibm times")
     ap.add_argument("--json", default=None, help="write the results to this file")
     args = ap.parse_args(argv)
     if args.reference and "NUMBA_CACHE_DIR" not in os.environ:
@@ -177,6 +182,8 @@ def main(argv=None):
     t_build = time.perf_counter() - t0
     fl, sp = cr.fluid, cr.susp
     b, ib = sp.bodies, sp.ibm
+    if args.split_share is not None:
+        ib.SPLIT_SHARE = args.split_share
     geo = cr.geometry
     print(f"channel {geo.nx}x{geo.ny}x{geo.nz} {args.precision}, {b.n} {args.kind}s = {b.r.shape[0]} spheres, "
           f"{ib.n_markers} markers each, n_iter {ib.n_iter}, {args.threads} threads, "
@@ -308,7 +315,8 @@ def main(argv=None):
         median_ms={k: 1e3 * v for k, v in med.items()}, median_of_repeats_ms={k: 1e3 * v for k, v in med_rep.items()},
         per_repeat_ms={k: [1e3 * v for v in per_rep[k]] for k in keys},
         ratio_to_fluid={k: med[k] / f for k in keys}, ibm_stages_mean_ms=stages,
-        forced_step_interleaved_ratio=ab, ibm_against_reference=ab_ibm, substep_ms=sub_ms, n_sub_contact=int(getattr(sp, "n_sub_contact", 0)))
+        forced_step_interleaved_ratio=ab, ibm_against_reference=ab_ibm, substep_ms=sub_ms,
+        n_sub_contact=int(getattr(sp, "n_sub_contact", 0)))
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     res["populations_mb"] = cr.fluid.f.nbytes / 1e6
     print(f"  peak resident memory {res['peak_rss_mb']:.0f} MB = {res['peak_rss_mb'] / res['populations_mb']:.2f} x "

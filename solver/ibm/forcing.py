@@ -21,19 +21,20 @@ shell, and a free sphere sees a drag a few percent different from a held one.
 How the work is laid out (docs/performance-coupling.md has the measurements): interpolation and
 spreading work on the 4-wide (x, y, z, h) slots with explicit vector instructions
 (``solver/jit.py``), with the separable stencil weights of ``setup.py`` reused by every pass.
-Within a pass the work is Jacobi across spheres (every interpolation before any spreading), so
-the whole suspension runs in parallel in phases separated by barriers (one ``prange`` each; see
-:func:`forcing`). The planes of constant z are cut into one slab per worker
-(:func:`plan_owners`, balanced by the number of sphere centres): a worker does the per-sphere
-work of the spheres centred in its slab, and the spreading by owner-computes: it walks every
-sphere whose box reaches its slab, in global order, and writes only the stencil rows of its own
+Clusters of spheres that may share stencil nodes (``clusters.py``) run each whole on one worker
+(:func:`cluster_step`), on data that stays in cache, taken largest first from a shared work
+queue. A cluster too large for that (at a = 3 the spheres' reach joins most of a dense
+suspension into one; ``IBM.SPLIT_SHARE``) is forced by all workers together: within a pass the
+work is Jacobi across spheres (every interpolation before any spreading), so it runs in phases
+separated by barriers (:func:`forcing`). Its z planes are cut into one slab per worker
+(:func:`plan_owners`): a worker does the per-sphere and per-agglomerate work of the agglomerates
+centred in its slab, in sphere order, and the spreading by owner-computes: it walks every sphere
+whose box reaches its slab, in global order, and writes only the stencil rows of its own
 planes, so every node sums its contributions in the same order (sphere by sphere, marker by
-marker) at any thread count, without atomics. The per-agglomerate work (6x6 solves, the load
-increments that move the end-of-step velocities) runs per agglomerate, its spheres in order.
-Which worker computes what never enters the arithmetic: the results are bitwise the same at any
-thread count (tested at 1, 2 and 3 threads), and bitwise those of the cluster-by-cluster driver
-this replaced (commit 8dd4055: each cluster of spheres that may share nodes ran on one thread,
-which at a = 3 left one cluster of 292 of 356 spheres on one thread).
+marker) at any thread count, without atomics. Which worker computes what never enters the
+arithmetic: the results are bitwise the same at any thread count and share-out (tested at 1, 2
+and 3 threads), and bitwise those of the code before (commit 8dd4055, where a large cluster's
+passes ran on one thread).
 """
 import math
 

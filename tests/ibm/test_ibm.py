@@ -648,8 +648,8 @@ def _two_coupled_steps_at(nthr, scene, share, tmp_path):
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ, NUMBA_NUM_THREADS=str(nthr),
                PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
-    subprocess.run([sys.executable, os.path.abspath(__file__), "--two-steps", str(nthr), str(out), repr(scene), repr(share)],
-                   check=True, env=env)
+    subprocess.run([sys.executable, os.path.abspath(__file__), "--two-steps", str(nthr), str(out), repr(scene),
+                    repr(share)], check=True, env=env)
     rec = np.load(out)
     return [tuple(rec[f"{s}/{k}"] for k in range(5)) for s in range(2)]
 
