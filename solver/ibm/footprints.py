@@ -4,11 +4,12 @@ Every sphere owns a box of B^3 padded nodes (origin ``o``) that holds its footpr
 nodes of its markers and its inner cells, per (z, y) row of the box an x-interval. The intervals
 of all spheres are merged row by row into x-runs of distinct nodes; the runs number the local
 "slots" 0..K-1 (slot K is a dummy that stands for nodes outside the fluid interior), cluster by
-cluster so that the data of a cluster is contiguous. ``Fluid.moments_on_runs`` reads rho and j
-on the runs, each run as 19 contiguous rows of the population array (layout f[z][y][q][x]), once
-per step. ``Tbox`` maps a node of a sphere's box to its slot. Per slot the velocity and
-1/(2 rho) sit together (U = (ux, uy, uz, h)); solid nodes and nodes outside the fluid hold zeros,
-so they take no weight and get no force.
+cluster so that the data of a cluster is contiguous (within a cluster in row order, so that the
+slots of a z-slab of a large cluster, which one worker spreads into, are contiguous too).
+``Fluid.moments_on_runs`` reads rho and j on the runs, each run as 19 contiguous rows of the
+population array (layout f[z][y][q][x]), once per step. ``Tbox`` maps a node of a sphere's box to
+its slot. Per slot the velocity and 1/(2 rho) sit together (U = (ux, uy, uz, h)); solid nodes
+and nodes outside the fluid hold zeros, so they take no weight and get no force.
 
 The node force goes into a dense (3, N) field in the fluid dtype that the caller passes to
 ``Fluid.step``; only the nodes of the runs are written, so ``clear_runs`` resets just those, and
@@ -211,29 +212,53 @@ def _number_slots(nr, ncl, runs):
 
 
 @jit.kernel
-def merge_runs(fp, nx, per_x, nrows, sph_cl, ncl, work, runs):
-    """Merge the footprint intervals of all spheres into x-runs of distinct nodes, row by row
-    (circularly when x is periodic). Returns (number of runs, number of slots K). Runs are
-    sorted by row; ``row_first`` (nrows + 1) indexes them per row. The slots are numbered
-    cluster by cluster (``sph_cl``: cluster of each sphere; a run belongs to the cluster of its
-    first interval), so that the data of a cluster is contiguous. ``fp``: the footprints
-    (:class:`state.Footprint`), ``work``: (cnt, ent_s, ent_l, ent_c) work arrays, ``runs``: the
-    :class:`state.Runs` (capacity nsph B^2) to fill."""
+def _merge_one_row(r, lo, hi, nx, per_x, work, tmp):
+    """Sort and merge the intervals lo..hi - 1 of row r into runs written from ``tmp[lo]`` on
+    (a row has no more runs than intervals); returns their number."""
     cnt, ent_s, ent_l, ent_c = work
+    hi = _sort_row(lo, hi, ent_s, ent_l, ent_c)
+    if hi == lo:
+        return 0
+    nr = _merge_row(r, lo, hi, work, lo, tmp)
+    if per_x:
+        nr = _fold_periodic_row(lo, nr, nx, tmp)
+    return nr - lo
+
+
+@jit.kernel
+def _copy_runs(src, dst, n, tmp, runs):
+    """Runs src..src + n - 1 of ``tmp`` to dst.. of ``runs``."""
+    for q in range(n):
+        runs.row[dst + q] = tmp.row[src + q]
+        runs.x0[dst + q] = tmp.x0[src + q]
+        runs.length[dst + q] = tmp.length[src + q]
+        runs.cl[dst + q] = tmp.cl[src + q]
+
+
+@jit.parallel
+def merge_runs(fp, nx, per_x, nrows, sph_cl, ncl, work, tmp, runs):
+    """Merge the footprint intervals of all spheres into x-runs of distinct nodes, row by row
+    (circularly when x is periodic), the rows in parallel. Returns (number of runs, number of
+    slots K). Runs are sorted by row; ``row_first`` (nrows + 1) indexes them per row. The slots
+    are numbered cluster by cluster (``sph_cl``: cluster of each sphere; a run belongs to the
+    cluster of its first interval), so that the data of a cluster is contiguous. ``fp``: the
+    footprints (:class:`state.Footprint`), ``work``: (cnt, ent_s, ent_l, ent_c) work arrays,
+    ``tmp``: a :class:`state.Runs` of work arrays (row, x0, length, cl used) where each row is
+    merged first, from its first interval on, ``runs``: the :class:`state.Runs` to fill
+    (capacity nsph B^2 each). The runs do not depend on the thread count."""
+    cnt = work[0]
     row_first = runs.row_first
     _bucket_intervals(fp, nx, per_x, nrows, sph_cl, work, row_first)  # row_first: fill pointers
+    for r in prange(nrows):
+        row_first[r] = _merge_one_row(r, cnt[r], cnt[r + 1], nx, per_x, work, tmp)
     nr = 0
     for r in range(nrows):
-        lo = cnt[r]
+        n = row_first[r]
         row_first[r] = nr
-        hi = _sort_row(lo, cnt[r + 1], ent_s, ent_l, ent_c)
-        if hi == lo:
-            continue
-        first = nr
-        nr = _merge_row(r, lo, hi, work, nr, runs)
-        if per_x:
-            nr = _fold_periodic_row(first, nr, nx, runs)
+        nr += n
     row_first[nrows] = nr
+    for r in prange(nrows):
+        _copy_runs(cnt[r], row_first[r], row_first[r + 1] - row_first[r], tmp, runs)
     return nr, _number_slots(nr, ncl, runs)
 
 

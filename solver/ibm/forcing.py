@@ -1,5 +1,5 @@
 """Multi-direct forcing of one step (Luo et al. 2007; Breugem 2012; Kempe & Froehlich 2012):
-interpolation and spreading passes on the slots, cluster by cluster.
+interpolation and spreading passes on the slots, in parallel over the whole suspension.
 
 Before a fluid step, with the pre-collision density and momentum ``rho, j`` of the stencil nodes,
 ``u = (j + g/2) / rho`` (Guo velocity with the uniform body force g only). Then ``n_iter`` passes:
@@ -21,15 +21,20 @@ shell, and a free sphere sees a drag a few percent different from a held one.
 How the work is laid out (docs/performance-coupling.md has the measurements): interpolation and
 spreading work on the 4-wide (x, y, z, h) slots with explicit vector instructions
 (``solver/jit.py``), with the separable stencil weights of ``setup.py`` reused by every pass.
-Each cluster (``clusters.py``) runs its whole step (per-sphere setup, warm start, all passes, the
-per-agglomerate 6x6 solves) alone, on one thread, on data that stays in cache; the slots are
-numbered cluster by cluster. Threads take the clusters, largest first, from a shared work queue
-(an atomic counter), each as soon as it is free. A cluster too large to share out (at a = 3 the
-spheres' reach joins most of a dense suspension into one) has its per-sphere setup done first by
-all threads, a few spheres at a time from a second queue; that setup writes only its own sphere's
-entries, so nothing changes but who computes them. Results do not depend on the thread count or on
-which thread takes which cluster (tested). Spreading needs no atomics: no two threads touch the
-same node (but the dummy slot of the nodes outside the fluid, which only ever receives zeros).
+Clusters of spheres that may share stencil nodes (``clusters.py``) run each whole on one worker
+(:func:`cluster_step`), on data that stays in cache, taken largest first from a shared work
+queue. A cluster too large for that (at a = 3 the spheres' reach joins most of a dense
+suspension into one; ``IBM.SPLIT_SHARE``) is forced by all workers together: within a pass the
+work is Jacobi across spheres (every interpolation before any spreading), so it runs in phases
+separated by barriers (:func:`forcing`). Its z planes are cut into one slab per worker
+(:func:`plan_owners`): a worker does the per-sphere and per-agglomerate work of the agglomerates
+centred in its slab, in sphere order, and the spreading by owner-computes: it walks every sphere
+whose box reaches its slab, in global order, and writes only the stencil rows of its own
+planes, so every node sums its contributions in the same order (sphere by sphere, marker by
+marker) at any thread count, without atomics. Which worker computes what never enters the
+arithmetic: the results are bitwise the same at any thread count and share-out (tested at 1, 2
+and 3 threads), and bitwise those of the code before (commit 8dd4055, where a large cluster's
+passes ran on one thread).
 """
 import math
 
@@ -39,6 +44,8 @@ import numpy as np
 from .. import jit
 from ..jit import prange, take_next, vfma, vspread
 from .bodies import add_force_moment, apply_loads, assemble_body, push_body, solve_body
+from .clusters import group
+from .footprints import padded_index
 from .setup import cross_sphere, setup_sphere
 
 
@@ -83,27 +90,24 @@ def _gather_any(Uf, Tb, W, m, t0, B, S1):
 
 
 @jit.inline
-def _scatter3(Uf, Tb, W, m, t0, B, f4):
-    """Roma kernel: U += w h f at the 27 stencil nodes (h = U[3] = 1 / (2 rho))."""
-    wx0, wx1, wx2 = W[m, 0], W[m, 1], W[m, 2]
-    u4 = np.uint64(4)
-    for cc in range(3):
-        for bb in range(3):
-            wzy, r = _stencil_row(W, m, t0, B, 3, cc, bb)
-            r = np.uint64(r)
-            vspread(Uf, np.uint64(Tb[r]) * u4, wzy * wx0, f4)
-            vspread(Uf, np.uint64(Tb[r + np.uint64(1)]) * u4, wzy * wx1, f4)
-            vspread(Uf, np.uint64(Tb[r + np.uint64(2)]) * u4, wzy * wx2, f4)
-
-
-@jit.inline
-def _scatter_any(Uf, Tb, W, m, t0, B, S1, f4):
-    """Any kernel: U += w h f at the S1^3 stencil nodes."""
+def _scatter_rows(Uf, Tb, W, m, t0, B, S1, zo, t, f4):
+    """U += w h f at the stencil nodes of marker m (box-local origin t0, width S1) that lie in the
+    box planes dz with ``zo[dz] == t`` (the planes worker t owns)."""
+    bz = t0 // (B * B)
     for cc in range(S1):
+        if zo[bz + cc] != t:
+            continue
         for bb in range(S1):
             wzy, r = _stencil_row(W, m, t0, B, S1, cc, bb)
-            for a in range(S1):
-                vspread(Uf, np.int64(Tb[r + a]) * 4, wzy * W[m, a], f4)
+            if S1 == 3:
+                ru = np.uint64(r)
+                u4 = np.uint64(4)
+                vspread(Uf, np.uint64(Tb[ru]) * u4, wzy * W[m, 0], f4)
+                vspread(Uf, np.uint64(Tb[ru + np.uint64(1)]) * u4, wzy * W[m, 1], f4)
+                vspread(Uf, np.uint64(Tb[ru + np.uint64(2)]) * u4, wzy * W[m, 2], f4)
+            else:
+                for a in range(S1):
+                    vspread(Uf, np.int64(Tb[r + a]) * 4, wzy * W[m, a], f4)
 
 
 @jit.kernel
@@ -166,19 +170,17 @@ def interp_sphere(i, B, Tb, Uf, target, want_slip, first, prm, mk, ps):
 
 
 @jit.kernel
-def spread_sphere(i, warm, B, Tb, Uf, X, arm, prm, mk, ps):
-    """Add this pass's force increments dF of the markers of sphere i into ``mk.Fm`` (``warm``:
-    the previous step's marker forces Fm0; else 2 rho_m (e + the body's response ``X`` (6,) at
-    the marker, arm ``arm`` + offset)) and spread them into the node velocities,
-    U += w dF dV h. ps.sums[i]: (sum dF, sum off x dF, sum gam dF, sum gam_vec x dF) for the load
-    increments."""
-    offs, W, T0, rm, e, Fm0, Fm, dFm, gam = mk.offs, mk.W, mk.T0, mk.rm, mk.e, mk.Fm0, mk.Fm, mk.dFm, mk.gam
-    kid, dV = prm.kid, prm.dV
+def marker_forces(i, warm, X, arm, prm, mk, ps, dFm):
+    """This pass's force increments dF of the markers of sphere i into ``dFm`` (M, 3), added to
+    ``mk.Fm`` (``warm``: the previous step's marker forces Fm0; else 2 rho_m (e + the body's
+    response ``X`` (6,) at the marker, arm ``arm`` + offset)). ps.sums[i]: (sum dF, sum off x dF,
+    sum gam dF, sum gam_vec x dF) for the load increments. The spreading is
+    :func:`spread_owned`."""
+    offs, rm, e, Fm0, Fm, gam = mk.offs, mk.rm, mk.e, mk.Fm0, mk.Fm, mk.gam
     sums = ps.sums
     X0, X1, X2, X3, X4, X5 = X
     ax, ay, az = arm
     NL = offs.shape[0]
-    S1 = 3 if kid == 0 else 4
     own = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # sum dF, sum off x dF
     inner = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # sum gam dF, sum gam_vec x dF
     for j in range(NL):
@@ -203,81 +205,73 @@ def spread_sphere(i, warm, B, Tb, Uf, X, arm, prm, mk, ps):
         dFm[m, 2] = fz
         own = add_force_moment(own, (1.0, ox, oy, oz), fx, fy, fz)
         inner = add_force_moment(inner, gam[m], fx, fy, fz)
-        f4 = (dV * fx, dV * fy, dV * fz, 0.0)
-        if kid == 0:
-            _scatter3(Uf, Tb, W, m, T0[m], B, f4)
-        else:
-            _scatter_any(Uf, Tb, W, m, T0[m], B, S1, f4)
     sums[i, 0], sums[i, 1], sums[i, 2], sums[i, 3], sums[i, 4], sums[i, 5] = own
     sums[i, 6], sums[i, 7], sums[i, 8], sums[i, 9], sums[i, 10], sums[i, 11] = inner
 
 
-@jit.inline
-def _setup_one(i, sph, fp, nodes, prm, box, arow, cross, mk, inn):
-    """Sphere i's setup (``setup.setup_sphere``) and, with the inner fluid, its cross entries
-    (``setup.cross_sphere``, on the box just filled). Writes only sphere i's entries."""
-    setup_sphere(i, sph, fp, nodes, prm, mk, box, arow, inn)
-    if prm.inner:
-        cross_sphere(i, sph, fp, arow, prm, box, cross, mk.offs)
+@jit.kernel
+def spread_owned(i, t, B, Tb, Uf, zo, prm, mk, dFm):
+    """Owner-computes spreading: the increments ``dFm`` of the markers of sphere i into the
+    node velocities, U += w dF dV h, at the stencil nodes of the box planes that worker t owns
+    (``zo[dz] == t``, sphere i's row of ``Owners.zown``), marker by marker."""
+    W, T0 = mk.W, mk.T0
+    dV = prm.dV
+    NL = mk.offs.shape[0]
+    S1 = 3 if prm.kid == 0 else 4
+    for j in range(NL):
+        m = i * NL + j
+        f4 = (dV * dFm[m, 0], dV * dFm[m, 1], dV * dFm[m, 2], 0.0)
+        _scatter_rows(Uf, Tb, W, m, T0[m], B, S1, zo, t, f4)
 
 
 @jit.kernel
-def _setup_cluster(members, done, sph, fp, nodes, prm, box, arow, cross, mk, inn):
-    """Per-sphere setup of the spheres ``members`` of one cluster (:func:`_setup_one`; skipped
-    when ``done``: set up already, sphere by sphere, by :func:`forcing`), then the cross entries
-    normalised with their markers' norms and subtracted from the markers' outside share
-    ``beta`` (in member order)."""
-    if not done:
-        for i in members:
-            _setup_one(i, sph, fp, nodes, prm, box, arow, cross, mk, inn)
-    x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
-    for i in members:
-        for q in range(x_first[i], x_first[i + 1]):
-            m = x_m[q]
-            nm = mk.mnorm[m]
-            for k in range(4):
-                x_g[q, k] *= nm
-            mk.beta[m] -= x_g[q, 0]
-
-
-@jit.kernel
-def _start_loads(members, prm, inn, bd, loads):
-    """The loads of a cluster's spheres before the passes: the explicit part of the inner-fluid
-    correction (P0 - P_prev, L0 - L_prev), and its effect on the bodies."""
-    Fsph, Tsph, Fibm, Tibm, Fin, Tin = loads
-    prev = prm.inner and prm.have_prev
-    for i in members:
-        for k in range(3):
-            Fsph[i, k] = inn.P0[i, k] - inn.Pp[i, k] if prev else 0.0
-            Tsph[i, k] = inn.L0[i, k] - inn.Lp[i, k] if prev else 0.0
-            Fibm[i, k] = 0.0
-            Tibm[i, k] = 0.0
-            Fin[i, k] = 0.0
-            Tin[i, k] = 0.0
-        if prm.implicit:
-            push_body(bd, i, Fsph[i, 0], Fsph[i, 1], Fsph[i, 2], Tsph[i, 0], Tsph[i, 1], Tsph[i, 2])
-
-
-@jit.kernel
-def _start_forces(members, Uf, fp, prm, mk, ps, cross, bd, loads):
-    """The marker forces of a cluster before the passes: with warm start the previous step's,
-    spread and applied as a first increment; else zero."""
-    B = fp.xa.shape[1]
-    z3 = (0.0, 0.0, 0.0)
-    z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    if prm.warm:
-        for i in members:
-            spread_sphere(i, True, B, fp.Tbox[i], Uf, z6, z3, prm, mk, ps)
-        for i in members:
-            apply_loads(i, prm, ps, cross, mk.dFm, bd, loads)
-    else:
-        NL = mk.offs.shape[0]
-        for i in members:
-            for j in range(NL):
-                m = i * NL + j
-                mk.Fm[m, 0] = 0.0
-                mk.Fm[m, 1] = 0.0
-                mk.Fm[m, 2] = 0.0
+def plan_owners(c, o, B, nz, per_z, nwork, implicit, sph_agg, big, ow):
+    """Fill ``ow`` (:class:`state.Owners`) for spheres at ``c`` with box origins ``o``, of which
+    those of ``big`` (ascending) are forced in parallel phases: their units (their agglomerates
+    ``sph_agg`` with ``implicit``, else the spheres), the padded planes 1..nz cut into ``nwork``
+    slabs of consecutive planes holding about 1 / nwork of the units' first centres each, the
+    units of each worker (by the slab of their first sphere's centre), the worker of every
+    sphere, and the worker of every plane of every box (``per_z``: z periodic, planes wrapped;
+    the other spheres' planes get worker 0: one worker spreads all of them). Returns the number
+    of units."""
+    nsph = c.shape[0]
+    nbig = big.size
+    home_first, home_list, home_of, zown, unit_first, _ = ow
+    nunit = 0
+    for s in range(nbig):
+        if not implicit or s == 0 or sph_agg[big[s]] != sph_agg[big[s - 1]]:
+            unit_first[nunit] = s
+            nunit += 1
+    unit_first[nunit] = nbig
+    plane = np.empty(nunit, dtype=np.int64)
+    cnt = np.zeros(nz + 2, dtype=np.int64)
+    for u in range(nunit):
+        p, inside = padded_index(int(math.floor(c[big[unit_first[u]], 2] + 0.5)), nz, per_z)
+        plane[u] = min(max(p, 1), nz)
+        cnt[plane[u]] += 1
+    slab = np.full(nz + 2, -1, dtype=np.int64)
+    before = 0
+    for p in range(1, nz + 1):
+        slab[p] = min(nwork - 1, (before * nwork) // max(nunit, 1))
+        before += cnt[p]
+    for i in range(nsph):
+        home_of[i] = -1
+        for dz in range(B):
+            pz, ok = padded_index(o[i, 2] + dz, nz, per_z)
+            zown[i, dz] = 0 if ok else -1
+    lab = np.empty(nunit, dtype=np.int64)
+    for u in range(nunit):
+        lab[u] = slab[plane[u]]
+        for s in range(unit_first[u], unit_first[u + 1]):
+            home_of[big[s]] = lab[u]
+    for s in range(nbig):
+        i = big[s]
+        for dz in range(B):
+            if zown[i, dz] == 0:
+                pz, ok = padded_index(o[i, 2] + dz, nz, per_z)
+                zown[i, dz] = slab[pz]
+    group(lab, nwork, home_first, home_list)
+    return nunit
 
 
 @jit.inline
@@ -297,89 +291,246 @@ def _target(i, prm, sph, bd):
 
 
 @jit.kernel
-def _solve_bodies(members, it, bd, ps):
-    """The body responses of this pass for the agglomerates of a cluster (each solved once, at
-    its first sphere; its matrix assembled on the first pass)."""
-    for i in members:
-        a = bd.sph_agg[i]
-        if i == bd.first[a]:
-            if it == 0:
-                assemble_body(a, bd, ps.csum)
-            solve_body(a, bd, ps.esum)
+def _start_loads(i, prm, inn, bd, loads):
+    """Sphere i's loads before the passes: the explicit part of the inner-fluid correction
+    (P0 - P_prev, L0 - L_prev), and its effect on its body."""
+    Fsph, Tsph, Fibm, Tibm, Fin, Tin = loads
+    prev = prm.inner and prm.have_prev
+    for k in range(3):
+        Fsph[i, k] = inn.P0[i, k] - inn.Pp[i, k] if prev else 0.0
+        Tsph[i, k] = inn.L0[i, k] - inn.Lp[i, k] if prev else 0.0
+        Fibm[i, k] = 0.0
+        Tibm[i, k] = 0.0
+        Fin[i, k] = 0.0
+        Tin[i, k] = 0.0
+    if prm.implicit:
+        push_body(bd, i, Fsph[i, 0], Fsph[i, 1], Fsph[i, 2], Tsph[i, 0], Tsph[i, 1], Tsph[i, 2])
 
 
 @jit.kernel
-def _passes(members, Uf, sph, fp, prm, mk, ps, cross, bd, loads):
-    """The ``n_iter`` passes of a cluster: interpolate the slip, solve the bodies' response
-    (implicit coupling), spread the force increments, apply the load increments; then, with
-    ``final_slip``, one more interpolation for the slip after the last pass."""
+def _forces_of(i, it, prm, bd, mk, ps):
+    """The marker force increments of sphere i in pass ``it`` (:func:`marker_forces`; pass -1:
+    the warm start) into ``mk.dFm[it & 1]`` (two buffers: a unit's load increments of pass
+    it - 1 read its neighbours' increments while they compute those of pass it)."""
+    dFm = mk.dFm[it & 1]
+    if prm.implicit and it >= 0:
+        a = bd.sph_agg[i]
+        xs, arm = bd.xs, bd.arm
+        marker_forces(i, False, (xs[a, 0], xs[a, 1], xs[a, 2], xs[a, 3], xs[a, 4], xs[a, 5]),
+                      (arm[i, 0], arm[i, 1], arm[i, 2]), prm, mk, ps, dFm)
+    else:
+        marker_forces(i, it < 0, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), prm, mk, ps, dFm)
+
+
+@jit.kernel
+def _setup_one(i, sph, fp, nodes, prm, box, arow, cross, mk, inn):
+    """Sphere i's setup (``setup.setup_sphere``), with the inner fluid its cross entries
+    (``setup.cross_sphere``, on the box just filled), without warm start zero marker forces.
+    Writes only sphere i's entries."""
+    setup_sphere(i, sph, fp, nodes, prm, mk, box, arow, inn)
+    if prm.inner:
+        cross_sphere(i, sph, fp, arow, prm, box, cross, mk.offs)
+    if not prm.warm:
+        NL = mk.offs.shape[0]
+        for m in range(i * NL, (i + 1) * NL):
+            mk.Fm[m, 0] = 0.0
+            mk.Fm[m, 1] = 0.0
+            mk.Fm[m, 2] = 0.0
+
+
+@jit.kernel
+def _normalise_cross(i, cross, mnorm):
+    """Sphere i's cross entries normalised with their markers' norms."""
+    x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
+    for q in range(x_first[i], x_first[i + 1]):
+        nm = mnorm[x_m[q]]
+        for k in range(4):
+            x_g[q, k] *= nm
+
+
+@jit.kernel
+def _solve(a, it, bd, ps):
+    """Agglomerate a's body response of pass ``it`` (its matrix assembled on the first pass)."""
+    if it == 0:
+        assemble_body(a, bd, ps.csum)
+    solve_body(a, bd, ps.esum)
+
+
+@jit.kernel
+def cluster_step(members, Uf, sph, fp, nodes, prm, box, arow, cross, mk, inn, bd, ps, loads, zown):
+    """The whole forcing of one cluster (spheres ``members``, ascending, that share no stencil
+    node with the others) on one thread, on data that stays in cache: setup, cross entries, start
+    loads, warm start and passes as in :func:`forcing`, sphere after sphere in member order
+    (``zown``: the spheres' planes, all of worker 0)."""
     B = fp.xa.shape[1]
+    NL = mk.offs.shape[0]
+    x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
+    for i in members:
+        _setup_one(i, sph, fp, nodes, prm, box, arow, cross, mk, inn)
+    if prm.inner:
+        for i in members:
+            _normalise_cross(i, cross, mk.mnorm)
+            for q in range(x_first[i], x_first[i + 1]):
+                mk.beta[x_m[q]] -= x_g[q, 0]
+    for i in members:
+        _start_loads(i, prm, inn, bd, loads)
     n_iter = prm.n_iter
-    z3 = (0.0, 0.0, 0.0)
-    z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    for it in range(n_iter + 1):
-        want_slip = it == n_iter or (it == n_iter - 1 and not prm.final_slip)
-        for i in members:
-            interp_sphere(i, B, fp.Tbox[i], Uf, _target(i, prm, sph, bd), want_slip, it == 0, prm, mk, ps)
-        if it == n_iter:
-            break
-        if prm.implicit:
-            _solve_bodies(members, it, bd, ps)
-        for i in members:
+    for it in range(-1 if prm.warm else 0, n_iter + 1):
+        if it >= 0:
+            want_slip = it == n_iter or (it == n_iter - 1 and not prm.final_slip)
+            for i in members:
+                interp_sphere(i, B, fp.Tbox[i], Uf, _target(i, prm, sph, bd), want_slip, it == 0, prm, mk, ps)
+            if it == n_iter:
+                break
             if prm.implicit:
-                a = bd.sph_agg[i]
-                xs, arm = bd.xs, bd.arm
-                spread_sphere(i, False, B, fp.Tbox[i], Uf, (xs[a, 0], xs[a, 1], xs[a, 2], xs[a, 3], xs[a, 4],
-                              xs[a, 5]), (arm[i, 0], arm[i, 1], arm[i, 2]), prm, mk, ps)
-            else:
-                spread_sphere(i, False, B, fp.Tbox[i], Uf, z6, z3, prm, mk, ps)
+                for i in members:
+                    a = bd.sph_agg[i]
+                    if i == bd.first[a]:
+                        _solve(a, it, bd, ps)
         for i in members:
-            apply_loads(i, prm, ps, cross, mk.dFm, bd, loads)
+            _forces_of(i, it, prm, bd, mk, ps)
+            spread_owned(i, 0, B, fp.Tbox[i], Uf, zown[i], prm, mk, mk.dFm[it & 1])
+        for i in members:
+            apply_loads(i, prm, ps, cross, mk.dFm[it & 1], bd, loads)
         if it == n_iter - 1 and not prm.final_slip:
             break
 
 
-#: spheres per item of the work queue of the per-sphere setup of split clusters
-SETUP_CHUNK = 4
+@jit.kernel
+def _cross_owned(t, big, home_of, cross, mk):
+    """Worker t's share of the cross entries of the spheres ``big``: those of the markers whose
+    sphere it owns, in global order, normalised with their markers' norms and subtracted from
+    the markers' outside share ``beta``."""
+    x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
+    NL = mk.offs.shape[0]
+    for s in range(big.size):
+        i = big[s]
+        for q in range(x_first[i], x_first[i + 1]):
+            m = x_m[q]
+            if home_of[m // NL] == t:
+                nm = mk.mnorm[m]
+                for k in range(4):
+                    x_g[q, k] *= nm
+                mk.beta[m] -= x_g[q, 0]
+
+
+@jit.kernel
+def _spread_slab(t, k, big, B, Tbox, Uf, zown, prm, mk):
+    """Worker t's share of the spreading of pass k (owner-computes): every sphere of ``big``
+    whose box reaches its planes, in global order (:func:`spread_owned`)."""
+    dFm = mk.dFm[k & 1]
+    for s in range(big.size):
+        i = big[s]
+        zo = zown[i]
+        mine = False
+        for dz in range(B):
+            if zo[dz] == t:
+                mine = True
+        if mine:
+            spread_owned(i, t, B, Tbox[i], Uf, zo, prm, mk, dFm)
+
+
+@jit.kernel
+def _unit_pass(lo, hi, k, apply_prev, interp, advance, big, Uf, sph, fp, prm, mk, ps, cross, bd, loads):
+    """The per-unit part of pass k for the spheres ``big[lo:hi]`` of one unit (an agglomerate,
+    or a sphere), in sphere order: with ``apply_prev`` the load increments of the spreading
+    before (pass k - 1, or the warm start), with ``interp`` the interpolation of pass k, with
+    ``advance`` the body solve and the marker force increments of pass k."""
+    B = fp.xa.shape[1]
+    if apply_prev:
+        for s in range(lo, hi):
+            apply_loads(big[s], prm, ps, cross, mk.dFm[(k - 1) & 1], bd, loads)
+    if interp:
+        want_slip = k == prm.n_iter or (k == prm.n_iter - 1 and not prm.final_slip)
+        for s in range(lo, hi):
+            i = big[s]
+            interp_sphere(i, B, fp.Tbox[i], Uf, _target(i, prm, sph, bd), want_slip, k == 0, prm, mk, ps)
+    if advance:
+        if prm.implicit:
+            _solve(bd.sph_agg[big[lo]], k, bd, ps)
+        for s in range(lo, hi):
+            _forces_of(big[s], k, prm, bd, mk, ps)
 
 
 @jit.parallel
-def forcing(nwork, queue, split, sph, fp, nodes, prm, scratch, cross, mk, inn, bd, ps, loads):
-    """The whole multi-direct forcing of one step, cluster by cluster (clusters share no stencil
-    node, so each runs its setup and all its passes alone, on one thread, on data that stays in
-    cache). ``nwork`` workers take the clusters in the order ``queue.order`` (largest first) from
-    a shared queue (``queue.next[0]``, zero on entry), each as soon as it is free. The arguments
-    are the NamedTuples of ``state.py``.
+def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cross, mk, inn, bd, ps, loads):
+    """The whole multi-direct forcing of one step on ``nwork`` workers (the arguments are the
+    NamedTuples of ``state.py``). The spheres ``ow.big`` (those of the clusters too large to
+    leave to one worker; :func:`plan_owners` fills ``ow``, with ``nunit`` units of the load
+    updates) are forced together in phases separated by barriers (each ``prange`` loop ends in
+    one):
 
-    ``split = (flag, spheres, next)``: clusters too large to share out (``flag[k] != 0``) have
-    their per-sphere setup done first by all workers, ``SETUP_CHUNK`` spheres of ``spheres`` at a
-    time from the shared counter ``next`` (zero on entry): that setup writes only the sphere's
-    own entries, so the results are bitwise those of the cluster-by-cluster setup, whichever
-    worker does it."""
+    1. per unit (agglomerate, or sphere; by its home worker, in a thread-private box): the
+       per-sphere setup (:func:`_setup_one`), the loads before the passes, with warm start the
+       first force increments (the previous step's marker forces);
+    2. the cross entries (:func:`_cross_owned`, by the home worker of the marker), with warm
+       start the spreading of the first increments (:func:`_spread_slab`: owner-computes, every
+       worker into its own planes, spheres and markers in global order);
+    3. per pass k: per unit (:func:`_unit_pass`) the load increments of the spreading before,
+       the interpolation, the 6x6 solve and the force increments; then their spreading;
+    4. per unit the load increments of the last spreading (and with ``final_slip`` one more
+       interpolation).
+
+    A unit's own data (its end-of-step velocities, its spheres' sums, stencils and marker
+    forces) is written by its home worker only, in sphere order, so one barrier per spreading
+    and per unit phase suffices.
+
+    Then the other clusters, each whole on one worker (:func:`cluster_step`), taken in the order
+    ``queue.order`` (largest first) from a shared counter ``queue.next`` (zero on entry) as soon
+    as a worker is free.
+
+    Every value is computed by exactly one worker, in an order that does not depend on which, and
+    every node receives its contributions in global sphere and marker order: bitwise the same at
+    any thread count and whichever clusters are forced in phases."""
     Uf = nodes.U.reshape(-1)
+    home_first, home_list, home_of, zown, unit_first, big = ow
+    nbig = big.size
+    B = fp.xa.shape[1]
+    # every store of the prange bodies is inside a kernel they call: numba 0.68 drops a store
+    # ``tuple.field[i] = v`` written directly (or inlined) in a prange body
+    if nbig > 0:
+        # 1. setup, loads before the passes, first increments (warm start)
+        for t in prange(nwork):
+            tid = numba.get_thread_id()
+            for h in range(home_first[t], home_first[t + 1]):
+                u = home_list[h]
+                for s in range(unit_first[u], unit_first[u + 1]):
+                    _setup_one(big[s], sph, fp, nodes, prm, scratch.box[tid], scratch.rows[tid], cross, mk, inn)
+                for s in range(unit_first[u], unit_first[u + 1]):
+                    _start_loads(big[s], prm, inn, bd, loads)
+                if prm.warm:
+                    for s in range(unit_first[u], unit_first[u + 1]):
+                        _forces_of(big[s], -1, prm, bd, mk, ps)
+        # 2. cross entries, spreading of the first increments
+        for t in prange(nwork):
+            if prm.inner:
+                _cross_owned(t, big, home_of, cross, mk)
+            if prm.warm:
+                _spread_slab(t, -1, big, B, fp.Tbox, Uf, zown, prm, mk)
+        # 3. the passes
+        n_iter = prm.n_iter
+        for k in range(n_iter):
+            for t in prange(nwork):
+                for h in range(home_first[t], home_first[t + 1]):
+                    u = home_list[h]
+                    _unit_pass(unit_first[u], unit_first[u + 1], k, prm.warm or k > 0, True, True, big, Uf, sph, fp,
+                               prm, mk, ps, cross, bd, loads)
+            for t in prange(nwork):
+                _spread_slab(t, k, big, B, fp.Tbox, Uf, zown, prm, mk)
+        # 4. the last load increments (and the final slip)
+        for t in prange(nwork):
+            for h in range(home_first[t], home_first[t + 1]):
+                u = home_list[h]
+                _unit_pass(unit_first[u], unit_first[u + 1], n_iter, True, prm.final_slip, False, big, Uf, sph, fp,
+                           prm, mk, ps, cross, bd, loads)
+    # the other clusters, each on one worker
     order = queue.order
-    flag, pre, pnext = split
-    nchunk = (pre.size + SETUP_CHUNK - 1) // SETUP_CHUNK
-    if nchunk > 0:
-        for b in prange(nwork):
-            box = scratch.box[numba.get_thread_id()]
-            arow = scratch.rows[numba.get_thread_id()]
-            for _ in range(nchunk):
-                q = take_next(pnext)
-                if q >= nchunk:
-                    break
-                for t in range(q * SETUP_CHUNK, min(pre.size, (q + 1) * SETUP_CHUNK)):
-                    _setup_one(pre[t], sph, fp, nodes, prm, box, arow, cross, mk, inn)
     for b in prange(nwork):
-        box = scratch.box[numba.get_thread_id()]
-        arow = scratch.rows[numba.get_thread_id()]
+        tid = numba.get_thread_id()
         for _ in range(order.size):
             cq = take_next(queue.next)
             if cq >= order.size:
                 break
             cl = order[cq]
-            members = queue.members[queue.first[cl]:queue.first[cl + 1]]
-            _setup_cluster(members, flag[cl] != 0, sph, fp, nodes, prm, box, arow, cross, mk, inn)
-            _start_loads(members, prm, inn, bd, loads)
-            _start_forces(members, Uf, fp, prm, mk, ps, cross, bd, loads)
-            _passes(members, Uf, sph, fp, prm, mk, ps, cross, bd, loads)
+            cluster_step(queue.members[queue.first[cl]:queue.first[cl + 1]], Uf, sph, fp, nodes, prm,
+                         scratch.box[tid], scratch.rows[tid], cross, mk, inn, bd, ps, loads, zown)

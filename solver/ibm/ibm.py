@@ -14,7 +14,9 @@ Where the parts live (one job per module):
   and the node force on the runs;
 * ``setup.py``: per sphere and step, the box, the inner cells' volume fractions and momentum,
   the markers' stencils and inner shares;
-* ``forcing.py``: the interpolation and spreading passes and the cluster-by-cluster driver;
+* ``forcing.py``: the interpolation and spreading passes; clusters too large for one worker in
+  parallel phases (z-slabs owned by the workers, owner-computes spreading), the others cluster
+  by cluster;
 * ``bodies.py``: the 6x6 body systems of the implicit coupling and the load increments;
 * ``state.py``: the NamedTuples that group the arrays of each stage.
 
@@ -74,11 +76,11 @@ from ..particles.neighbours import pair_list
 from .clusters import clusters, count_cross
 from .delta import delta_1d, interpolate, spread, stencils
 from .footprints import clear_runs, fill_boxes, footprints, merge_runs, node_state, scatter_runs
-from .forcing import forcing
+from .forcing import forcing, plan_owners
 from .markers import fibonacci_sphere, marker_count, marker_volume
 from .settings import (HALF_DIAG, INNER, KERNEL_DEFAULT, KERNEL_WIDTH, KERNELS, N_ITER_DEFAULT,
                        RETRACTION_DEFAULT, IBMError, kernel_id)
-from .state import (Bodies, ClusterQueue, Cross, Footprint, InnerFluid, Loads, MarkerSet, Nodes, Params,
+from .state import (Bodies, ClusterQueue, Cross, Footprint, InnerFluid, Loads, MarkerSet, Nodes, Owners, Params,
                     PassSums, Runs, Scratch, Spheres)
 
 __all__ = ["IBM", "IBMError", "KERNELS", "KERNEL_WIDTH", "KERNEL_DEFAULT", "INNER", "N_ITER_DEFAULT",
@@ -327,15 +329,16 @@ class IBM:
         implicit = rig is not None
         bodies = self._bodies(rig)
         # 1. clusters of spheres that share no stencil node with the others
-        queue, nb, cl_of = self._clusters(c, bodies, implicit)
+        cl_first, cl_sph, nb, cl_of = self._clusters(c, bodies, implicit)
+        ncl = cl_first.size - 1
         t0 = self._tick("clusters", t0)
         # 2. footprints, x-runs (slots numbered cluster by cluster), box -> slot maps
-        fp, runs, K = self._footprints(c, cl_of, queue.first.size - 1)
+        fp, runs, K = self._footprints(c, cl_of, ncl)
         t0 = self._tick("runs", t0)
         # 3. moments on the runs, node velocities
         nodes = self._nodes(runs, K)
         t0 = self._tick("moments", t0)
-        # 4. the forcing, cluster by cluster
+        # 4. the forcing: the large clusters in parallel phases, the others cluster by cluster
         mk, warm = self._marker_set(nsph * self.n_markers)
         cross = self._cross(c, nb)
         self.n_cross = int(cross.x_first[-1])
@@ -346,11 +349,13 @@ class IBM:
                      have_prev, self.measure_slip)
         t0 = self._tick("setup", t0)
         nwork = max(1, numba.get_num_threads())
-        forcing(nwork, queue, self._split(queue, nwork, nsph), Spheres(c, v, w), fp, nodes, prm,
+        queue, big = self._share_out(cl_first, cl_sph, nwork)
+        ow, nunit = self._owners(c, fp, nwork, bodies, implicit, big)
+        forcing(nwork, queue, ow, nunit, Spheres(c, v, w), fp, nodes, prm,
                 Scratch(self._scratch8, self._scratch_rows), cross, mk, inn, bodies, ps, loads)
         t0 = self._tick("forcing", t0)
         # 5. the node force, loads and inner momenta after forcing (for the next step)
-        self._finish(runs, nodes, mk, inn, bodies, loads, implicit, queue.first.size - 1)
+        self._finish(runs, nodes, mk, inn, bodies, loads, implicit, ncl)
         self._tick("finish", t0)
         return loads.F, loads.T
 
@@ -378,8 +383,9 @@ class IBM:
         return Bodies(sph_agg, agg_first, arm, mass, Iw, Iinv, va, wa, np.zeros((NA, 6, 6)), np.zeros((NA, 6)))
 
     def _clusters(self, c, bodies, implicit):
-        """The pairs of spheres that may share stencil nodes, the clusters (as the work queue of
-        the forcing, largest first), the neighbours of each sphere, the cluster of each sphere."""
+        """The clusters of spheres that share no stencil node with the others (their spheres
+        ``cl_sph[cl_first[k]:cl_first[k + 1]]``), the neighbours of each sphere whose markers may
+        reach its inner cells, the cluster of each sphere."""
         nsph = c.shape[0]
         while True:
             cap = self._buf["pi"].shape[0] if "pi" in self._buf else 64 * nsph
@@ -398,28 +404,39 @@ class IBM:
         cut_nb = self._cut_nb if self.inner == "lattice" else -1.0
         ncl = clusters((npair, pi, pj, ps), c, cut_nb, bodies.sph_agg, bodies.mass.size, implicit,
                        (cl_of, cl_first, cl_sph), nb)
-        cl_order = np.argsort(-np.diff(cl_first[:ncl + 1]), kind="stable")
-        queue = ClusterQueue(cl_order, np.zeros(1, dtype=np.int64), cl_first[:ncl + 1], cl_sph)
-        return queue, nb, cl_of
+        return cl_first[:ncl + 1], cl_sph, nb, cl_of
 
     #: with more than one worker, clusters of more than SPLIT_SHARE * nsph / nworkers spheres
-    #: have their per-sphere setup shared out among the workers
+    #: are forced by all workers together (owner-computes), the others each by one worker
     SPLIT_SHARE = 0.5
 
-    def _split(self, queue, nwork, nsph):
-        """The clusters whose per-sphere setup all workers share (``forcing.forcing``): with more
-        than one worker, those larger than ``SPLIT_SHARE * nsph / nwork``, which would otherwise
-        keep one worker busy while the others wait (at a = 3 the spheres' reach joins most of a
-        dense suspension into one cluster). Returns (flag per cluster, their spheres, the
-        counter)."""
-        sizes = np.diff(queue.first)
-        flag = np.zeros(sizes.size, dtype=np.uint8)
-        if nwork > 1:
-            flag[sizes > self.SPLIT_SHARE * nsph / nwork] = 1
-        big = np.flatnonzero(flag)
-        pre = (np.concatenate([queue.members[queue.first[k]:queue.first[k + 1]] for k in big]) if big.size
-               else np.zeros(0, dtype=np.int64))
-        return flag, np.ascontiguousarray(pre, dtype=np.int64), np.zeros(1, dtype=np.int64)
+    def _share_out(self, cl_first, cl_sph, nwork):
+        """The clusters left to one worker each (:class:`state.ClusterQueue`, largest first) and
+        the spheres of the others (ascending), which all workers force together: with more than
+        one worker, the clusters larger than ``SPLIT_SHARE * nsph / nwork``, which would keep one
+        worker busy while the others wait (at a = 3 the spheres' reach joins most of a dense
+        suspension into one cluster)."""
+        sizes = np.diff(cl_first)
+        share = sizes > self.SPLIT_SHARE * cl_sph.size / nwork if nwork > 1 else np.zeros(sizes.size, dtype=bool)
+        order = np.flatnonzero(~share)
+        order = np.ascontiguousarray(order[np.argsort(-sizes[order], kind="stable")], dtype=np.int64)
+        big = (np.sort(np.concatenate([cl_sph[cl_first[k]:cl_first[k + 1]] for k in np.flatnonzero(share)]))
+               if share.any() else np.zeros(0, dtype=np.int64))
+        return (ClusterQueue(order, np.zeros(1, dtype=np.int64), cl_first, cl_sph),
+                np.ascontiguousarray(big, dtype=np.int64))
+
+    def _owners(self, c, fp, nwork, bodies, implicit, big):
+        """Who does what in the phases of the forcing over the spheres ``big``
+        (:class:`state.Owners`, ``forcing.plan_owners``): the z-slab of each worker, its spheres,
+        the worker of every plane of every box; and the number of units of the load updates."""
+        nsph = c.shape[0]
+        geo = self.fluid.geometry
+        ow = Owners(self._work("home_first", nwork + 1, (), np.int64), self._work("home_list", nsph, (), np.int64),
+                    self._work("home_of", nsph, (), np.int64), self._work("zown", nsph, (self._B,), np.int64),
+                    self._work("unit_first", nsph + 1, (), np.int64), big)
+        nunit = plan_owners(c, fp.o, self._B, geo.nz, bool(geo.periodic[2]), nwork, implicit, bodies.sph_agg, big,
+                            ow)
+        return ow, nunit
 
     def _footprints(self, c, cl_of, ncl):
         """The footprints of the spheres at ``c``, their x-runs and the number of slots K."""
@@ -440,7 +457,9 @@ class IBM:
         full = Runs(*(self._work(name, cap, (), np.int64) for name in
                       ("run_row", "run_x0", "run_len", "run_base", "run_cl")),
                     self._work("row_first", nrows + 1, (), np.int64))
-        nr, K = merge_runs(fp, nx, per_x, nrows, cl_of, ncl, work, full)
+        tmp = Runs(self._work("tmp_row", cap, (), np.int64), self._work("tmp_x0", cap, (), np.int64),
+                   self._work("tmp_len", cap, (), np.int64), _EI, self._work("tmp_cl", cap, (), np.int64), _EI)
+        nr, K = merge_runs(fp, nx, per_x, nrows, cl_of, ncl, work, tmp, full)
         runs = Runs(*(a[:nr] for a in full[:5]), full.row_first)
         fill_boxes(fp, nx, per_x, runs, K)
         return fp, runs, K
@@ -466,7 +485,7 @@ class IBM:
         mk = MarkerSet(self.offsets, self._work("W", M, (3 * S1,)), self._work("T0", M, (), np.int64),
                        self._work("mnorm", M), self._work("rm", M), self._work("gam", M, (4,)),
                        self._work("beta", M), self._work("e", M, (3,)), slip, self._Fm_prev if warm else Fm, Fm,
-                       self._work("dFm", M, (3,)))
+                       self._work("dFm", 2 * M, (3,)).reshape(2, M, 3))
         return mk, warm
 
     def _cross(self, c, nb):

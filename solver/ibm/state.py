@@ -65,13 +65,30 @@ class Params(NamedTuple):
 
 
 class ClusterQueue(NamedTuple):
-    """The clusters in the order they are taken (``order``, largest first), the shared counter of
-    the work queue (``next`` (1,), zero on entry) and the spheres of cluster k,
-    ``members[first[k]:first[k + 1]]``."""
+    """The clusters left to one worker each, in the order they are taken (``order``, largest
+    first), the shared counter of the work queue (``next`` (1,), zero on entry) and the spheres
+    of cluster k, ``members[first[k]:first[k + 1]]``."""
     order: np.ndarray
     next: np.ndarray
     first: np.ndarray
     members: np.ndarray
+
+
+class Owners(NamedTuple):
+    """Who does what in the phases of the forcing over the spheres ``big`` (ascending; the
+    clusters too large for one worker; ``forcing.py``). Their units (agglomerates with implicit
+    coupling, else spheres): spheres ``big[unit_first[u]:unit_first[u + 1]]``. The channel's
+    planes of constant z are cut into one slab per worker; worker t owns the units whose first
+    sphere's centre lies in its slab, ``home_list[home_first[t]:home_first[t + 1]]``
+    (``home_of``: the worker of each sphere, -1 for the others), and spreads into the nodes of
+    its slab only: ``zown[i, dz]`` the worker of plane dz of sphere i's box (-1 outside the fluid
+    interior; 0 for the spheres that are not in ``big``)."""
+    home_first: np.ndarray
+    home_list: np.ndarray
+    home_of: np.ndarray
+    zown: np.ndarray
+    unit_first: np.ndarray
+    big: np.ndarray
 
 
 class Scratch(NamedTuple):
@@ -98,7 +115,8 @@ class MarkerSet(NamedTuple):
     """Per marker: offsets from the centre ``offs`` (NL, 3); stencil (1-D weights ``W``, box-local
     origin ``T0``, norm ``mnorm``), interpolated density ``rm``, inner share ``gam`` (4,) and the
     share outside the spheres ``beta``; slip ``e`` and its size ``slip``; forces per unit volume:
-    the previous step's ``Fm0``, this step's ``Fm`` and this pass's increment ``dFm``."""
+    the previous step's ``Fm0``, this step's ``Fm`` and the increments ``dFm`` (2, M, 3) of pass
+    k in ``dFm[k & 1]`` (pass -1: the warm start)."""
     offs: np.ndarray
     W: np.ndarray
     T0: np.ndarray
