@@ -59,3 +59,22 @@ def test_the_report_says_where_a_verdict_changes_between_radii(tmp_path):
     assert "change verdict between a = 3 and a = 6" in doc and "![PDFs at every radius]" in doc
     for f in ("pdfs", "statistics"):
         assert open(out[f], "rb").read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_window_that_would_resolve_a_comparison(tmp_path, capsys):
+    """``scripts/window_needed.py``: a difference known only to within +-w over a window T is
+    resolved from about T (w / |d|)^2 on; for a contraction effect that is there, the window
+    needed is shorter than the one run."""
+    sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import window_needed
+
+    paths = []
+    for h, width in ((0.0, 5.0), (0.3, 6.0)):
+        p = tmp_path / f"{study.case_id('quadruplet', 0.062, h)}.nc"
+        synth.dataset(agglomerate="quadruplet", phi=0.062, h_over_H=h, width=width, seed=3, stats=20.0).to_netcdf(p)
+        paths.append(str(p))
+    window_needed.main(paths)
+    out = capsys.readouterr().out
+    line = next(row for row in out.splitlines() if "| std |" in row)
+    needed = float(line.strip("|").split("|")[-1])
+    assert 0 < needed < 20.0 and "| yes |" in line
