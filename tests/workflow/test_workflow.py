@@ -124,7 +124,7 @@ def test_a_bad_config_stops_before_any_job_naming_the_key(tmp_path, edit, words)
 #: the shipped overlays of config/config.yaml that define a study (each README line `--configfile config/X.yaml`)
 OVERLAYS = sorted(f[:-5] for f in os.listdir(os.path.join(ROOT, "config"))
                   if f.endswith(".yaml") and f != "config.yaml"
-                  and "profile" in (yaml.safe_load(open(os.path.join(ROOT, "config", f))) or {}))
+                  and "study" in (yaml.safe_load(open(os.path.join(ROOT, "config", f))) or {}))
 
 
 def _case_files(workdir):

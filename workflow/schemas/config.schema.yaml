@@ -103,4 +103,8 @@ properties:
     description: the speed-against-error configuration (default config/speed_vs_error.yaml)
     type: [string, "null"]
     default: null
+  resolution_file:
+    description: the resolution check's configuration (default config/resolution.yaml)
+    type: [string, "null"]
+    default: null
 required: [study]
