@@ -145,7 +145,7 @@ def fluid(cuda, args, copy_Bps):
         if copy_Bps:
             rec["fraction_of_copy_bandwidth"] = mlups * 1e6 * BYTES_PER_UPDATE[args.precision] / copy_Bps
         out["runs"].append(rec)
-        del fl
+        fl = None  # free the device arrays before the next block size
     best = max(out["runs"], key=lambda r: r["mlups"])
     out.update(best_block=best["block"], mlups=best["mlups"], fraction_of_copy_bandwidth=best.get("fraction_of_copy_bandwidth"))
     return out

@@ -8,8 +8,6 @@ zero from about T (w / |d|)^2 on, if d stays what it is. Prints a Markdown table
 import os
 import sys
 
-import numpy as np
-
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "workflow", "scripts"))
 import ncread  # noqa: E402
 import tables  # noqa: E402

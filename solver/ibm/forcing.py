@@ -363,7 +363,6 @@ def cluster_step(members, Uf, sph, fp, nodes, prm, box, arow, cross, mk, inn, bd
     loads, warm start and passes as in :func:`forcing`, sphere after sphere in member order
     (``zown``: the spheres' planes, all of worker 0)."""
     B = fp.xa.shape[1]
-    NL = mk.offs.shape[0]
     x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
     for i in members:
         _setup_one(i, sph, fp, nodes, prm, box, arow, cross, mk, inn)
