@@ -179,12 +179,6 @@ class IBM:
         self.timing = None
 
     @property
-    def settings(self):
-        """The settings a calibration table must match."""
-        return dict(kernel=self.kernel, n_iter=self.n_iter, retraction=self.retraction,
-                    warm_start=self.warm_start)
-
-    @property
     def force(self):
         """The (3, N) force field of the current step for ``Fluid.step``, or None if empty."""
         return self._field if self._runs is not None else None
