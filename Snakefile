@@ -1,5 +1,6 @@
 # aggloforce workflow: the 3 x 3 x 3 parameter study (config/config.yaml: study axes x profile),
-# one solver job per case, then tables, Figures 2-6 and the breakage outlook. Rules only wire
+# one solver job per case, then tables, Figures 2-6 and the breakage outlook (rule breakage_outlook); extra targets
+# speed_vs_error, resolution and breakage (finite-strength bonds). Rules only wire
 # `python -m solver ...` and small reading scripts (workflow/scripts/).
 import os
 
@@ -21,6 +22,7 @@ include: "workflow/rules/simulate.smk"
 include: "workflow/rules/analyse.smk"
 include: "workflow/rules/speed_vs_error.smk"
 include: "workflow/rules/resolution.smk"
+include: "workflow/rules/breakage.smk"
 
 
 # trivial jobs run where the workflow runs, not on a cluster node
@@ -28,9 +30,10 @@ localrules:
     all,
     case_file,
     tables,
-    breakage,
+    breakage_outlook,
     summary_single_phase,
     resolution,
+    breakage,
 
 
 rule all:

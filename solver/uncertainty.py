@@ -197,6 +197,79 @@ def with_floor(iv, se_floor, level=LEVEL):
     return Interval(iv.value, se, iv.dof, iv.value - t * se, iv.value + t * se)
 
 
+def _gamma_p(a, x):
+    """Regularised lower incomplete gamma function P(a, x) = gamma(a, x) / Gamma(a), a > 0, x >= 0:
+    its series for x < a + 1, else 1 - the continued fraction of Q(a, x) (modified Lentz; Numerical
+    Recipes 6.2), both to double precision."""
+    if x <= 0.0:
+        return 0.0
+    log_front = -x + a * math.log(x) - math.lgamma(a)
+    if x < a + 1.0:
+        term = total = 1.0 / a
+        ap = a
+        for _ in range(100_000):
+            ap += 1.0
+            term *= x / ap
+            total += term
+            if abs(term) < abs(total) * 1e-16:
+                break
+        return min(1.0, total * math.exp(log_front))
+    tiny = 1e-300
+    b = x + 1.0 - a
+    c, d = 1.0 / tiny, 1.0 / b
+    h = d
+    for i in range(1, 100_000):
+        an = -i * (i - a)
+        b += 2.0
+        d = an * d + b
+        d = tiny if abs(d) < tiny else d
+        c = b + an / c
+        c = tiny if abs(c) < tiny else c
+        d = 1.0 / d
+        delta = d * c
+        h *= delta
+        if abs(delta - 1.0) < 1e-16:
+            break
+    return max(0.0, 1.0 - math.exp(log_front) * h)
+
+
+def _gamma_quantile(a, p):
+    """x with P(a, x) = p (0 < p < 1), by bisection (P is increasing in x)."""
+    lo, hi = 0.0, max(1.0, 2.0 * a)
+    while _gamma_p(a, hi) < p:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _gamma_p(a, mid) < p else (lo, mid)
+        if hi - lo <= 1e-13 * hi:
+            break
+    return 0.5 * (lo + hi)
+
+
+def poisson_rate_interval(k, exposure, level=LEVEL):
+    """:class:`Interval` of the rate k / exposure of a Poisson count ``k`` (events) seen over
+    ``exposure`` (e.g. parents x time at risk): Garwood's exact two-sided interval (1936),
+    mu_lo = 0 for k = 0, else P(N >= k; mu_lo) = alpha/2, and P(N <= k; mu_hi) = alpha/2, with
+    alpha = 1 - level, through P(N >= k; mu) = P(k, mu), the regularised lower incomplete gamma
+    function (:func:`_gamma_p`; no scipy), i.e. the chi^2 quantiles chi2(alpha/2; 2k)/2 and
+    chi2(1 - alpha/2; 2k + 2)/2. Both limits divided by ``exposure``; ``se`` is sqrt(k)/exposure
+    (``dof`` NaN). It covers the true rate in at least ``level`` of repeats (conservative: the count
+    is discrete). All NaN for a non-positive or non-finite exposure."""
+    if isinstance(k, float) and k.is_integer():
+        k = int(k)
+    if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 0:
+        raise ValueError(f"k = {k!r} is outside the allowed range: integer >= 0")
+    k = int(k)
+    exposure = float(exposure)
+    nan = float("nan")
+    if not (math.isfinite(exposure) and exposure > 0):
+        return Interval(nan, nan, nan, nan, nan)
+    alpha = 1.0 - float(level)
+    lo = 0.0 if k == 0 else _gamma_quantile(k, 0.5 * alpha)
+    hi = _gamma_quantile(k + 1, 1.0 - 0.5 * alpha)
+    return Interval(k / exposure, math.sqrt(k) / exposure, nan, lo / exposure, hi / exposure)
+
+
 def _out(v):
     v = np.asarray(v, dtype=float)
     return float(v) if v.ndim == 0 else v

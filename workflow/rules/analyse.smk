@@ -28,7 +28,9 @@ rule tables:
         "../scripts/tables.py"
 
 
-rule breakage:
+# the breakage outlook from the first passages of the study's unbreakable runs (the new finite-strength
+# study is the target `breakage`, workflow/rules/breakage.smk)
+rule breakage_outlook:
     input:
         PARTICLE_NC,
     output:
@@ -40,7 +42,7 @@ rule breakage:
         ranges=config["breakage"],
         study=config["study"],
     log:
-        "results/logs/breakage.log",
+        "results/logs/breakage_outlook.log",
     conda:
         "../envs/aggloforce.yaml"
     script:

@@ -10,6 +10,7 @@ from snakemake.utils import validate
 
 sys.path.insert(0, os.path.join(workflow.basedir, "workflow", "scripts"))
 import study  # noqa: E402  (workflow/scripts/study.py)
+from solver import case as case_mod  # noqa: E402
 from solver import cost  # noqa: E402
 from solver import settings as settings_mod  # noqa: E402
 
@@ -26,8 +27,21 @@ with open(RES_FILE) as _fh:
     RES = yaml.safe_load(_fh)
 validate(RES, os.path.join(workflow.basedir, "workflow", "schemas", "resolution.schema.yaml"), set_default=True)
 RESOLUTION = study.resolution_cases(RES)
-ALL = {**STUDY, **EXTRA, **RESOLUTION}
-SPECS = study.validate_all(ALL, settings_mod.from_case)
+# the breakage study (target `breakage`, workflow/rules/breakage.smk): finite-strength bonds, its own
+# file too; it also needs the default study's unbreakable run of each of its points (the outlook),
+# a study case (or, if a --configfile dropped that point, the same point on the study's profile)
+BRK_FILE = config.get("breakage_file") or os.path.join(workflow.basedir, "config", "breakage.yaml")
+with open(BRK_FILE) as _fh:
+    BRK = yaml.safe_load(_fh)
+validate(BRK, os.path.join(workflow.basedir, "workflow", "schemas", "breakage.schema.yaml"), set_default=True)
+BREAKAGE = study.breakage_cases(BRK)
+BREAKAGE_REFERENCE = {name: STUDY.get(name) or study.point_case(config, point)
+                      for name, point in study.breakage_references(BRK).items()}
+ALL = {**BREAKAGE_REFERENCE, **STUDY, **EXTRA, **RESOLUTION, **BREAKAGE}
+# until the solver's case schema has `bonds`, the breakage cases are checked (and costed) without
+# it, so that every other target builds; their solver jobs then stop on the unknown key
+_CHECKED = ALL if study.solver_knows_bonds(case_mod.schema()) else {**ALL, **study.without_bonds(BREAKAGE)}
+SPECS = study.validate_all(_CHECKED, settings_mod.from_case)
 SINGLE_PHASE = [c for c in EXTRA if not SPECS[c].has_spheres]
 PARTICLE = list(STUDY) + [c for c in EXTRA if SPECS[c].has_spheres]
 CASE_TEXT = {name: study.case_text(raw) for name, (raw, _) in ALL.items()}
@@ -39,6 +53,11 @@ RESOURCES = {name: study.resources(cost.estimate(SPECS[name]), THREADS[name]) fo
 
 def run_path(name, ext):
     return f"results/runs/{name}.{ext}"
+
+
+def compiled_marker(wildcards):
+    """The warm-up marker a solver job waits for: the breakage cases' own (their bond kernels)."""
+    return ancient("results/.kernels_compiled_breakage" if wildcards.name in BREAKAGE else "results/.kernels_compiled")
 
 
 def point_path(point):

@@ -30,10 +30,25 @@ rule warmup:
         "python -m solver warmup {input} > {log} 2>&1"
 
 
+rule warmup_breakage:
+    # the same for the breakage study's cases (their bond kernels), apart from `warmup` so that the
+    # default study neither writes nor compiles them
+    input:
+        expand("results/runs/{name}.yaml", name=list(BREAKAGE)),
+    output:
+        touch("results/.kernels_compiled_breakage"),
+    log:
+        "results/logs/warmup_breakage.log",
+    conda:
+        "../envs/aggloforce.yaml"
+    shell:
+        "python -m solver warmup {input} > {log} 2>&1"
+
+
 rule run_case:
     input:
         case="results/runs/{name}.yaml",
-        compiled=ancient("results/.kernels_compiled"),
+        compiled=compiled_marker,
     output:
         "results/runs/{name}.nc",
     log:

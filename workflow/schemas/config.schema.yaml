@@ -107,4 +107,8 @@ properties:
     description: the resolution check's configuration (default config/resolution.yaml)
     type: [string, "null"]
     default: null
+  breakage_file:
+    description: the breakage study's configuration (default config/breakage.yaml)
+    type: [string, "null"]
+    default: null
 required: [study]

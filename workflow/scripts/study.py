@@ -129,3 +129,56 @@ def resolution_cases(res):
                 sampling["snapshots"] = [round(float(duration.get("spinup", 0)) + float(duration.get("stats", 0)), 9)]
             out[f"res_a{float(a):g}_{case_id(*point)}"] = (raw, int(res.get("threads", 1)))
     return out
+
+
+#: the bond strength keys of a case (``bonds:``), in units mu gamma_w a^2 (forces) and mu gamma_w a^3 (moment)
+BOND_MODES = ("tensile", "compressive", "tangential", "moment")
+
+
+def breakage_name(point, mode, strength):
+    """Name of one breakage case, e.g. ``brk_quadruplet_phi0.062_h0.3_t22.39`` (``t`` tensile,
+    ``c`` compressive: the finite strength's mode, then its value)."""
+    return f"brk_{case_id(*point)}_{mode[0]}{float(strength):g}"
+
+
+def breakage_cases(brk):
+    """{id: (raw case, threads)} of the breakage study (``config/breakage.yaml``): each point with
+    each strength of its agglomerate (``strengths``) as the one finite bond strength of mode
+    ``mode`` (the others stay unbreakable, the solver's default), on the profile of the file."""
+    out = {}
+    mode = brk.get("mode", "tensile")
+    strengths = brk["strengths"]
+    for point in brk["points"]:
+        if point[0] not in strengths:
+            raise ValueError(f"strengths: no strengths for agglomerate {point[0]!r} of point {list(point)} "
+                             f"(have {sorted(strengths)})")
+        for s in strengths[point[0]]:
+            raw = deep_merge(brk["profile"], {"bonds": {mode: float(s)}})
+            raw.update(dict(zip(AXES, point)))
+            raw.setdefault("scene", "channel")
+            duration = raw.get("time")
+            sampling = raw.setdefault("sampling", {})
+            if "snapshots" not in sampling and duration:
+                sampling["snapshots"] = [round(float(duration.get("spinup", 0)) + float(duration.get("stats", 0)), 9)]
+            name = breakage_name(point, mode, s)
+            if name in out:
+                raise ValueError(f"strengths: {point[0]}: strength {s!r} is listed twice")
+            out[name] = (raw, int(brk.get("threads", 1)))
+    return out
+
+
+def breakage_references(brk):
+    """The default study's point (unbreakable bonds) of every breakage point: {breakage point id
+    ``case_id``: point}. Its result ``results/runs/<case_id>.nc`` gives the first-passage outlook."""
+    return {case_id(*p): tuple(p) for p in brk["points"]}
+
+
+def solver_knows_bonds(case_schema):
+    """Whether the solver's case schema (``solver.case.schema()``) has the ``bonds`` key."""
+    return "bonds" in (case_schema.get("properties") or {})
+
+
+def without_bonds(cases):
+    """The cases with their ``bonds`` key removed (for the cost estimate and the checks of every
+    other key, while the solver has no bonds yet)."""
+    return {name: ({k: v for k, v in raw.items() if k != "bonds"}, threads) for name, (raw, threads) in cases.items()}
