@@ -139,5 +139,10 @@ def check_scene(case):
             raise CaseError(f"box_over_a = {box!r}: scene periodic_box is a cube; allowed: one number > 2")
         if scene in ("couette", "granular_box") and not isinstance(box, list):
             raise CaseError(f"box_over_a = {box!r}: scene {scene} needs [Lx, Ly, Lz] in units of a (each > 2)")
+    finite = sorted(k for k, v in (case.get("bonds") or {}).items() if math.isfinite(v))
+    if finite and (scene not in ("channel", "couette") or case["agglomerate"] in ("none", "sphere")):
+        raise CaseError(f"bonds.{finite[0]} = {case['bonds'][finite[0]]!r}: bonds need agglomerates of two or more "
+                        f"spheres in scene channel or couette (here scene {scene}, agglomerate "
+                        f"{case['agglomerate']}); allowed: .inf, or leave bonds out")
     if scene == "channel" and case["agglomerate"] != "none" and case["phi"] <= 0:
         raise CaseError(f"phi = {case['phi']} with agglomerate {case['agglomerate']}: allowed range (0, 0.3]")

@@ -14,6 +14,7 @@ Entry points: :func:`load` (a YAML file), :func:`from_case` (a raw dict), :func:
 """
 from dataclasses import dataclass, field
 import copy
+import math
 
 from . import case as case_mod
 from . import units as units_mod
@@ -68,6 +69,25 @@ class Statistics:
 
     thresholds: tuple
     block: float
+
+
+@dataclass(frozen=True)
+class BondStrengths:
+    """``bonds``: strengths of the agglomerates' bonds (``inf``: no limit), F_n* units (the
+    moment in ``mu gamma_w a^3``), in the order of ``particles.bonds.MODES``."""
+
+    tensile: float = math.inf
+    compressive: float = math.inf
+    tangential: float = math.inf
+    moment: float = math.inf
+
+    @property
+    def active(self):
+        """Whether any bond can fail (else the case runs without the bond model)."""
+        return any(math.isfinite(v) for v in self.as_tuple())
+
+    def as_tuple(self):
+        return (self.tensile, self.compressive, self.tangential, self.moment)
 
 
 @dataclass(frozen=True)
@@ -176,6 +196,7 @@ class Settings:
     time: Schedule
     sampling: Sampling
     statistics: Statistics
+    bonds: BondStrengths
     checkpoint: Checkpoint
     ibm: IBM
     interactions: Interactions
@@ -254,6 +275,7 @@ def build(case):
         sampling=Sampling(float(case["sampling"]["every"]), tuple(float(t) for t in case["sampling"]["snapshots"]),
                           int(case["sampling"]["trace_agglomerates"]), int(case["sampling"]["trace_every"])),
         statistics=Statistics(tuple(float(t) for t in case["statistics"]["thresholds"]), float(case["statistics"]["block"])),
+        bonds=BondStrengths(**{k: float(v) for k, v in (case.get("bonds") or {}).items()}),
         checkpoint=Checkpoint(float(case["checkpoint"]["wall_interval"]), bool(case["checkpoint"]["keep"])),
         ibm=IBM(forcing, bool(s["calibrated"]), a_input),
         interactions=Interactions(

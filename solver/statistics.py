@@ -41,13 +41,17 @@ def _accumulate(fn, contact_agg, t_star, edges, counts, moments, bcounts, bmomen
     ``moments`` = [count, sum, sum of squares, min, max], pooled; ``bcounts`` (nb,) and
     ``bmoments`` (5,) the same of the current time block; ``prev`` (nc,) the previous step's
     values (NaN before the first); ``first`` (2, nθ, n_agg) first-passage times (NaN: not yet),
-    ``crossings`` (2, nθ, n_agg) upcrossing counts; index 0 tensile, 1 compressive."""
+    ``crossings`` (2, nθ, n_agg) upcrossing counts; index 0 tensile, 1 compressive. NaN values
+    (broken bonds) are left out."""
     nb = counts.size
     lo = edges[0]
     inv_w = nb / (edges[nb] - edges[0])
     nthr = thresholds.size
     for c in range(fn.size):
         v = fn[c]
+        if math.isnan(v):  # a broken bond (solver/particles/bonds.py) carries no load
+            prev[c] = v
+            continue
         b = int(math.floor((v - lo) * inv_w))
         b = min(max(b, 0), nb - 1)
         counts[b] += 1

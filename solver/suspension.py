@@ -88,6 +88,8 @@ class Suspension:
         else:
             self._substep(n)
         self._check()
+        if self.inter is not None and self.inter.held.shape[0]:
+            self.inter.release(b.r)
 
     def _substeps_needed(self):
         """1 when no spring can engage within this step, else the contact-resolving count."""
@@ -107,8 +109,11 @@ class Suspension:
             g = inter.geometry
             for ax, L in enumerate((g.Lx, g.Ly, g.Lz)):
                 d[:, ax] = minimum_image(d[:, ax], L, g.periodic[ax])
-            gap = np.sqrt((d * d).sum(axis=1)).min() - 2.0 * p.a
-            if gap - reach < p.delta0_ss:
+            gap = np.sqrt((d * d).sum(axis=1)) - 2.0 * p.a
+            if inter.held.shape[0]:  # pairs of failed bonds: their spring reaches to contact only
+                if np.any(gap - reach < np.where(inter.held_mask(), 0.0, p.delta0_ss)):
+                    return self.n_sub_contact
+            elif gap.min() - reach < p.delta0_ss:
                 return self.n_sub_contact
         if inter.wall_list.shape[0] and p.soft_sphere_wall:
             gap = inter.wall_gaps(b.r[inter.wall_list]).min()
@@ -210,16 +215,22 @@ class Suspension:
                   collisions=np.array(self.collisions), max_overlap=np.array(self.max_overlap),
                   sub_steps_taken=np.array(self.sub_steps_taken),
                   engaged=np.array(sorted(self._engaged), dtype=np.int64).reshape(-1, 2))
+        if np.any(b.kind_id < 0):  # an agglomerate has broken or lost a bond: the bodies changed
+            st.update(b.structure())
         for k, v in self.ibm.get_state().items():
             if v is not None:
                 st[f"ibm_{k}"] = v
         if self.inter is not None and self.inter._pos_ref is not None:
             st.update(inter_pairs=self.inter.pairs, inter_wall=self.inter.wall_list,
                       inter_pos_ref=self.inter._pos_ref, inter_agg_ref=self.inter._agg_ref)
+        if self.inter is not None and self.inter.held.shape[0]:
+            st["inter_held"] = self.inter.held
         return {k: np.array(v) for k, v in st.items()}
 
     def set_state(self, st):
         b = self.bodies
+        if "structure_m" in st:
+            b.restore_structure(st)
         for k in ("x", "v", "q", "L"):
             getattr(b, k)[:] = st[k]
         b.update_spheres()
@@ -234,6 +245,8 @@ class Suspension:
             self.inter.pairs = np.ascontiguousarray(st["inter_pairs"], dtype=np.int64)
             self.inter.wall_list = np.ascontiguousarray(st["inter_wall"], dtype=np.int64)
             self.inter._alloc_contacts(self.inter.pairs.shape[0], self.inter.wall_list.shape[0])
+        if self.inter is not None and "inter_held" in st:
+            self.inter.hold(st["inter_held"])
 
 
 def contact_table(bodies):
@@ -248,15 +261,17 @@ def contact_table(bodies):
     return np.array(agg, dtype=np.int64), np.array(sph, dtype=np.int64).reshape(-1, 2)
 
 
-def gather_contacts(bodies, per_kind, n_contacts):
+def gather_contacts(per_kind, contact_agg, n_agglomerates):
     """Per-contact normal force (nc,), force and torque vectors (nc, 3) in the order of
-    :func:`contact_table` from the per-kind results of ``contacts.agglomerate_contacts``."""
+    :func:`contact_table` (``contact_agg``: its agglomerate column) from the per-kind results
+    of ``contacts.agglomerate_contacts``; the intact agglomerates of a kind are bodies
+    ``0..n_agglomerates - 1`` (the parts of broken ones are split by ``bond_split``)."""
+    n_contacts = contact_agg.size
     Fn = np.zeros(n_contacts)
     Fv = np.zeros((n_contacts, 3))
     Tv = np.zeros((n_contacts, 3))
-    per_agg = {kind: len(rigid.shape(kind, bodies.a)[1]) for kind in set(bodies.kinds)}  # contacts of each shape
-    start = np.zeros(bodies.n + 1, dtype=np.int64)
-    start[1:] = np.cumsum([per_agg[kind] for kind in bodies.kinds])
+    start = np.zeros(n_agglomerates + 1, dtype=np.int64)
+    start[1:] = np.cumsum(np.bincount(contact_agg, minlength=n_agglomerates))
     for kind, (sel, cl) in per_kind.items():
         nc = cl.normal.shape[1]
         idx = start[sel][:, None] + np.arange(nc)[None, :]

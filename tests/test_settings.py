@@ -59,16 +59,32 @@ def _with(raw, path, value):
 NUMBER_PATHS = _number_paths(case_mod.schema())
 
 
+def _sub_schema(path):
+    sch = case_mod.schema()
+    for key in path:
+        sch = sch["properties"][key] if not isinstance(key, int) else sch["items"]
+    return sch
+
+
+#: the keys whose schema opts into +infinity (``x-allow-infinity``: bond strengths, inf = no limit)
+INFINITE_OK = {path for path in NUMBER_PATHS if _sub_schema(path).get("x-allow-infinity")}
+
+
 def test_every_numeric_key_of_the_schema_is_found():
     names = {".".join(str(p) for p in path) for path in NUMBER_PATHS}
     assert {"phi", "sampling.every", "time.stats", "resolution.mach", "sampling.snapshots.0",
             "statistics.thresholds.0", "interactions.s0_over_a", "seed", "box_over_a"} <= names
     assert len(names) > 30
+    assert {".".join(p) for p in INFINITE_OK} == {"bonds.tensile", "bonds.compressive", "bonds.tangential", "bonds.moment"}
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
 def test_every_numeric_key_refuses_non_finite_values_naming_the_key(bad):
     for path in NUMBER_PATHS:
+        if bad == math.inf and path in INFINITE_OK:
+            raw = _with({"scene": "channel", "agglomerate": "doublet"}, path, bad)
+            assert case_mod.validate(raw) is not None  # accepted: infinity means no limit
+            continue
         raw = _with({"scene": "channel"}, path, bad)
         where = ".".join(str(p) for p in path)
         with pytest.raises(case_mod.CaseError) as err:

@@ -279,6 +279,35 @@ properties:
         description: choose the input radius from the shipped hydrodynamic-radius calibration
         type: boolean
         default: true
+  bonds:
+    description: >
+      strengths of the bonds (contact points) of the agglomerates (solver/particles/bonds.py): a
+      bond fails, irreversibly, in the step whose load (eqs 3-4 and the Appendix split) exceeds a
+      limit, and the agglomerate breaks into rigid fragments; active in the statistics window
+      (from the end of the spin-up); .inf = no limit (the default: unbreakable, the seed)
+    type: object
+    additionalProperties: false
+    properties:
+      tensile:
+        description: tensile normal force limit F_n* (units mu gamma_w a^2, the unit of F_n*)
+        type: number
+        exclusiveMinimum: 0
+        x-allow-infinity: true
+      compressive:
+        description: compressive normal force limit -F_n* (units mu gamma_w a^2)
+        type: number
+        exclusiveMinimum: 0
+        x-allow-infinity: true
+      tangential:
+        description: limit on the tangential (shear) contact force (units mu gamma_w a^2)
+        type: number
+        exclusiveMinimum: 0
+        x-allow-infinity: true
+      moment:
+        description: limit on the bending and twisting couple at the contact (units mu gamma_w a^3)
+        type: number
+        exclusiveMinimum: 0
+        x-allow-infinity: true
   interactions:
     description: short-range interactions between spheres and with walls (Appendix of the seed)
     type: object

@@ -59,7 +59,8 @@ def assemble_body(a, bd, csum):
         A0[a, p, p] = mass[a]
         for q in range(3):
             A0[a, 3 + p, 3 + q] = Iw[a, p, q]
-    for i in range(s_first, s_last):
+    for k in range(s_first, s_last):
+        i = bd.order[k]
         ax, ay, az = arm[i, 0], arm[i, 1], arm[i, 2]
         C0 = csum[i, 0]
         # s = sum c r and Q = sum c r r^T, r = arm + off
@@ -104,7 +105,8 @@ def solve_body(a, bd, esum):
     s_first, s_last = bd.first[a], bd.first[a + 1]
     arm = bd.arm
     bb = np.zeros(6)
-    for i in range(s_first, s_last):
+    for k in range(s_first, s_last):
+        i = bd.order[k]
         ax, ay, az = arm[i, 0], arm[i, 1], arm[i, 2]
         E0x, E0y, E0z = esum[i, 0], esum[i, 1], esum[i, 2]
         bb[0] -= E0x

@@ -384,7 +384,7 @@ def cluster_step(members, Uf, sph, fp, nodes, prm, box, arow, cross, mk, inn, bd
             if prm.implicit:
                 for i in members:
                     a = bd.sph_agg[i]
-                    if i == bd.first[a]:
+                    if i == bd.order[bd.first[a]]:
                         _solve(a, it, bd, ps)
         for i in members:
             _forces_of(i, it, prm, bd, mk, ps)

@@ -281,7 +281,8 @@ class IBM:
             Lp += np.asarray(T_other, dtype=np.float64).reshape(N, 3)
         wa = np.ascontiguousarray(np.einsum("aij,aj->ai", Iinv, Lp))
         rig = (np.ascontiguousarray(agg.agg, dtype=np.int64), np.ascontiguousarray(agg.arm), mass,
-               Iw, Iinv, np.ascontiguousarray(va), wa, np.ascontiguousarray(agg.first, dtype=np.int64))
+               Iw, Iinv, np.ascontiguousarray(va), wa, np.ascontiguousarray(agg.first, dtype=np.int64),
+               np.ascontiguousarray(agg.order, dtype=np.int64))
         c = np.ascontiguousarray(agg.r, dtype=np.float64)
         return self._compute(c, _E2, _E2, rig)
 
@@ -344,6 +345,8 @@ class IBM:
         t0 = self._tick("setup", t0)
         nwork = max(1, numba.get_num_threads())
         queue, big = self._share_out(cl_first, cl_sph, nwork)
+        if self._body_key is not None and big.size:  # body by body, as the clusters (``_clusters``)
+            big = np.ascontiguousarray(big[np.lexsort((big, self._body_key[big]))])
         ow, nunit = self._owners(c, fp, nwork, bodies, implicit, big)
         forcing(nwork, queue, ow, nunit, Spheres(c, v, w), fp, nodes, prm,
                 Scratch(self._scratch8, self._scratch_rows), cross, mk, inn, bodies, ps, loads)
@@ -370,11 +373,11 @@ class IBM:
         """The agglomerates' arrays as :class:`state.Bodies` (dummies for prescribed motion),
         with the 6x6 systems and their solutions."""
         if rig is not None:
-            sph_agg, arm, mass, Iw, Iinv, va, wa, agg_first = rig
+            sph_agg, arm, mass, Iw, Iinv, va, wa, agg_first, order = rig
         else:
-            sph_agg, arm, mass, Iw, Iinv, va, wa, agg_first = _EI, _E2, _E1, _E3, _E3, _E2, _E2, _EI
+            sph_agg, arm, mass, Iw, Iinv, va, wa, agg_first, order = _EI, _E2, _E1, _E3, _E3, _E2, _E2, _EI, _EI
         NA = mass.size
-        return Bodies(sph_agg, agg_first, arm, mass, Iw, Iinv, va, wa, np.zeros((NA, 6, 6)), np.zeros((NA, 6)))
+        return Bodies(sph_agg, agg_first, order, arm, mass, Iw, Iinv, va, wa, np.zeros((NA, 6, 6)), np.zeros((NA, 6)))
 
     def _clusters(self, c, bodies, implicit):
         """The clusters of spheres that share no stencil node with the others (their spheres
@@ -398,6 +401,16 @@ class IBM:
         cut_nb = self._cut_nb if self.inner == "lattice" else -1.0
         ncl = clusters((npair, pi, pj, ps), c, cut_nb, bodies.sph_agg, bodies.mass.size, implicit,
                        (cl_of, cl_first, cl_sph), nb)
+        self._body_key = None
+        if implicit and nsph > 1:
+            # a broken agglomerate's parts need not hold consecutive spheres: every pass then
+            # walks the spheres of each cluster (and of the shared ones, ``_share_out``) body by
+            # body, the spheres of a body ascending, so that a body's spheres form one unit of
+            # the load updates and both paths sum in one order at any thread count
+            key = bodies.order[bodies.first[bodies.sph_agg]]  # first sphere of each sphere's body
+            if np.any(np.diff(key) < 0):
+                self._body_key = key
+                cl_sph[:nsph] = np.lexsort((np.arange(nsph), key, cl_of[:nsph]))
         return cl_first[:ncl + 1], cl_sph, nb, cl_of
 
     #: with more than one worker, clusters of more than SPLIT_SHARE * nsph / nworkers spheres

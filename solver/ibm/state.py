@@ -143,11 +143,12 @@ class InnerFluid(NamedTuple):
 
 class Bodies(NamedTuple):
     """The agglomerates of implicit coupling: agglomerate of each sphere ``sph_agg``, spheres
-    ``first[a]..first[a + 1] - 1``, arms ``arm`` (nsph, 3), mass, inertia ``Iw`` and its inverse,
+    ``order[first[a]..first[a + 1] - 1]`` (``order`` the identity until an agglomerate breaks), arms ``arm`` (nsph, 3), mass, inertia ``Iw`` and its inverse,
     end-of-step velocities ``va``, ``wa`` (updated), and the 6x6 systems ``A0`` and their
     solutions ``xs``."""
     sph_agg: np.ndarray
     first: np.ndarray
+    order: np.ndarray
     arm: np.ndarray
     mass: np.ndarray
     Iw: np.ndarray

@@ -299,3 +299,34 @@ def graph_splitter(offsets, bonds, a):
     if key not in _SPLITTERS:
         _SPLITTERS[key] = GraphSplitter(offsets, bonds, a)
     return _SPLITTERS[key]
+
+
+def fragment_contacts(bodies, bonds, Fc, Tc, Fn, Fv, Tv):
+    """The Appendix split over each body's own bond graph for the bodies of kind ``FRAGMENT``
+    (parts of a broken agglomerate, or agglomerates that have lost a bond;
+    ``bond_split.GraphSplitter``), written into the rows of their intact bonds of ``Fn`` (nc,),
+    ``Fv``, ``Tv`` (nc, 3); the rows of broken bonds are set to NaN. ``Fc``, ``Tc`` (nsph, 3):
+    eq. 4 per sphere (:func:`agglomerate_contacts`). Returns the largest residual (force units)."""
+    broken = ~bonds.intact
+    Fn[broken] = np.nan
+    Fv[broken] = np.nan
+    Tv[broken] = np.nan
+    resid = 0.0
+    groups = {}
+    for b in np.flatnonzero(bodies.kind_id < 0):
+        spheres = bodies.spheres_of_body(b)
+        edges, rows = bonds.graph_of(spheres)
+        if rows.size == 0:
+            continue
+        sp = graph_splitter(bodies.body[spheres], edges, bodies.a)
+        groups.setdefault(id(sp), (sp, []))[1].append((b, spheres, rows))
+    for sp, members in groups.values():
+        bs = np.array([m[0] for m in members])
+        sph = np.stack([m[1] for m in members])
+        cl = sp.split(bodies.q[bs], Fc[sph], Tc[sph])
+        for k, (_, _, rows) in enumerate(members):
+            Fn[rows] = cl.normal[k]
+            Fv[rows] = cl.force[k]
+            Tv[rows] = cl.torque[k]
+        resid = max(resid, float(cl.residual.max()))
+    return resid

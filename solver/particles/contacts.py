@@ -236,3 +236,4 @@ def agglomerate_contacts(bodies, Fi, Ti):
         sel, idx = bodies.spheres_of(kind)
         per_kind[kind] = (sel, split_contacts(kind, bodies.a, bodies.q[sel], Fc[idx], Tc[idx]))
     return Fc, Tc, per_kind
+

@@ -27,6 +27,29 @@ def quat_to_matrix(q):
     return R
 
 
+def matrix_to_quat(R):
+    """Unit quaternion (4,) of a proper rotation matrix ``R`` (3, 3), ``quat_to_matrix(q) = R``
+    (Shepperd's method: the largest of the four squared components is taken first)."""
+    R = np.asarray(R, dtype=np.float64)
+    t = np.trace(R)
+    d = (t, R[0, 0], R[1, 1], R[2, 2])
+    k = int(np.argmax(d))
+    if k == 0:
+        w = 0.5 * np.sqrt(1.0 + t)
+        q = (w, (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w))
+    elif k == 1:
+        x = 0.5 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = ((R[2, 1] - R[1, 2]) / (4 * x), x, (R[0, 1] + R[1, 0]) / (4 * x), (R[0, 2] + R[2, 0]) / (4 * x))
+    elif k == 2:
+        y = 0.5 * np.sqrt(1.0 - R[0, 0] + R[1, 1] - R[2, 2])
+        q = ((R[0, 2] - R[2, 0]) / (4 * y), (R[0, 1] + R[1, 0]) / (4 * y), y, (R[1, 2] + R[2, 1]) / (4 * y))
+    else:
+        z = 0.5 * np.sqrt(1.0 - R[0, 0] - R[1, 1] + R[2, 2])
+        q = ((R[1, 0] - R[0, 1]) / (4 * z), (R[0, 2] + R[2, 0]) / (4 * z), (R[1, 2] + R[2, 1]) / (4 * z), z)
+    q = np.array(q)
+    return q / np.linalg.norm(q)
+
+
 def quat_mul(p, q):
     """Hamilton product ``p q`` (..., 4); ``R(p q) = R(p) R(q)``."""
     p = np.asarray(p, dtype=np.float64)

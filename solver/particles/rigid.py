@@ -22,8 +22,10 @@ Conventions
       m  (N,)     mass n * m0
       Ib (N, 3)   principal moments of inertia (body frame), eq. A1 of the seed
       body (nsph, 3)  sphere offsets from the centre of mass, body frame
-      agg  (nsph,)    agglomerate index of each sphere (int64); spheres of one agglomerate are
-                      contiguous, ``first[a] <= s < first[a + 1]``
+      agg  (nsph,)    agglomerate (body) index of each sphere (int64); the spheres of body a are
+                      ``order[first[a]:first[a + 1]]`` (``order`` is the identity, and the spheres
+                      of one agglomerate contiguous, until an agglomerate breaks: ``split``)
+      parent (N,)     the agglomerate of the initial packing that each body is (a part of)
 
 * Periodicity in x: when a period ``Lx > 0`` is given, the centre of mass is wrapped into
   ``[0, Lx)``. Sphere centres are always ``x_a + R d_i`` and may therefore lie slightly outside
@@ -57,10 +59,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import jit
-from .quaternions import (BODY_AXIS, qmul_right, quat_exp, quat_from_axis, quat_integrate,  # noqa: F401
-                          quat_mul, quat_to_matrix, random_orientation, rotmat)
+from .quaternions import (BODY_AXIS, matrix_to_quat, qmul_right, quat_exp, quat_from_axis,  # noqa: F401
+                          quat_integrate, quat_mul, quat_to_matrix, random_orientation, rotmat)
 
 KINDS = ("sphere", "doublet", "triplet", "quadruplet")
+#: kind of a body of a broken agglomerate, or of one that has lost a bond (kind_id -1)
+FRAGMENT = "fragment"
 NSPHERES = {"sphere": 1, "doublet": 2, "triplet": 3, "quadruplet": 4}
 
 # ---------------------------------------------------------------------------------------------
@@ -379,6 +383,8 @@ class Agglomerates:
     Ib: np.ndarray
     body: np.ndarray
     agg: np.ndarray
+    order: np.ndarray = field(default=None)  # (nsph,) int64 spheres sorted by body
+    parent: np.ndarray = field(default=None)  # (N,) int64 initial agglomerate of each body
     omega: np.ndarray = field(default=None)
     dvdt: np.ndarray = field(default=None)
     dwdt: np.ndarray = field(default=None)
@@ -420,7 +426,7 @@ class Agglomerates:
             kinds=kinds, kind_id=np.array([KINDS.index(k) for k in kinds], dtype=np.int64),
             first=np.array(first, dtype=np.int64), x=x.copy(), v=v, q=q, L=L, m=m, Ib=Ib,
             body=np.ascontiguousarray(np.vstack(body)), agg=np.array(agg, dtype=np.int64),
-            omega=w.copy(), dvdt=np.zeros((N, 3)), dwdt=np.zeros((N, 3)),
+            order=np.arange(nsph, dtype=np.int64), parent=np.arange(N, dtype=np.int64), omega=w.copy(), dvdt=np.zeros((N, 3)), dwdt=np.zeros((N, 3)),
             r=np.zeros((nsph, 3)), arm=np.zeros((nsph, 3)), vs=np.zeros((nsph, 3)),
         )
         if self.Lx > 0.0:
@@ -469,6 +475,125 @@ class Agglomerates:
         return 0.5 * self.m * np.sum(self.v**2, 1) + 0.5 * np.sum(Lb**2 / self.Ib, 1)
 
     def spheres_of(self, kind):
-        """Agglomerate indices (Nk,) of one kind and the sphere index array (Nk, n) of each."""
+        """Agglomerate indices (Nk,) of one kind and the sphere index array (Nk, n) of each (in
+        body order; the bodies of a broken agglomerate are of kind ``FRAGMENT``, not of its kind)."""
         sel = np.flatnonzero(self.kind_id == KINDS.index(kind))
-        return sel, self.first[sel][:, None] + np.arange(NSPHERES[kind])[None, :]
+        return sel, self.order[self.first[sel][:, None] + np.arange(NSPHERES[kind])[None, :]]
+
+    def spheres_of_body(self, a):
+        """Global indices of the spheres of body ``a``, in body order."""
+        return self.order[self.first[a]:self.first[a + 1]]
+
+    def split(self, a, groups):
+        """Break body ``a`` into one rigid body per group of its spheres (global indices; the
+        groups partition its spheres). Each part gets its own mass, centre of mass and inertia
+        tensor (eq. A1 of the seed for its spheres, in its principal frame) and the rigid motion
+        it had as part of ``a``: ``v_f = v_a + w_a x (x_f - x_a)``, ``L_f = I_f w_a``. So the
+        momentum ``sum m_f v_f = m_a v_a`` and the angular momentum about the old centre
+        ``sum [L_f + (x_f - x_a) x m_f v_f] = L_a`` are conserved exactly (parallel-axis rule).
+        Body ``a`` becomes the first part, the others are appended; all parts, and every body
+        that has lost a bond, are of kind ``FRAGMENT``. Returns the body indices of the parts."""
+        own = self.spheres_of_body(a)
+        groups = [np.asarray(g, dtype=np.int64) for g in groups]
+        if sorted(np.concatenate(groups).tolist()) != sorted(own.tolist()):
+            raise ValueError(f"the groups {[g.tolist() for g in groups]} do not partition the spheres "
+                             f"{own.tolist()} of body {a}")
+        R = quat_to_matrix(self.q[a])
+        w = self.omega[a].copy()
+        xa, va = self.x[a].copy(), self.v[a].copy()
+        new = dict(x=[], v=[], q=[], L=[], m=[], Ib=[])
+        for g in groups:
+            d = self.body[g]  # offsets of the parent's body frame
+            c = d.mean(axis=0)
+            off = d - c
+            I = inertia_tensor(off, self.m0, self.I0)
+            if np.allclose(I, I[0, 0] * np.eye(3), rtol=1e-12, atol=0.0):
+                vec, mom = np.eye(3), np.diag(I).copy()  # isotropic (a sphere, a tetrahedron): keep the frame
+            else:
+                mom, vec = np.linalg.eigh(I)
+                if np.linalg.det(vec) < 0.0:
+                    vec[:, 2] = -vec[:, 2]
+            self.body[g] = off @ vec
+            Rf = R @ vec
+            arm = R @ c
+            xf = xa + arm
+            if self.Lx > 0.0:
+                xf[0] %= self.Lx
+            new["x"].append(xf)
+            new["v"].append(va + np.cross(w, arm))
+            new["q"].append(matrix_to_quat(Rf))
+            new["L"].append(Rf @ (mom * (Rf.T @ w)))
+            new["m"].append(len(g) * self.m0)
+            new["Ib"].append(mom)
+        ids = [a] + list(range(self.n, self.n + len(groups) - 1))
+        grow = len(groups) - 1
+        for name in ("x", "v", "q", "L", "omega", "dvdt", "dwdt", "Ib"):
+            arr = getattr(self, name)
+            setattr(self, name, np.ascontiguousarray(np.concatenate([arr, np.zeros((grow,) + arr.shape[1:])])))
+        self.m = np.concatenate([self.m, np.zeros(grow)])
+        self.parent = np.concatenate([self.parent, np.full(grow, self.parent[a], dtype=np.int64)])
+        self.kinds = list(self.kinds) + [FRAGMENT] * grow
+        self.kinds[a] = FRAGMENT
+        self.kind_id = np.concatenate([self.kind_id, np.zeros(grow, dtype=np.int64)])
+        self.kind_id[ids] = -1
+        for k, (b, g) in enumerate(zip(ids, groups)):
+            for name in ("x", "v", "q", "L", "m", "Ib"):
+                getattr(self, name)[b] = new[name][k]
+            self.agg[g] = b
+        self._reorder()
+        self.update_spheres()
+        return ids
+
+    def parent_motion(self, n_parents):
+        """Centre of mass, velocity, angular velocity and orientation of each agglomerate of the
+        initial packing (``n_parents`` rows): those of its body while it is in one piece; for a
+        broken one the mass-weighted centre (x unwrapped about its first part) and velocity of
+        its parts, and NaN for the angular velocity and orientation (it has none)."""
+        if self.n == n_parents:
+            return self.x, self.v, self.omega, self.q
+        x, v = self.x[:n_parents].copy(), self.v[:n_parents].copy()
+        w, q = self.omega[:n_parents].copy(), self.q[:n_parents].copy()
+        for p in np.unique(self.parent[n_parents:]):
+            parts = np.flatnonzero(self.parent == p)
+            m = self.m[parts][:, None]
+            xs = self.x[parts].copy()
+            if self.Lx > 0.0:
+                xs[:, 0] -= self.Lx * np.round((xs[:, 0] - xs[0, 0]) / self.Lx)
+            x[p] = (m * xs).sum(axis=0) / m.sum()
+            if self.Lx > 0.0:
+                x[p, 0] %= self.Lx
+            v[p] = (m * self.v[parts]).sum(axis=0) / m.sum()
+            w[p] = np.nan
+            q[p] = np.nan
+        return x, v, w, q
+
+    def mark_fragment(self, a):
+        """Body ``a`` keeps its spheres but has lost a bond: its contact split follows its bond graph."""
+        self.kinds = list(self.kinds)
+        self.kinds[a] = FRAGMENT
+        self.kind_id[a] = -1
+
+    def _reorder(self):
+        """``order`` and ``first`` from ``agg`` (spheres sorted by body, stable)."""
+        self.order = np.ascontiguousarray(np.argsort(self.agg, kind="stable"), dtype=np.int64)
+        first = np.zeros(self.n + 1, dtype=np.int64)
+        first[1:] = np.cumsum(np.bincount(self.agg, minlength=self.n))
+        self.first = first
+
+    #: per-body arrays and per-sphere structure of a checkpoint (``structure``)
+    _STRUCTURE = ("agg", "body", "m", "Ib", "parent", "kind_id")
+
+    def structure(self):
+        """The body structure a split changes, for checkpoints (``restore_structure``)."""
+        return {f"structure_{k}": np.array(getattr(self, k)) for k in self._STRUCTURE}
+
+    def restore_structure(self, st):
+        """Undo ``structure``: bodies as they were when it was taken (before restoring x, v, q, L)."""
+        n = st["structure_m"].shape[0]
+        for name in ("x", "v", "q", "L", "omega", "dvdt", "dwdt"):
+            arr = getattr(self, name)
+            setattr(self, name, np.zeros((n,) + arr.shape[1:]))
+        for k in self._STRUCTURE:
+            setattr(self, k, np.ascontiguousarray(st[f"structure_{k}"]))
+        self.kinds = [FRAGMENT if k < 0 else KINDS[k] for k in self.kind_id.tolist()]
+        self._reorder()
