@@ -211,7 +211,7 @@ class CaseRun:
         lay.time_coordinate("trace_time", "trace_t_star")
 
     def _layout_bonds(self, lay):
-        t, L = ("time",), "1"
+        t = ("time",)
         nmax = max(NSPH for NSPH in rigid.NSPHERES.values())
         lay.coord("fragment_size", np.arange(1, nmax + 1), "1", "number of primary spheres of a body")
         lay.coord("failure_mode", np.array(bonds_mod.MODES), "1", "limit a bond can fail by")

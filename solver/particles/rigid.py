@@ -506,11 +506,11 @@ class Agglomerates:
             d = self.body[g]  # offsets of the parent's body frame
             c = d.mean(axis=0)
             off = d - c
-            I = inertia_tensor(off, self.m0, self.I0)
-            if np.allclose(I, I[0, 0] * np.eye(3), rtol=1e-12, atol=0.0):
-                vec, mom = np.eye(3), np.diag(I).copy()  # isotropic (a sphere, a tetrahedron): keep the frame
+            inertia = inertia_tensor(off, self.m0, self.I0)
+            if np.allclose(inertia, inertia[0, 0] * np.eye(3), rtol=1e-12, atol=0.0):
+                vec, mom = np.eye(3), np.diag(inertia).copy()  # isotropic (a sphere, a tetrahedron): keep the frame
             else:
-                mom, vec = np.linalg.eigh(I)
+                mom, vec = np.linalg.eigh(inertia)
                 if np.linalg.det(vec) < 0.0:
                     vec[:, 2] = -vec[:, 2]
             self.body[g] = off @ vec

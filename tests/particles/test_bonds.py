@@ -58,8 +58,8 @@ def test_split_conserves_momentum_and_keeps_the_rigid_motion(kind, groups):
         assert sorted(sph.tolist()) == sorted((np.asarray(g) + first).tolist())
         assert b.m[bid] == pytest.approx(len(g) * b.m0)
         assert np.abs(b.body[sph].mean(axis=0)).max() < 1e-12
-        I = rigid.inertia_tensor(b.body[sph], b.m0, b.I0)
-        assert np.allclose(I, np.diag(b.Ib[bid]), atol=1e-12 * I.max())
+        inertia = rigid.inertia_tensor(b.body[sph], b.m0, b.I0)
+        assert np.allclose(inertia, np.diag(b.Ib[bid]), atol=1e-12 * inertia.max())
         assert b.kinds[bid] == rigid.FRAGMENT and b.parent[bid] == a
     # the untouched bodies are untouched
     assert b.kinds[0] == "quadruplet" and b.kinds[2] == "doublet"
