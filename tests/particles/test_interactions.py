@@ -690,3 +690,29 @@ def test_verlet_list_gives_same_forces_as_fresh_lists(channel):
                (st2.n_contacts_ss, st2.n_contacts_sw, st2.n_lub_ss, st2.n_lub_sw)
     assert 1 < inter.n_builds < 25
     assert st1.n_contacts_ss > 0 and st1.n_lub_ss > 0 and st1.n_lub_sw + st1.n_contacts_sw > 0
+
+
+@pytest.mark.parametrize("gap_over_a", [0.0, -0.004, 0.01])
+def test_a_pair_born_at_contact_has_its_spring_reach_to_contact_only(channel, P, gap_over_a):
+    """The spheres of a failed bond (``Interactions.hold``) start at gap 0: no eq. A4 force at
+    contact (an ordinary pair there gets k delta0), k (0 - s) in overlap; beside them an ordinary
+    pair keeps the ordinary law; opened past delta0 the pair is released to it."""
+    s = gap_over_a * A
+    n = unit([0.3, -0.5, 0.8])
+    r2 = np.array([60.0, 30, 30])
+    r4 = np.array([30.0, 30, 30])
+    pos = np.array([r2 + (2 * A + s) * n, r2, r4 + (2 * A + s) * n, r4])
+    params = lattice_params(lubrication=False)
+    inter = Interactions(params, channel)
+    inter.hold([[1, 0]])
+    fs, fl = np.empty((4, 3)), np.empty((4, 3))
+    st = inter.forces(pos, np.zeros((4, 3)), np.arange(4), fs, fl)
+    np.testing.assert_allclose(fs[0], P.k * max(0.0, -s) * n, rtol=1e-10, atol=1e-9 * P.k * P.delta0_ss)
+    np.testing.assert_allclose(fs[2], P.k * (P.delta0_ss - s) * n, rtol=1e-10)  # the ordinary pair
+    if s != 0:  # (at contact the gap is zero only to round-off)
+        assert st.n_contacts_ss == (2 if s < 0 else 1)
+    inter.release(pos)
+    assert inter.held.shape[0] == 1  # still within delta0
+    pos[0] = r2 + (2 * A + 1.01 * P.delta0_ss) * n
+    inter.release(pos)
+    assert inter.held.shape[0] == 0
