@@ -25,16 +25,18 @@ strengths:
   quadruplet: [10.0, 22.39, 39.81]
   doublet: [6.31, 11.22, 19.95]
 # The default study's profile (config/config.yaml `profile`), stated whole here, except for the
-# durations: 20/gamma_w of statistics instead of 40 for cost. A default-study case at phi = 0.062
+# durations: 10/gamma_w of statistics instead of 40, for cost. A default-study case at phi = 0.062
 # took 490-600 s of one-thread solver time for 10 + 40/gamma_w (docs/data/default-study/summary.csv),
-# so the 12 cases take about 12 x 0.6 x 520 s = 1.0 h of one-thread jobs (about 31 min on 2 cores)
-# instead of 1.7 h. In 20/gamma_w about 1-2 parents break at a rate of 0.001 (59 quadruplets and
-# 118 doublets per case: 1.2 and 2.4 expected), 86 % of them (1 - exp(-2)) at 0.1. The same seed as the default study: the
-# same start, so until a first bond fails a case follows the unbreakable run.
+# so the 12 cases take about 12 x 0.4 x 520 s = 0.7 h of one-thread jobs (about 21 min on 2 cores)
+# instead of 1.7 h; this session's 2 cores were shared with the default study's rerun. In 10/gamma_w
+# about 0.6 quadruplets (of 59) and 1.2 doublets (of 118) break at a rate of 0.001 per parent per
+# 1/gamma_w, 6 and 12 at 0.01, and 63 % of them (1 - exp(-1)) at 0.1; the interval of the measured
+# rate says what that resolves. The same seed as the default study: the same start, so until a
+# first bond fails a case follows the unbreakable run.
 profile:
   resolution: {a: 3, steps_per_shear_time: 500}
   initial_flow: developed
-  time: {spinup: 10, stats: 20}
+  time: {spinup: 10, stats: 10}
   sampling: {every: 0.05}
   precision: float32
   mach_cap: 0.15

@@ -86,13 +86,13 @@ def test_every_point_with_every_strength_of_its_agglomerate():
         assert raw["bonds"] == {"tensile": float(name.rsplit("_t", 1)[1])}
         assert {k: v for k, v in raw.items() if k not in ("bonds", "time", "sampling", *study.AXES, "scene")} == \
             {k: v for k, v in profile.items() if k not in ("time", "sampling")}
-        assert raw["time"] == {"spinup": 10, "stats": 20} and raw["sampling"]["snapshots"] == [30.0]
+        assert raw["time"] == {"spinup": 10, "stats": 10} and raw["sampling"]["snapshots"] == [20.0]
         assert raw["sampling"]["every"] == profile["sampling"]["every"] and threads == 1
         assert raw["phi"] == 0.062 and raw["h_over_H"] in (0.0, 0.3)
-    # every other key is a valid case (the solver checks `bonds` once it has them)
+    # a valid case, bonds included
     raw = cases["brk_quadruplet_phi0.062_h0.3_t22.39"][0]
-    s = settings.from_case({k: v for k, v in raw.items() if k != "bonds"})
-    assert s.time.stats == 20
+    s = settings.from_case(raw)
+    assert s.time.stats == 10 and s.bonds.tensile == 22.39 and s.bonds.active
     assert study.breakage_references(CONFIG) == {
         "quadruplet_phi0.062_h0": ("quadruplet", 0.062, 0.0), "quadruplet_phi0.062_h0.3": ("quadruplet", 0.062, 0.3),
         "doublet_phi0.062_h0": ("doublet", 0.062, 0.0), "doublet_phi0.062_h0.3": ("doublet", 0.062, 0.3)}

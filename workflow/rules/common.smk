@@ -10,7 +10,6 @@ from snakemake.utils import validate
 
 sys.path.insert(0, os.path.join(workflow.basedir, "workflow", "scripts"))
 import study  # noqa: E402  (workflow/scripts/study.py)
-from solver import case as case_mod  # noqa: E402
 from solver import cost  # noqa: E402
 from solver import settings as settings_mod  # noqa: E402
 
@@ -38,10 +37,7 @@ BREAKAGE = study.breakage_cases(BRK)
 BREAKAGE_REFERENCE = {name: STUDY.get(name) or study.point_case(config, point)
                       for name, point in study.breakage_references(BRK).items()}
 ALL = {**BREAKAGE_REFERENCE, **STUDY, **EXTRA, **RESOLUTION, **BREAKAGE}
-# until the solver's case schema has `bonds`, the breakage cases are checked (and costed) without
-# it, so that every other target builds; their solver jobs then stop on the unknown key
-_CHECKED = ALL if study.solver_knows_bonds(case_mod.schema()) else {**ALL, **study.without_bonds(BREAKAGE)}
-SPECS = study.validate_all(_CHECKED, settings_mod.from_case)
+SPECS = study.validate_all(ALL, settings_mod.from_case)
 SINGLE_PHASE = [c for c in EXTRA if not SPECS[c].has_spheres]
 PARTICLE = list(STUDY) + [c for c in EXTRA if SPECS[c].has_spheres]
 CASE_TEXT = {name: study.case_text(raw) for name, (raw, _) in ALL.items()}

@@ -171,14 +171,3 @@ def breakage_references(brk):
     """The default study's point (unbreakable bonds) of every breakage point: {breakage point id
     ``case_id``: point}. Its result ``results/runs/<case_id>.nc`` gives the first-passage outlook."""
     return {case_id(*p): tuple(p) for p in brk["points"]}
-
-
-def solver_knows_bonds(case_schema):
-    """Whether the solver's case schema (``solver.case.schema()``) has the ``bonds`` key."""
-    return "bonds" in (case_schema.get("properties") or {})
-
-
-def without_bonds(cases):
-    """The cases with their ``bonds`` key removed (for the cost estimate and the checks of every
-    other key, while the solver has no bonds yet)."""
-    return {name: ({k: v for k, v in raw.items() if k != "bonds"}, threads) for name, (raw, threads) in cases.items()}
