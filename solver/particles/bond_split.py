@@ -313,11 +313,7 @@ def fragment_contacts(bodies, bonds, Fc, Tc, Fn, Fv, Tv):
     Tv[broken] = np.nan
     resid = 0.0
     groups = {}
-    for b in np.flatnonzero(bodies.kind_id < 0):
-        spheres = bodies.spheres_of_body(b)
-        edges, rows = bonds.graph_of(spheres)
-        if rows.size == 0:
-            continue
+    for b, spheres, edges, rows in bonds.fragment_graphs(bodies):
         sp = graph_splitter(bodies.body[spheres], edges, bodies.a)
         groups.setdefault(id(sp), (sp, []))[1].append((b, spheres, rows))
     for sp, members in groups.values():

@@ -69,6 +69,11 @@ class Bonds:
         self.fail_mode = np.zeros(nc, dtype=np.int8)
         self.fail_load = np.full((nc, 3), np.nan)
         self.fail_position = np.full((nc, 3), np.nan)
+        n_parent = int(self.parent.max()) + 1 if nc else 0
+        order = np.argsort(self.parent, kind="stable")
+        cut = np.searchsorted(self.parent[order], np.arange(n_parent + 1))
+        self._of_parent = [order[cut[p]:cut[p + 1]] for p in range(n_parent)]  # bond rows per agglomerate
+        self._graphs = None
 
     @property
     def n(self):
@@ -94,17 +99,40 @@ class Bonds:
         self.fail_mode[idx] = modes
         self.fail_load[idx] = loads
         self.fail_position[idx] = positions
+        self._graphs = None
 
     def graph_of(self, spheres):
-        """The intact bonds among ``spheres`` (global indices, body order) as local pairs
-        (k, 2) and their bond indices (k,)."""
-        local = {int(s): k for k, s in enumerate(spheres)}
-        rows = [c for c in np.flatnonzero(self.intact)
-                if int(self.pairs[c, 0]) in local and int(self.pairs[c, 1]) in local]
-        rows = np.array(rows, dtype=np.int64)
-        edges = np.array([[local[int(self.pairs[c, 0])], local[int(self.pairs[c, 1])]] for c in rows],
-                         dtype=np.int64).reshape(-1, 2)
-        return edges, rows
+        """The intact bonds among ``spheres`` (global indices of one body, ascending) as local
+        pairs (k, 2) and their bond indices (k,)."""
+        spheres = np.asarray(spheres, dtype=np.int64)
+        cand = np.concatenate([self._of_parent[p] for p in np.unique(self.parent_of_sphere[spheres])])
+        pr = self.pairs[cand]
+        inside = np.isin(pr, spheres).all(axis=1) & self.intact[cand]
+        rows = np.ascontiguousarray(cand[inside])
+        return np.searchsorted(spheres, self.pairs[rows]).reshape(-1, 2).astype(np.int64), rows
+
+    @property
+    def parent_of_sphere(self):
+        """Agglomerate of each sphere that has a bond (-1 for spheres without one)."""
+        if not hasattr(self, "_pos"):
+            n = int(self.pairs.max()) + 1 if self.n else 0
+            self._pos = np.full(n, -1, dtype=np.int64)
+            self._pos[self.pairs[:, 0]] = self.parent
+            self._pos[self.pairs[:, 1]] = self.parent
+        return self._pos
+
+    def fragment_graphs(self, bodies):
+        """``[(body, spheres, edges, rows)]`` of the bodies of kind FRAGMENT with an intact bond
+        (kept until the next failure)."""
+        if self._graphs is None:
+            out = []
+            for b in np.flatnonzero(bodies.kind_id < 0):
+                spheres = bodies.spheres_of_body(b).copy()
+                edges, rows = self.graph_of(spheres)
+                if rows.size:
+                    out.append((int(b), spheres, edges, rows))
+            self._graphs = out
+        return self._graphs
 
     def regroup(self, bodies, failed):
         """Apply the failures of bonds ``failed`` to the rigid bodies (``rigid.Agglomerates``):
@@ -120,6 +148,7 @@ class Bonds:
                 bodies.split(b, [spheres[p] for p in parts])
             else:
                 bodies.mark_fragment(b)
+        self._graphs = None
         return bodies.n - n0
 
     def fragment_sizes(self, bodies, max_size=4):
@@ -135,3 +164,4 @@ class Bonds:
     def set_state(self, st):
         for k in self._STATE:
             getattr(self, k)[...] = st[f"bonds_{k}"]
+        self._graphs = None
