@@ -44,9 +44,8 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(CASES))
-def test_scene_through_the_cli(name, tmp_path):
-    spec = CASES[name]
+def run_cli(tmp_path, name, spec):
+    """``python -m solver run`` on the case ``spec`` written to ``<name>.yaml``; returns the output path."""
     path = tmp_path / f"{name}.yaml"
     path.write_text(yaml.safe_dump(spec))
     out = tmp_path / f"{name}.nc"
@@ -54,6 +53,13 @@ def test_scene_through_the_cli(name, tmp_path):
     r = subprocess.run([sys.executable, "-m", "solver", "run", str(path), "--out", str(out), "--threads", "1"],
                        cwd=tmp_path, capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_scene_through_the_cli(name, tmp_path):
+    spec = CASES[name]
+    out = run_cli(tmp_path, name, spec)
     assert not os.path.exists(f"{out}.ckpt.npz")
     ds = xr.open_dataset(out)
     assert ds.attrs["status"] == "complete" and ds.attrs["Conventions"] == "CF-1.8"

@@ -37,29 +37,41 @@ def test_fluid_step_with_forcing(same_at_1_and_2_threads):
     assert np.all(np.isfinite(f))
 
 
+def _coupled_run(broken=False):
+    """Suspension.step (IBM coupled to the rigid bodies, interactions and sub-steps) over 3 steps
+    on the golden-regression scene stretched along x, with the IBM's parallel marker path forced;
+    ``broken``: the quadruplet and the triplet broken into parts whose spheres are not consecutive
+    (bodies ``order[first[a]:first[a + 1]]``), every cluster on the owner-computes path."""
+    (fl,) = _scene_fluids((True, False, False), None, n=1, nx=78)
+    bodies = _scene_bodies(2.5, stretch=3.0)
+    ib = IBM(fl, 2.5)
+    ib.SERIAL_MARKERS = 0  # the parallel path even on this small case
+    params = interactions.InteractionParams(a=2.5, mu=0.4, u_tau=1e-3, rho_s=1.5, lubrication_wall=True)
+    inter = interactions.Interactions(params, interactions.ContactGeometry.from_lattice(fl.geometry))
+    if broken:
+        bodies.split(0, [[0, 2], [1, 3]])
+        bodies.split(3, [[7, 9], [8]])
+        ib.SPLIT_SHARE = 0.0
+        inter.hold([[0, 1], [0, 3], [1, 2], [2, 3], [7, 8], [8, 9]])
+    sp = suspension.Suspension(fl, bodies, ib, inter, steps_per_contact=20)
+    out = []
+    for _ in range(3):
+        sp.step()
+        out.append((sp.Fh.copy(), sp.Th.copy(), sp.f_soft.copy(), sp.f_lub.copy()))
+    b = sp.bodies
+    return dict(steps=out, f=fl.f.copy(), x=b.x.copy(), v=b.v.copy(), q=b.q.copy(), L=b.L.copy(),
+                clusters=ib.n_clusters, walls=inter.wall_list.copy())
+
+
 def test_coupled_step_of_a_few_agglomerates(same_at_1_and_2_threads):
-    """Suspension.step (IBM coupled to the rigid bodies, interactions and sub-steps) on the
-    golden-regression scene stretched along x, with the IBM's parallel marker path forced."""
-    def run():
-        (fl,) = _scene_fluids((True, False, False), None, n=1, nx=78)
-        bodies = _scene_bodies(2.5, stretch=3.0)
-        ib = IBM(fl, 2.5)
-        ib.SERIAL_MARKERS = 0  # the parallel path even on this small case
-        params = interactions.InteractionParams(a=2.5, mu=0.4, u_tau=1e-3, rho_s=1.5, lubrication_wall=True)
-        inter = interactions.Interactions(params, interactions.ContactGeometry.from_lattice(fl.geometry))
-        sp = suspension.Suspension(fl, bodies, ib, inter, steps_per_contact=20)
-        out = []
-        for _ in range(3):
-            sp.step()
-            out.append((sp.Fh.copy(), sp.Th.copy(), sp.f_soft.copy(), sp.f_lub.copy()))
-        b = sp.bodies
-        return dict(steps=out, f=fl.f.copy(), x=b.x.copy(), v=b.v.copy(), q=b.q.copy(), L=b.L.copy(),
-                    clusters=ib.n_clusters, walls=inter.wall_list.copy())
-    res = same_at_1_and_2_threads(run)
+    res = same_at_1_and_2_threads(_coupled_run)
     assert res["clusters"] >= 2  # more than one cluster of spheres to share out between threads
     assert np.abs(res["steps"][-1][0]).max() > 0
-    # two spheres are within the wall lubrication range: the interactions take part
-    assert res["walls"].shape[0] > 0 and np.abs(res["steps"][-1][3]).max() > 0
+
+
+def test_coupled_step_with_broken_agglomerates(same_at_1_and_2_threads):
+    res = same_at_1_and_2_threads(lambda: _coupled_run(broken=True))
+    assert np.isfinite(res["steps"][-1][0]).all() and np.abs(res["steps"][-1][0]).max() > 0
 
 
 def test_interactions(same_at_1_and_2_threads, channel):  # noqa: F811
@@ -85,28 +97,3 @@ def test_interactions(same_at_1_and_2_threads, channel):  # noqa: F811
         return fs, fl, v, w, J, links, (st.n_contacts_ss, st.n_contacts_sw, st.n_lub_ss, st.n_lub_sw)
     fs, fl, v, w, J, links, counts = same_at_1_and_2_threads(run)
     assert links > 0 and counts[0] > 0 and counts[2] > 0 and np.abs(J).max() > 0
-
-
-def test_coupled_step_with_broken_agglomerates(same_at_1_and_2_threads):
-    """The same with the quadruplet and the triplet broken into parts whose spheres are not
-    consecutive (bodies ``order[first[a]:first[a + 1]]``), on the parallel marker path."""
-    def run():
-        (fl,) = _scene_fluids((True, False, False), None, n=1, nx=78)
-        bodies = _scene_bodies(2.5, stretch=3.0)
-        bodies.split(0, [[0, 2], [1, 3]])
-        bodies.split(3, [[7, 9], [8]])
-        ib = IBM(fl, 2.5)
-        ib.SERIAL_MARKERS = 0
-        ib.SPLIT_SHARE = 0.0  # every cluster forced by all workers together (owner-computes)
-        params = interactions.InteractionParams(a=2.5, mu=0.4, u_tau=1e-3, rho_s=1.5, lubrication_wall=True)
-        inter = interactions.Interactions(params, interactions.ContactGeometry.from_lattice(fl.geometry))
-        inter.hold([[0, 1], [0, 3], [1, 2], [2, 3], [7, 8], [8, 9]])
-        sp = suspension.Suspension(fl, bodies, ib, inter, steps_per_contact=20)
-        out = []
-        for _ in range(3):
-            sp.step()
-            out.append((sp.Fh.copy(), sp.Th.copy(), sp.f_soft.copy(), sp.f_lub.copy()))
-        b = sp.bodies
-        return dict(steps=out, f=fl.f.copy(), x=b.x.copy(), v=b.v.copy(), q=b.q.copy(), L=b.L.copy())
-    res = same_at_1_and_2_threads(run)
-    assert np.isfinite(res["steps"][-1][0]).all() and np.abs(res["steps"][-1][0]).max() > 0

@@ -50,7 +50,7 @@ graph (:func:`graph_splitter` caches them); loads are rotated into the body fram
 """
 import numpy as np
 
-from .contacts import ContactLoads, _skew
+from .contacts import _skew, body_rhs, recombine, world_loads
 from .rigid import quat_to_matrix
 
 BRIDGE = "bridge"            # full force + full couple (doublet closure)
@@ -236,10 +236,7 @@ class GraphSplitter:
         return S
 
     def _rhs(self, R, Fc, Tc):
-        Fb = np.einsum("aji,akj->aki", R, Fc)  # R^T F per sphere
-        Tb = np.einsum("aji,akj->aki", R, Tc) / self.a
-        N = Fc.shape[0]
-        return np.concatenate([Fb.reshape(N, -1), Tb.reshape(N, -1)], axis=1)
+        return body_rhs(R, Fc, Tc, self.a)
 
     def split(self, q, Fc, Tc):
         """Split per-sphere contact loads into loads per bond.
@@ -257,30 +254,11 @@ class GraphSplitter:
         fb = u[:, :3 * nb].reshape(N, nb, 3)
         tb = self.a * (u[:, 3 * nb:] @ self._B.T).reshape(N, nb, 3)
         resid = np.linalg.norm(u @ self.A.T - b, axis=1)
-        return ContactLoads(
-            force=np.einsum("aij,acj->aci", R, fb),
-            torque=np.einsum("aij,acj->aci", R, tb),
-            normal=np.einsum("aci,ci->ac", fb, self.nhat),
-            nhat=np.einsum("aij,cj->aci", R, self.nhat),
-            residual=resid,
-        )
+        return world_loads(R, fb, tb, self.nhat, resid)
 
     def recombine(self, q, force, torque):
         """Per-sphere ``(F_c,i, T_c,i)`` (N, n, 3) from per-bond forces and couples (world)."""
-        force = np.asarray(force, dtype=np.float64).reshape(-1, self.nc, 3)
-        torque = np.asarray(torque, dtype=np.float64).reshape(-1, self.nc, 3)
-        N = force.shape[0]
-        R = quat_to_matrix(np.asarray(q, dtype=np.float64).reshape(N, 4))
-        nh = np.einsum("aij,cj->aci", R, self.nhat)
-        Fc = np.zeros((N, self.n, 3))
-        Tc = np.zeros((N, self.n, 3))
-        mom = self.a * np.cross(nh, force)
-        for c, (i, j) in enumerate(self.pairs):
-            Fc[:, i] += force[:, c]
-            Fc[:, j] -= force[:, c]
-            Tc[:, i] += torque[:, c] + mom[:, c]
-            Tc[:, j] += -torque[:, c] + mom[:, c]
-        return Fc, Tc
+        return recombine(q, self.nhat, self.pairs, self.n, self.a, force, torque)
 
 
 _SPLITTERS = {}

@@ -91,6 +91,48 @@ class ContactLoads(NamedTuple):
     residual: np.ndarray
 
 
+def body_rhs(R, Fc, Tc, a):
+    """Right-hand side (N, 6n) of the scaled balance equations: per-sphere loads ``Fc``, ``Tc``
+    (N, n, 3, world) in the body frames ``R`` (N, 3, 3), forces then torques / a."""
+    Fb = np.einsum("aji,akj->aki", R, Fc)  # R^T F per sphere
+    Tb = np.einsum("aji,akj->aki", R, Tc) / a
+    N = Fc.shape[0]
+    return np.concatenate([Fb.reshape(N, -1), Tb.reshape(N, -1)], axis=1)
+
+
+def world_loads(R, fb, tb, nhat, residual):
+    """:class:`ContactLoads` in the world frame from body-frame per-contact forces ``fb`` and
+    couples ``tb`` (N, nc, 3), rotations ``R`` (N, 3, 3) and body-frame normals ``nhat`` (nc, 3)."""
+    return ContactLoads(
+        force=np.einsum("aij,acj->aci", R, fb),
+        torque=np.einsum("aij,acj->aci", R, tb),
+        normal=np.einsum("aci,ci->ac", fb, nhat),
+        nhat=np.einsum("aij,cj->aci", R, nhat),
+        residual=residual,
+    )
+
+
+def recombine(q, nhat, pairs, n, a, force, torque):
+    """Per-sphere ``(F_c,i, T_c,i)`` (N, n, 3) from per-contact forces and couples (world, (N, nc,
+    3)) of contacts ``pairs`` with body-frame normals ``nhat``: ``F_c,i = sum_j f_ij``,
+    ``T_c,i = sum_j [t_ij + a n_ij x f_ij]`` (the Appendix sign convention, module docstring)."""
+    nc = len(pairs)
+    force = np.asarray(force, dtype=np.float64).reshape(-1, nc, 3)
+    torque = np.asarray(torque, dtype=np.float64).reshape(-1, nc, 3)
+    N = force.shape[0]
+    R = quat_to_matrix(np.asarray(q, dtype=np.float64).reshape(N, 4))
+    nh = np.einsum("aij,cj->aci", R, nhat)
+    Fc = np.zeros((N, n, 3))
+    Tc = np.zeros((N, n, 3))
+    mom = a * np.cross(nh, force)
+    for c, (i, j) in enumerate(pairs):
+        Fc[:, i] += force[:, c]
+        Fc[:, j] -= force[:, c]
+        Tc[:, i] += torque[:, c] + mom[:, c]
+        Tc[:, j] += -torque[:, c] + mom[:, c]
+    return Fc, Tc
+
+
 class ContactSplitter:
     """Constant body-frame contact system of one agglomerate kind, and its solution.
 
@@ -154,10 +196,7 @@ class ContactSplitter:
         self.rank = int(np.linalg.matrix_rank(A)) if A.size else 0
 
     def _rhs(self, R, Fc, Tc):
-        Fb = np.einsum("aji,akj->aki", R, Fc)  # R^T F per sphere
-        Tb = np.einsum("aji,akj->aki", R, Tc) / self.a
-        N = Fc.shape[0]
-        return np.concatenate([Fb.reshape(N, -1), Tb.reshape(N, -1)], axis=1)
+        return body_rhs(R, Fc, Tc, self.a)
 
     def split(self, q, Fc, Tc):
         """Split per-sphere contact loads into loads per contact point.
@@ -175,30 +214,11 @@ class ContactSplitter:
         k = self.couple_basis.shape[2]
         tb = self.a * np.einsum("cik,ack->aci", self.couple_basis, u[:, 3 * nc:].reshape(N, nc, k))
         resid = np.linalg.norm(u @ self.A.T - b, axis=1)
-        return ContactLoads(
-            force=np.einsum("aij,acj->aci", R, fb),
-            torque=np.einsum("aij,acj->aci", R, tb),
-            normal=np.einsum("aci,ci->ac", fb, self.nhat),
-            nhat=np.einsum("aij,cj->aci", R, self.nhat),
-            residual=resid,
-        )
+        return world_loads(R, fb, tb, self.nhat, resid)
 
     def recombine(self, q, force, torque):
         """Per-sphere ``(F_c,i, T_c,i)`` (N, n, 3) from per-contact forces and couples (world)."""
-        force = np.asarray(force, dtype=np.float64)
-        torque = np.asarray(torque, dtype=np.float64)
-        N = force.shape[0]
-        R = quat_to_matrix(np.asarray(q, dtype=np.float64).reshape(N, 4))
-        nh = np.einsum("aij,cj->aci", R, self.nhat)
-        Fc = np.zeros((N, self.n, 3))
-        Tc = np.zeros((N, self.n, 3))
-        mom = self.a * np.cross(nh, force)
-        for c, (i, j) in enumerate(self.pairs):
-            Fc[:, i] += force[:, c]
-            Fc[:, j] -= force[:, c]
-            Tc[:, i] += torque[:, c] + mom[:, c]
-            Tc[:, j] += -torque[:, c] + mom[:, c]
-        return Fc, Tc
+        return recombine(q, self.nhat, self.pairs, self.n, self.a, force, torque)
 
 
 _SPLITTERS = {}

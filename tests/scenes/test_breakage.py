@@ -20,6 +20,7 @@ from solver import settings as settings_mod
 from solver.validation.shear import FN_REF
 
 from tests.scenes.test_shear_validation import TOLERANCE
+from tests.test_cli_scenes import run_cli
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -98,14 +99,7 @@ SHAPE = {"moment": {"agglomerate": "doublet", "phi": 0.1}}
 
 
 def _cli(tmp_path, name, spec):
-    path = tmp_path / f"{name}.yaml"
-    path.write_text(yaml.safe_dump(spec))
-    out = tmp_path / f"{name}.nc"
-    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    r = subprocess.run([sys.executable, "-m", "solver", "run", str(path), "--out", str(out), "--threads", "1"],
-                       cwd=tmp_path, capture_output=True, text=True, env=env)
-    assert r.returncode == 0, r.stderr[-3000:]
-    return xr.open_dataset(out).load()
+    return xr.open_dataset(run_cli(tmp_path, name, spec)).load()
 
 
 @pytest.mark.parametrize("mode", sorted(OPTIONS))

@@ -54,14 +54,19 @@ def point_case(config, point):
         block = dict(override_for(config.get("overrides"), axis, value))
         threads = block.pop("threads", threads)
         raw = deep_merge(raw, block)
+    return _at_point(raw, point), int(threads)
+
+
+def _at_point(raw, point):
+    """The case ``raw`` (changed in place) at the study point: its axis values, the channel scene
+    unless given, and one snapshot at the end of the run unless the profile chooses its own times."""
     raw.update(dict(zip(AXES, point)))
     raw.setdefault("scene", "channel")
     sampling = raw.setdefault("sampling", {})
     duration = raw.get("time")
     if "snapshots" not in sampling and duration:
-        # one snapshot at the end of the run unless the profile chooses its own times
         sampling["snapshots"] = [round(float(duration.get("spinup", 0)) + float(duration.get("stats", 0)), 9)]
-    return raw, int(threads)
+    return raw
 
 
 def study_cases(config):
@@ -120,13 +125,7 @@ def resolution_cases(res):
     for a in res["radii"]:
         steps = round(float(res["steps_per_shear_time_at_a3"]) * float(a) / 3.0)
         for point in res["points"]:
-            raw = deep_merge(res["profile"], {"resolution": {"a": a, "steps_per_shear_time": steps}})
-            raw.update(dict(zip(AXES, point)))
-            raw.setdefault("scene", "channel")
-            duration = raw.get("time")
-            sampling = raw.setdefault("sampling", {})
-            if "snapshots" not in sampling and duration:
-                sampling["snapshots"] = [round(float(duration.get("spinup", 0)) + float(duration.get("stats", 0)), 9)]
+            raw = _at_point(deep_merge(res["profile"], {"resolution": {"a": a, "steps_per_shear_time": steps}}), point)
             out[f"res_a{float(a):g}_{case_id(*point)}"] = (raw, int(res.get("threads", 1)))
     return out
 
@@ -153,13 +152,7 @@ def breakage_cases(brk):
             raise ValueError(f"strengths: no strengths for agglomerate {point[0]!r} of point {list(point)} "
                              f"(have {sorted(strengths)})")
         for s in strengths[point[0]]:
-            raw = deep_merge(brk["profile"], {"bonds": {mode: float(s)}})
-            raw.update(dict(zip(AXES, point)))
-            raw.setdefault("scene", "channel")
-            duration = raw.get("time")
-            sampling = raw.setdefault("sampling", {})
-            if "snapshots" not in sampling and duration:
-                sampling["snapshots"] = [round(float(duration.get("spinup", 0)) + float(duration.get("stats", 0)), 9)]
+            raw = _at_point(deep_merge(brk["profile"], {"bonds": {mode: float(s)}}), point)
             name = breakage_name(point, mode, s)
             if name in out:
                 raise ValueError(f"strengths: {point[0]}: strength {s!r} is listed twice")
