@@ -31,6 +31,7 @@ localrules:
     case_file,
     tables,
     breakage_outlook,
+    results_doc,
     summary_single_phase,
     resolution,
     breakage,

@@ -183,3 +183,32 @@ def test_figures_draw_every_panel_and_survive_absent_cases(grid, tmp_path):
         for n in (2, 3, 4, 5, 6):
             assert (tmp_path / sub / f"fig{n}.pdf").read_bytes()[:4] == b"%PDF"
             assert (tmp_path / sub / f"fig{n}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_results_doc_restates_the_tables(grid, tmp_path):
+    """docs/results-default.md from the tables: cost summed from the files, each finding with its
+    verdicts as the trend table counts them, one summary row per case; the CSVs and figures copied."""
+    import results_doc
+
+    tab = {k: str(tmp_path / f"{k}.{k.split('_')[-1]}")
+           for k in ("summary_csv", "summary_md", "trends_csv", "trends_md", "trends_detail_csv")}
+    tables.main(grid, tab)
+    brk = str(tmp_path / "breakage.csv")
+    pd.DataFrame({"case": ["x"]}).to_csv(brk, index=False)
+    fig = tmp_path / "fig6.png"
+    fig.write_bytes(b"\x89PNG\r\n\x1a\n")
+    inp = dict(runs=grid, summary=tab["summary_csv"], trends=tab["trends_csv"], trends_detail=tab["trends_detail_csv"],
+               breakage=brk, figures=[str(fig)])
+    out = dict(doc=str(tmp_path / "docs" / "results.md"), figures=[str(tmp_path / "fig6_copy.png")],
+               **{f"{k}_csv": str(tmp_path / f"copy_{k}.csv") for k in ("summary", "trends", "trends_detail", "breakage")})
+    profile = {"resolution": {"a": 3, "steps_per_shear_time": 500}, "time": {"spinup": 10, "stats": 40}, "mach_cap": 0.15}
+    results_doc.main(inp, out, {"profile": profile, "root": str(tmp_path)})
+    doc = open(out["doc"]).read()
+    facts = results_doc.run_facts(grid)
+    assert f"{facts.wall_time_s.sum():.0f} s of one-thread solver jobs for 27 cases" in doc
+    tr = pd.read_csv(tab["trends_csv"])
+    for r in tr.itertuples():
+        assert r.all_cases in doc
+    assert sum(line.startswith("| ") for line in doc.splitlines()) == 1 + 27
+    assert pd.read_csv(out["summary_csv"]).shape == pd.read_csv(tab["summary_csv"]).shape
+    assert open(out["figures"][0], "rb").read() == fig.read_bytes()

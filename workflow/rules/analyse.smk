@@ -67,3 +67,34 @@ rule figures:
         "../envs/aggloforce.yaml"
     script:
         "../scripts/figures.py"
+
+
+# the study's report for the repository: `snakemake --cores 2 results_doc` writes the generated
+# docs/results-default.md with the tables' CSV and the figures beside it (commit them)
+REPORT_FIGURES = [f"fig{n}.png" for n in (2, 3, 4, 5, 6)] + ["breakage_rate.png"]
+
+
+rule results_doc:
+    input:
+        runs=STUDY_NC,
+        summary="results/tables/summary.csv",
+        trends="results/tables/trends.csv",
+        trends_detail="results/tables/trends_detail.csv",
+        breakage="results/tables/breakage.csv",
+        figures=[f"results/figures/{f}" for f in REPORT_FIGURES],
+    output:
+        doc="docs/results-default.md",
+        summary_csv="docs/data/default-study/summary.csv",
+        trends_csv="docs/data/default-study/trends.csv",
+        trends_detail_csv="docs/data/default-study/trends_detail.csv",
+        breakage_csv="docs/data/default-study/breakage.csv",
+        figures=[f"docs/figures/{f}" for f in REPORT_FIGURES],
+    params:
+        profile=config["profile"],
+        root=workflow.basedir,
+    log:
+        "results/logs/results_doc.log",
+    conda:
+        "../envs/aggloforce.yaml"
+    script:
+        "../scripts/results_doc.py"
