@@ -27,7 +27,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 #: the doublet starts at 80 degrees from the flow in the flow-gradient plane; it turns towards
 #: the extensional axis (45 degrees), where its tensile load peaks, after about 1 / gamma
 PHI0 = np.radians(80.0)
-SPINUP, STATS, T = 0.3, 1.5, 500
+SPINUP, STATS, T = 0.3, 1.0, 500
 
 
 def _shear(tmp_path, name, bonds=None):

@@ -39,6 +39,16 @@ def grid(tmp_path_factory):
     return paths
 
 
+@pytest.fixture(scope="module")
+def tables_out(grid, tmp_path_factory):
+    """The files of ``tables.main`` on the synthetic study."""
+    d = tmp_path_factory.mktemp("tables")
+    out = {k: str(d / f"{k}.{k.split('_')[-1]}") for k in ("summary_csv", "summary_md", "trends_csv", "trends_md",
+                                                            "trends_detail_csv")}
+    tables.main(grid, out)
+    return out
+
+
 def test_percentiles_of_a_histogram():
     edges = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
     counts = np.array([1.0, 1.0, 1.0, 1.0])
@@ -97,7 +107,7 @@ def test_drifting_case_is_named(tmp_path):
     assert row["stationary"].startswith("drifting: mean")
 
 
-def test_trends_find_the_seed_in_a_world_built_to_hold_it(grid, tmp_path):
+def test_trends_find_the_seed_in_a_world_built_to_hold_it(grid, tables_out):
     df = tables.summary(grid)
     det = tables.trend_details(df)
     body = det[det.kind == "body"]
@@ -116,9 +126,7 @@ def test_trends_find_the_seed_in_a_world_built_to_hold_it(grid, tmp_path):
     assert tables.trend_peak_level(peaks)[1] == "yes"
     peaks["Fn_max"], peaks["Fn_min"] = 12.0, -9.0
     assert tables.trend_peak_level(peaks)[1] == "no"
-    out = {k: str(tmp_path / f"{k}.{k.split('_')[-1]}")
-           for k in ("summary_csv", "summary_md", "trends_csv", "trends_md", "trends_detail_csv")}
-    tables.main(grid, out)
+    out = tables_out
     assert pd.read_csv(out["trends_csv"]).shape[0] == len(tr) == 1 + sum(len(m) for _, _, m in tables.FINDINGS)
     assert pd.read_csv(out["trends_detail_csv"]).shape[0] == len(det)
     assert open(out["summary_md"]).read().count("\n") >= 29
@@ -185,14 +193,12 @@ def test_figures_draw_every_panel_and_survive_absent_cases(grid, tmp_path):
             assert (tmp_path / sub / f"fig{n}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_results_doc_restates_the_tables(grid, tmp_path):
+def test_results_doc_restates_the_tables(grid, tables_out, tmp_path):
     """docs/results-default.md from the tables: cost summed from the files, each finding with its
     verdicts as the trend table counts them, one summary row per case; the CSVs and figures copied."""
     import results_doc
 
-    tab = {k: str(tmp_path / f"{k}.{k.split('_')[-1]}")
-           for k in ("summary_csv", "summary_md", "trends_csv", "trends_md", "trends_detail_csv")}
-    tables.main(grid, tab)
+    tab = tables_out
     brk = str(tmp_path / "breakage.csv")
     pd.DataFrame({"case": ["x"]}).to_csv(brk, index=False)
     fig = tmp_path / "fig6.png"
