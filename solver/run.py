@@ -107,6 +107,8 @@ class CaseRun:
             self.stats = statistics.ContactStatistics(cagg, b.n, list(s.statistics.thresholds), block_steps=self.block_steps,
                                                       n_blocks=max(1, -(-n_stats // self.block_steps)))
             self.n_parents = b.n
+            # the agglomerates of the packing (the bodies change when they break)
+            self.parent_kinds, self.sphere_parent = list(b.kinds), b.agg.copy()
             #: finite-strength bonds (None: every strength infinite, nothing of the bond model runs)
             self.bonds = bonds_mod.Bonds(self.contact_spheres, cagg, s.bonds.as_tuple()) if s.bonds.active else None
             self.trace_contacts = np.flatnonzero(cagg < s.sampling.trace_agglomerates).astype(np.int64)
@@ -170,11 +172,10 @@ class CaseRun:
         return lay
 
     def _layout_particles(self, lay):
-        b = self.susp.bodies
         st = self.stats
         t, L = ("time",), "1"
-        lay.static("agglomerate_kind", ("agglomerate",), np.array(b.kinds, dtype=object), "1", "agglomerate type")
-        lay.static("sphere_agglomerate", ("sphere",), b.agg, "1", "agglomerate of each primary sphere")
+        lay.static("agglomerate_kind", ("agglomerate",), np.array(self.parent_kinds, dtype=object), "1", "agglomerate type")
+        lay.static("sphere_agglomerate", ("sphere",), self.sphere_parent, "1", "agglomerate of each primary sphere")
         lay.static("contact_agglomerate", ("contact",), st.contact_agg, "1", "agglomerate of each contact point")
         lay.static("contact_spheres", ("contact", "pair"), self.contact_spheres, "1",
                    "spheres i, j of each contact (force of j on i; normal from i to j)")
