@@ -110,8 +110,8 @@ class Suspension:
             for ax, L in enumerate((g.Lx, g.Ly, g.Lz)):
                 d[:, ax] = minimum_image(d[:, ax], L, g.periodic[ax])
             gap = np.sqrt((d * d).sum(axis=1)) - 2.0 * p.a
-            if inter.held.shape[0]:  # pairs of failed bonds: their spring reaches to contact only
-                if np.any(gap - reach < np.where(inter.held_mask(), 0.0, p.delta0_ss)):
+            if inter.held.shape[0]:  # pairs of failed bonds: no spring until they have opened
+                if np.any((gap - reach < p.delta0_ss) & ~inter.held_mask()):
                     return self.n_sub_contact
             elif gap.min() - reach < p.delta0_ss:
                 return self.n_sub_contact

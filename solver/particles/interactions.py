@@ -174,9 +174,14 @@ class Interactions:
         self.wall_list = np.empty(0, np.int64)
         self._pos_ref = None
         self._agg_ref = None
-        #: sphere pairs (i < j) of failed bonds (``particles.bonds``): they start at contact, so
-        #: their spring of eq. A4 reaches only to contact (gap 0, no force there) until they
-        #: have once opened past delta0; then the ordinary law applies (:meth:`release`)
+        #: sphere pairs (i < j) of failed bonds (``particles.bonds``): they start at contact,
+        #: where the spring of eq. A4 would push with its full k delta0 at once. They interact by
+        #: lubrication only (no spring) until they have once opened past delta0; then the
+        #: ordinary law applies (:meth:`release`). A spring that acts on a pair pressed together
+        #: for many steps is unstable with the lagged spring load of the immersed-boundary
+        #: coupling: a spring reaching to contact (k |s| in overlap) and one whose reach was
+        #: ramped up to delta0 both drove the forces up without bound within 1-2/gamma_w
+        #: (docs/notes/2026-12-16-bonds.md).
         self.held = np.empty((0, 2), np.int64)
         self._held_for = None
         self.n_builds = 0
@@ -291,10 +296,10 @@ class Interactions:
             if self.held.shape[0] == 0:
                 res = pair_forces(pos, velf, self.pairs, *kernel_args, law, p.pair_lub_law(lub_ss), f_soft, flub,
                                   ContactList(self._ci, self._cj, self._cs))
-            else:  # the held pairs with the spring reaching to contact only
+            else:  # the held pairs without the spring
                 m = self.held_mask()
                 res = (0, 0.0, 0, 0.0)
-                for rows, lw in ((~m, law), (m, SpringLaw(law.on, law.k, 0.0))):
+                for rows, lw in ((~m, law), (m, SpringLaw(False, law.k, 0.0))):
                     if not rows.any():
                         continue
                     n0 = res[0]

@@ -693,10 +693,10 @@ def test_verlet_list_gives_same_forces_as_fresh_lists(channel):
 
 
 @pytest.mark.parametrize("gap_over_a", [0.0, -0.004, 0.01])
-def test_a_pair_born_at_contact_has_its_spring_reach_to_contact_only(channel, P, gap_over_a):
-    """The spheres of a failed bond (``Interactions.hold``) start at gap 0: no eq. A4 force at
-    contact (an ordinary pair there gets k delta0), k (0 - s) in overlap; beside them an ordinary
-    pair keeps the ordinary law; opened past delta0 the pair is released to it."""
+def test_a_pair_born_at_contact_has_no_spring_until_it_has_opened(channel, P, gap_over_a):
+    """The spheres of a failed bond (``Interactions.hold``) start at gap 0: no eq. A4 force on them
+    (an ordinary pair there gets k delta0), in overlap neither; beside them an ordinary pair keeps
+    the ordinary law; opened past delta0 the pair is released to it."""
     s = gap_over_a * A
     n = unit([0.3, -0.5, 0.8])
     r2 = np.array([60.0, 30, 30])
@@ -707,12 +707,13 @@ def test_a_pair_born_at_contact_has_its_spring_reach_to_contact_only(channel, P,
     inter.hold([[1, 0]])
     fs, fl = np.empty((4, 3)), np.empty((4, 3))
     st = inter.forces(pos, np.zeros((4, 3)), np.arange(4), fs, fl)
-    np.testing.assert_allclose(fs[0], P.k * max(0.0, -s) * n, rtol=1e-10, atol=1e-9 * P.k * P.delta0_ss)
+    assert np.all(fs[:2] == 0)
     np.testing.assert_allclose(fs[2], P.k * (P.delta0_ss - s) * n, rtol=1e-10)  # the ordinary pair
-    if s != 0:  # (at contact the gap is zero only to round-off)
-        assert st.n_contacts_ss == (2 if s < 0 else 1)
+    assert st.n_contacts_ss == 1
     inter.release(pos)
     assert inter.held.shape[0] == 1  # still within delta0
     pos[0] = r2 + (2 * A + 1.01 * P.delta0_ss) * n
     inter.release(pos)
     assert inter.held.shape[0] == 0
+    st = inter.forces(pos, np.zeros((4, 3)), np.arange(4), fs, fl)
+    assert st.n_contacts_ss == 1 and np.all(fs[:2] == 0)  # beyond delta0: no spring either way
