@@ -88,7 +88,8 @@ class Suspension:
         else:
             self._substep(n)
         self._check()
-        if self.inter is not None and self.inter.held.shape[0]:
+        if self.inter is not None and self.inter.held.shape[0]:  # pairs of failed bonds (no spring yet)
+            self.max_overlap = max(self.max_overlap, float(-self.inter.held_gaps(b.r).min()) / b.a)
             self.inter.release(b.r)
 
     def _substeps_needed(self):
