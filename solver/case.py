@@ -8,6 +8,7 @@ Mach number, relaxation rates, radius calibration) are made where the typed sett
 (``solver/settings.py``, the one reader of the validated dict).
 """
 import copy
+import functools
 from importlib import resources
 import math
 
@@ -19,10 +20,15 @@ class CaseError(ValueError):
     """A case file that cannot be run as written."""
 
 
+@functools.lru_cache(maxsize=1)
+def _schema_parsed():
+    return yaml.safe_load(resources.files("solver").joinpath("data/case.schema.yaml").read_text())
+
+
 def schema():
-    """The case schema (JSON Schema, draft 2020-12) as a dict."""
-    text = resources.files("solver").joinpath("data/case.schema.yaml").read_text()
-    return yaml.safe_load(text)
+    """The case schema (JSON Schema, draft 2020-12) as a dict (a fresh copy: the validator puts
+    the schema's default objects into the cases; the file is parsed once per process)."""
+    return copy.deepcopy(_schema_parsed())
 
 
 def _with_defaults(validator_class):
