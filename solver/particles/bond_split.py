@@ -50,7 +50,7 @@ graph (:func:`graph_splitter` caches them); loads are rotated into the body fram
 """
 import numpy as np
 
-from .contacts import _skew, body_rhs, recombine, world_loads
+from .contacts import _skew, body_rhs, force_columns, recombine, world_loads
 from .rigid import quat_to_matrix
 
 BRIDGE = "bridge"            # full force + full couple (doublet closure)
@@ -205,12 +205,7 @@ class GraphSplitter:
         # body-frame couple vectors / a of all bonds from the couple unknowns / a
         B = np.zeros((3 * nb, nu - 3 * nb))
         for c, (i, j) in enumerate(self.pairs):
-            fc = slice(3 * c, 3 * c + 3)
-            A[3 * i:3 * i + 3, fc] += np.eye(3)
-            A[3 * j:3 * j + 3, fc] -= np.eye(3)
-            mom = _skew(nh[c])  # a n_ij x f_ij on both spheres (a = 1 in scaled rows)
-            A[3 * n + 3 * i:3 * n + 3 * i + 3, fc] += mom
-            A[3 * n + 3 * j:3 * n + 3 * j + 3, fc] += mom
+            force_columns(A, n, c, i, j, nh[c])
             k, s = self.ncouple[c], self.couple_start[c]
             tc = slice(3 * nb + s, 3 * nb + s + k)
             A[3 * n + 3 * i:3 * n + 3 * i + 3, tc] += basis[c]

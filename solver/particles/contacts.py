@@ -91,6 +91,18 @@ class ContactLoads(NamedTuple):
     residual: np.ndarray
 
 
+def force_columns(A, n, c, i, j, nhat):
+    """Add the columns of the force of contact ``c`` = (i, j) to the scaled balance matrix ``A``
+    of ``n`` spheres: +f on sphere i, -f on j, and the moment ``a n_ij x f_ij`` on both (a = 1 in
+    the torque rows scaled by 1/a)."""
+    fc = slice(3 * c, 3 * c + 3)
+    A[3 * i:3 * i + 3, fc] += np.eye(3)
+    A[3 * j:3 * j + 3, fc] -= np.eye(3)
+    mom = _skew(nhat)
+    A[3 * n + 3 * i:3 * n + 3 * i + 3, fc] += mom
+    A[3 * n + 3 * j:3 * n + 3 * j + 3, fc] += mom
+
+
 def body_rhs(R, Fc, Tc, a):
     """Right-hand side (N, 6n) of the scaled balance equations: per-sphere loads ``Fc``, ``Tc``
     (N, n, 3, world) in the body frames ``R`` (N, 3, 3), forces then torques / a."""
@@ -173,12 +185,7 @@ class ContactSplitter:
         n = self.n
         A = np.zeros((6 * n, 3 * nc + k * nc))
         for c, (i, j) in enumerate(pairs):
-            fc = slice(3 * c, 3 * c + 3)
-            A[3 * i:3 * i + 3, fc] += np.eye(3)
-            A[3 * j:3 * j + 3, fc] -= np.eye(3)
-            mom = _skew(nh[c])  # a n_ij x f_ij on both spheres (a = 1 in scaled rows)
-            A[3 * n + 3 * i:3 * n + 3 * i + 3, fc] += mom
-            A[3 * n + 3 * j:3 * n + 3 * j + 3, fc] += mom
+            force_columns(A, n, c, i, j, nh[c])
             tc = slice(3 * nc + k * c, 3 * nc + k * c + k)
             A[3 * n + 3 * i:3 * n + 3 * i + 3, tc] += basis[c]
             A[3 * n + 3 * j:3 * n + 3 * j + 3, tc] -= basis[c]
