@@ -24,7 +24,7 @@ from .. import jit
 @jit.inline
 def add_force_moment(acc, g, fx, fy, fz):
     """``acc`` (6-tuple) plus (g0 f, r x f) for ``g`` = (g0, r): a force and its moment (g0 = 1,
-    r the arm), or the share of a marker force on inner cells (g = (gam, gam_vec))."""
+    r the arm), or a node force on an inner cell (g = (alpha, alpha (x - c)))."""
     g0, g1, g2, g3 = g[0], g[1], g[2], g[3]
     return (acc[0] + g0 * fx, acc[1] + g0 * fy, acc[2] + g0 * fz,
             acc[3] + (g2 * fz - g3 * fy), acc[4] + (g3 * fx - g1 * fz), acc[5] + (g1 * fy - g2 * fx))
@@ -149,26 +149,53 @@ def solve6(A, b, x):
 
 
 @jit.kernel
-def apply_loads(i, prm, ps, cross, dFm, bd, loads):
-    """Exact load increments of sphere i for this pass into ``loads`` (minus its marker forces,
-    plus the share of the spread force on its inner cells: its own markers' (``ps.sums``) and,
-    through the cross entries, its neighbours'); for implicit coupling move its agglomerate's
-    end-of-step velocities."""
+def inner_share(i, c, o, B, cells, nodes):
+    """The node force on sphere i's inner cells, (sum alpha F, sum alpha (x - c_i) x F), with the
+    node force F = 2 rho (u - u0) of the spreading so far (as ``footprints.scatter_runs`` writes
+    it: 1 / rho = 2 h exactly)."""
+    G, U, g = nodes.G, nodes.U, nodes.g
+    hx, hy, hz = 0.5 * g[0], 0.5 * g[1], 0.5 * g[2]
+    cx, cy, cz = c[i, 0], c[i, 1], c[i, 2]
+    sx, sy, sz = o[i, 0] - 0.5 - cx, o[i, 1] - 0.5 - cy, o[i, 2] - 0.5 - cz
+    acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    for q in range(cells.n[i]):
+        k = cells.k[i, q]
+        d = cells.d[i, q]
+        a = cells.alpha[i, q]
+        inv = 2.0 * U[k, 3]
+        f2 = 2.0 * G[k, 3]
+        fx = f2 * (U[k, 0] - (G[k, 0] + hx) * inv)
+        fy = f2 * (U[k, 1] - (G[k, 1] + hy) * inv)
+        fz = f2 * (U[k, 2] - (G[k, 2] + hz) * inv)
+        acc = add_force_moment(acc, (a, a * ((d & 255) + sx), a * (((d >> 8) & 255) + sy), a * ((d >> 16) + sz)),
+                               fx, fy, fz)
+    return acc
+
+
+@jit.kernel
+def apply_loads(i, prm, ps, cells, nodes, c, o, B, bd, loads):
+    """Exact load increments of sphere i for the spreading just done into ``loads``: minus its
+    marker force increments (``ps.sums``) plus the change of the node force on its inner cells
+    since the spreading before (:func:`inner_share` against ``ps.share``), which holds the
+    spread forces of its own markers and of every neighbour's that reach its cells; for implicit
+    coupling move its agglomerate's end-of-step velocities."""
     dV = prm.dV
-    sums = ps.sums
-    x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
+    sums, share = ps.sums, ps.share
     Fsph, Tsph, Fibm, Tibm, Fin, Tin = loads
-    acc = (sums[i, 6], sums[i, 7], sums[i, 8], sums[i, 9], sums[i, 10], sums[i, 11])
-    for q in range(x_first[i], x_first[i + 1]):
-        m = x_m[q]
-        acc = add_force_moment(acc, x_g[q], dFm[m, 0], dFm[m, 1], dFm[m, 2])
-    gf0, gf1, gf2, gt0, gt1, gt2 = acc
-    dfx = dV * (gf0 - sums[i, 0])
-    dfy = dV * (gf1 - sums[i, 1])
-    dfz = dV * (gf2 - sums[i, 2])
-    dtx = dV * (gt0 - sums[i, 3])
-    dty = dV * (gt1 - sums[i, 4])
-    dtz = dV * (gt2 - sums[i, 5])
+    if prm.inner:
+        now = inner_share(i, c, o, B, cells, nodes)
+        gf0, gf1, gf2 = now[0] - share[i, 0], now[1] - share[i, 1], now[2] - share[i, 2]
+        gt0, gt1, gt2 = now[3] - share[i, 3], now[4] - share[i, 4], now[5] - share[i, 5]
+        for k in range(6):
+            share[i, k] = now[k]
+    else:
+        gf0 = gf1 = gf2 = gt0 = gt1 = gt2 = 0.0
+    dfx = gf0 - dV * sums[i, 0]
+    dfy = gf1 - dV * sums[i, 1]
+    dfz = gf2 - dV * sums[i, 2]
+    dtx = gt0 - dV * sums[i, 3]
+    dty = gt1 - dV * sums[i, 4]
+    dtz = gt2 - dV * sums[i, 5]
     Fsph[i, 0] += dfx
     Fsph[i, 1] += dfy
     Fsph[i, 2] += dfz
@@ -178,11 +205,11 @@ def apply_loads(i, prm, ps, cross, dFm, bd, loads):
     for k in range(3):
         Fibm[i, k] -= dV * sums[i, k]
         Tibm[i, k] -= dV * sums[i, 3 + k]
-    Fin[i, 0] += dV * gf0
-    Fin[i, 1] += dV * gf1
-    Fin[i, 2] += dV * gf2
-    Tin[i, 0] += dV * gt0
-    Tin[i, 1] += dV * gt1
-    Tin[i, 2] += dV * gt2
+    Fin[i, 0] += gf0
+    Fin[i, 1] += gf1
+    Fin[i, 2] += gf2
+    Tin[i, 0] += gt0
+    Tin[i, 1] += gt1
+    Tin[i, 2] += gt2
     if prm.implicit:
         push_body(bd, i, dfx, dfy, dfz, dtx, dty, dtz)

@@ -1,7 +1,7 @@
-"""Clusters of spheres that share no stencil node with the others, and the neighbours whose
-markers reach a sphere's inner cells.
+"""Clusters of spheres that share no stencil node and no inner cell with the others.
 
-Spheres closer than 2 (r_m + hw sqrt 3) may share stencil nodes; the connected groups of such
+Spheres closer than 2 (r_m + hw sqrt 3) may share stencil nodes, and a marker's stencil may reach
+the inner cells of a sphere closer than r_m + R_in + hw sqrt 3; the connected groups of such
 spheres (and of the spheres of one agglomerate) share none with the others. The multi-direct
 passes of a cluster only read and write its own nodes, so each cluster runs its whole step alone,
 on one thread (``forcing.py``). The pairs come from ``solver.particles.neighbours.pair_list``.
@@ -9,7 +9,6 @@ on one thread (``forcing.py``). The pairs come from ``solver.particles.neighbour
 import numpy as np
 
 from .. import jit
-from ..jit import prange
 from ..particles.neighbours import find_root
 
 
@@ -111,31 +110,3 @@ def _neighbours(pairs, c, cut_nb, nb):
             for k in range(3):
                 nb_shift[fill[i], k] = ps[q, k]
             fill[i] += 1
-
-
-@jit.parallel
-def count_cross(c, offs, nb_first, nb_list, nb_shift, hw, R_in, x_first, cand):
-    """The markers of the neighbours whose stencil box (half-width hw) reaches the ball of radius
-    R_in around each sphere, whose stencils may reach its cells: their number x_first[i + 1],
-    and themselves, as p NL + j (marker j of neighbour p of the list), from cand[nb_first[i] NL]
-    on (for :func:`setup.cross_sphere`)."""
-    nsph = c.shape[0]
-    NL = offs.shape[0]
-    cut2 = R_in * R_in
-    for i in prange(nsph):
-        n = 0
-        base = nb_first[i] * NL
-        for p in range(nb_first[i], nb_first[i + 1]):
-            jn = nb_list[p]
-            for j in range(NL):
-                d2 = 0.0
-                for k in range(3):
-                    d = abs(c[jn, k] + offs[j, k] + nb_shift[p, k] - c[i, k]) - hw
-                    if d > 0.0:
-                        d2 += d * d
-                if d2 < cut2:
-                    cand[base + n] = p * NL + j
-                    n += 1
-        x_first[i + 1] = n
-
-

@@ -336,13 +336,16 @@ def _next_x(px, nx, per_x):
 @jit.parallel
 def node_state(runs, NX, nx, per_x, solid, nodes, K):
     """Per slot: zero the solid nodes' moments; U = ((j + g/2) / rho, 1 / (2 rho)) (the Guo
-    velocity with the uniform body force g only; zeros at solid nodes and at the dummy slot K)."""
+    velocity with the uniform body force g only; zeros at solid nodes and at the dummy slot K);
+    zero the sum of the spheres' inner fractions ``A``."""
     G, U, hx, hy, hz = _slot_arrays(nodes)
+    A = nodes.A
     for r in prange(runs.row.size):
         n0 = runs.row[r] * NX
         px = runs.x0[r]
         k = runs.base[r]
         for i in range(runs.length[r]):
+            A[k] = 0.0
             if solid[n0 + px]:
                 for c in range(4):
                     G[k, c] = 0.0
@@ -358,6 +361,7 @@ def node_state(runs, NX, nx, per_x, solid, nodes, K):
     for c in range(4):
         G[K, c] = 0.0
         U[K, c] = 0.0
+    A[K] = 0.0
 
 
 @jit.parallel

@@ -46,7 +46,7 @@ from ..jit import prange, take_next, vfma, vspread
 from .bodies import add_force_moment, apply_loads, assemble_body, push_body, solve_body
 from .clusters import group
 from .footprints import padded_index
-from .setup import cross_sphere, setup_sphere
+from .setup import _corner_level_set, add_alpha, fill_box, inner_cells, marker_stencils, no_inner_cells
 
 
 @jit.inline
@@ -173,16 +173,14 @@ def interp_sphere(i, B, Tb, Uf, target, want_slip, first, prm, mk, ps):
 def marker_forces(i, warm, X, arm, prm, mk, ps, dFm):
     """This pass's force increments dF of the markers of sphere i into ``dFm`` (M, 3), added to
     ``mk.Fm`` (``warm``: the previous step's marker forces Fm0; else 2 rho_m (e + the body's
-    response ``X`` (6,) at the marker, arm ``arm`` + offset)). ps.sums[i]: (sum dF, sum off x dF,
-    sum gam dF, sum gam_vec x dF) for the load increments. The spreading is
-    :func:`spread_owned`."""
-    offs, rm, e, Fm0, Fm, gam = mk.offs, mk.rm, mk.e, mk.Fm0, mk.Fm, mk.gam
+    response ``X`` (6,) at the marker, arm ``arm`` + offset)). ps.sums[i]: (sum dF, sum off x dF)
+    for the load increments. The spreading is :func:`spread_owned`."""
+    offs, rm, e, Fm0, Fm = mk.offs, mk.rm, mk.e, mk.Fm0, mk.Fm
     sums = ps.sums
     X0, X1, X2, X3, X4, X5 = X
     ax, ay, az = arm
     NL = offs.shape[0]
     own = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # sum dF, sum off x dF
-    inner = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # sum gam dF, sum gam_vec x dF
     for j in range(NL):
         m = i * NL + j
         ox, oy, oz = offs[j, 0], offs[j, 1], offs[j, 2]
@@ -204,9 +202,7 @@ def marker_forces(i, warm, X, arm, prm, mk, ps, dFm):
         dFm[m, 1] = fy
         dFm[m, 2] = fz
         own = add_force_moment(own, (1.0, ox, oy, oz), fx, fy, fz)
-        inner = add_force_moment(inner, gam[m], fx, fy, fz)
     sums[i, 0], sums[i, 1], sums[i, 2], sums[i, 3], sums[i, 4], sums[i, 5] = own
-    sums[i, 6], sums[i, 7], sums[i, 8], sums[i, 9], sums[i, 10], sums[i, 11] = inner
 
 
 @jit.kernel
@@ -218,10 +214,35 @@ def spread_owned(i, t, B, Tb, Uf, zo, prm, mk, dFm):
     dV = prm.dV
     NL = mk.offs.shape[0]
     S1 = 3 if prm.kid == 0 else 4
+    whole = True  # worker t owns every plane of the box: no plane test per marker
+    for dz in range(B):
+        if zo[dz] != t:
+            whole = False
+    if whole and S1 == 3:
+        _spread_whole3(i, B, Tb, Uf, W, T0, NL, dV, dFm)
+        return
     for j in range(NL):
         m = i * NL + j
         f4 = (dV * dFm[m, 0], dV * dFm[m, 1], dV * dFm[m, 2], 0.0)
         _scatter_rows(Uf, Tb, W, m, T0[m], B, S1, zo, t, f4)
+
+
+@jit.kernel
+def _spread_whole3(i, B, Tb, Uf, W, T0, NL, dV, dFm):
+    """Roma kernel, every plane of sphere i's box owned: :func:`spread_owned` without the plane
+    test (the same operations in the same order)."""
+    u4 = np.uint64(4)
+    for j in range(NL):
+        m = i * NL + j
+        f4 = (dV * dFm[m, 0], dV * dFm[m, 1], dV * dFm[m, 2], 0.0)
+        t0 = T0[m]
+        for cc in range(3):
+            for bb in range(3):
+                wzy, r = _stencil_row(W, m, t0, B, 3, cc, bb)
+                ru = np.uint64(r)
+                vspread(Uf, np.uint64(Tb[ru]) * u4, wzy * W[m, 0], f4)
+                vspread(Uf, np.uint64(Tb[ru + np.uint64(1)]) * u4, wzy * W[m, 1], f4)
+                vspread(Uf, np.uint64(Tb[ru + np.uint64(2)]) * u4, wzy * W[m, 2], f4)
 
 
 @jit.kernel
@@ -323,29 +344,32 @@ def _forces_of(i, it, prm, bd, mk, ps):
 
 
 @jit.kernel
-def _setup_one(i, sph, fp, nodes, prm, box, arow, cross, mk, inn):
-    """Sphere i's setup (``setup.setup_sphere``), with the inner fluid its cross entries
-    (``setup.cross_sphere``, on the box just filled), without warm start zero marker forces.
-    Writes only sphere i's entries."""
-    setup_sphere(i, sph, fp, nodes, prm, mk, box, arow, inn)
+def _setup_alpha(i, sph, fp, nodes, prm, box, inn, cells):
+    """Sphere i's inner cells and inner momentum (``setup.inner_cells``, on the level set at the
+    corners of its box in ``box``), or none without the lattice inner fluid."""
+    B = fp.xa.shape[1]
     if prm.inner:
-        cross_sphere(i, sph, fp, arow, prm, box, cross, mk.offs)
+        phi = box[4 * B * B * B:]
+        _corner_level_set(phi, sph.c[i], fp.o[i], B, prm.R)
+        inner_cells(i, sph, fp, nodes, prm, phi, inn, cells)
+    else:
+        no_inner_cells(i, inn, cells)
+
+
+@jit.kernel
+def _setup_stencils(i, sph, fp, nodes, prm, box, mk):
+    """Sphere i's footprint box (``setup.fill_box``, after every sphere's inner fractions are on
+    the slots) and its markers' stencils (``setup.marker_stencils``); without warm start zero
+    marker forces. Writes only sphere i's entries."""
+    B = fp.xa.shape[1]
+    fill_box(i, fp, nodes, box)
+    marker_stencils(i, sph.c, fp.o, B, prm, mk, box)
     if not prm.warm:
         NL = mk.offs.shape[0]
         for m in range(i * NL, (i + 1) * NL):
             mk.Fm[m, 0] = 0.0
             mk.Fm[m, 1] = 0.0
             mk.Fm[m, 2] = 0.0
-
-
-@jit.kernel
-def _normalise_cross(i, cross, mnorm):
-    """Sphere i's cross entries normalised with their markers' norms."""
-    x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
-    for q in range(x_first[i], x_first[i + 1]):
-        nm = mnorm[x_m[q]]
-        for k in range(4):
-            x_g[q, k] *= nm
 
 
 @jit.kernel
@@ -357,20 +381,18 @@ def _solve(a, it, bd, ps):
 
 
 @jit.kernel
-def cluster_step(members, Uf, sph, fp, nodes, prm, box, arow, cross, mk, inn, bd, ps, loads, zown):
-    """The whole forcing of one cluster (spheres ``members``, ascending, that share no stencil
-    node with the others) on one thread, on data that stays in cache: setup, cross entries, start
-    loads, warm start and passes as in :func:`forcing`, sphere after sphere in member order
-    (``zown``: the spheres' planes, all of worker 0)."""
+def cluster_step(members, Uf, sph, fp, nodes, prm, box, cells, mk, inn, bd, ps, loads, zown):
+    """The whole forcing of one cluster (spheres ``members``, that share no stencil node and no
+    inner cell with the others) on one thread, on data that stays in cache: inner cells and
+    their fractions on the slots, stencils, start loads, warm start and passes as in
+    :func:`forcing`, sphere after sphere in member order (``zown``: the spheres' planes, all of
+    worker 0)."""
     B = fp.xa.shape[1]
-    x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
     for i in members:
-        _setup_one(i, sph, fp, nodes, prm, box, arow, cross, mk, inn)
-    if prm.inner:
-        for i in members:
-            _normalise_cross(i, cross, mk.mnorm)
-            for q in range(x_first[i], x_first[i + 1]):
-                mk.beta[x_m[q]] -= x_g[q, 0]
+        _setup_alpha(i, sph, fp, nodes, prm, box, inn, cells)
+        add_alpha(i, -1, zown[i], cells, nodes.A)
+    for i in members:
+        _setup_stencils(i, sph, fp, nodes, prm, box, mk)
     for i in members:
         _start_loads(i, prm, inn, bd, loads)
     n_iter = prm.n_iter
@@ -390,27 +412,18 @@ def cluster_step(members, Uf, sph, fp, nodes, prm, box, arow, cross, mk, inn, bd
             _forces_of(i, it, prm, bd, mk, ps)
             spread_owned(i, 0, B, fp.Tbox[i], Uf, zown[i], prm, mk, mk.dFm[it & 1])
         for i in members:
-            apply_loads(i, prm, ps, cross, mk.dFm[it & 1], bd, loads)
+            apply_loads(i, prm, ps, cells, nodes, sph.c, fp.o, B, bd, loads)
         if it == n_iter - 1 and not prm.final_slip:
             break
 
 
 @jit.kernel
-def _cross_owned(t, big, home_of, cross, mk):
-    """Worker t's share of the cross entries of the spheres ``big``: those of the markers whose
-    sphere it owns, in global order, normalised with their markers' norms and subtracted from
-    the markers' outside share ``beta``."""
-    x_first, x_m, x_g = cross.x_first, cross.x_m, cross.x_g
-    NL = mk.offs.shape[0]
+def _alpha_slab(t, big, zown, cells, A):
+    """Worker t's share of the inner fractions of the spheres ``big`` on the slots
+    (owner-computes): the cells in its planes, spheres in global order."""
     for s in range(big.size):
         i = big[s]
-        for q in range(x_first[i], x_first[i + 1]):
-            m = x_m[q]
-            if home_of[m // NL] == t:
-                nm = mk.mnorm[m]
-                for k in range(4):
-                    x_g[q, k] *= nm
-                mk.beta[m] -= x_g[q, 0]
+        add_alpha(i, t, zown[i], cells, A)
 
 
 @jit.kernel
@@ -430,7 +443,7 @@ def _spread_slab(t, k, big, B, Tbox, Uf, zown, prm, mk):
 
 
 @jit.kernel
-def _unit_pass(lo, hi, k, apply_prev, interp, advance, big, Uf, sph, fp, prm, mk, ps, cross, bd, loads):
+def _unit_pass(lo, hi, k, apply_prev, interp, advance, big, Uf, sph, fp, nodes, prm, mk, ps, cells, bd, loads):
     """The per-unit part of pass k for the spheres ``big[lo:hi]`` of one unit (an agglomerate,
     or a sphere), in sphere order: with ``apply_prev`` the load increments of the spreading
     before (pass k - 1, or the warm start), with ``interp`` the interpolation of pass k, with
@@ -438,7 +451,7 @@ def _unit_pass(lo, hi, k, apply_prev, interp, advance, big, Uf, sph, fp, prm, mk
     B = fp.xa.shape[1]
     if apply_prev:
         for s in range(lo, hi):
-            apply_loads(big[s], prm, ps, cross, mk.dFm[(k - 1) & 1], bd, loads)
+            apply_loads(big[s], prm, ps, cells, nodes, sph.c, fp.o, B, bd, loads)
     if interp:
         want_slip = k == prm.n_iter or (k == prm.n_iter - 1 and not prm.final_slip)
         for s in range(lo, hi):
@@ -452,7 +465,7 @@ def _unit_pass(lo, hi, k, apply_prev, interp, advance, big, Uf, sph, fp, prm, mk
 
 
 @jit.parallel
-def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cross, mk, inn, bd, ps, loads):
+def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cells, mk, inn, bd, ps, loads):
     """The whole multi-direct forcing of one step on ``nwork`` workers (the arguments are the
     NamedTuples of ``state.py``). The spheres ``ow.big`` (those of the clusters too large to
     leave to one worker; :func:`plan_owners` fills ``ow``, with ``nunit`` units of the load
@@ -460,11 +473,13 @@ def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cross, mk, in
     one):
 
     1. per unit (agglomerate, or sphere; by its home worker, in a thread-private box): the
-       per-sphere setup (:func:`_setup_one`), the loads before the passes, with warm start the
-       first force increments (the previous step's marker forces);
-    2. the cross entries (:func:`_cross_owned`, by the home worker of the marker), with warm
-       start the spreading of the first increments (:func:`_spread_slab`: owner-computes, every
-       worker into its own planes, spheres and markers in global order);
+       inner cells (:func:`_setup_alpha`); then their fractions on the slots (:func:`_alpha_slab`:
+       owner-computes, every worker into its own planes, spheres in global order); then per
+       unit the footprint boxes and marker stencils (:func:`_setup_stencils`), the loads before
+       the passes, with warm start the first force increments (the previous step's marker
+       forces);
+    2. with warm start the spreading of the first increments (:func:`_spread_slab`:
+       owner-computes, spheres and markers in global order);
     3. per pass k: per unit (:func:`_unit_pass`) the load increments of the spreading before,
        the interpolation, the 6x6 solve and the force increments; then their spreading;
     4. per unit the load increments of the last spreading (and with ``final_slip`` one more
@@ -488,23 +503,31 @@ def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cross, mk, in
     # every store of the prange bodies is inside a kernel they call: numba 0.68 drops a store
     # ``tuple.field[i] = v`` written directly (or inlined) in a prange body
     if nbig > 0:
-        # 1. setup, loads before the passes, first increments (warm start)
+        # 1. inner cells, their fractions on the slots, stencils, loads before the passes, first
+        # increments (warm start)
         for t in prange(nwork):
             tid = numba.get_thread_id()
             for h in range(home_first[t], home_first[t + 1]):
                 u = home_list[h]
                 for s in range(unit_first[u], unit_first[u + 1]):
-                    _setup_one(big[s], sph, fp, nodes, prm, scratch.box[tid], scratch.rows[tid], cross, mk, inn)
+                    _setup_alpha(big[s], sph, fp, nodes, prm, scratch.box[tid], inn, cells)
+        if prm.inner:
+            for t in prange(nwork):
+                _alpha_slab(t, big, zown, cells, nodes.A)
+        for t in prange(nwork):
+            tid = numba.get_thread_id()
+            for h in range(home_first[t], home_first[t + 1]):
+                u = home_list[h]
+                for s in range(unit_first[u], unit_first[u + 1]):
+                    _setup_stencils(big[s], sph, fp, nodes, prm, scratch.box[tid], mk)
                 for s in range(unit_first[u], unit_first[u + 1]):
                     _start_loads(big[s], prm, inn, bd, loads)
                 if prm.warm:
                     for s in range(unit_first[u], unit_first[u + 1]):
                         _forces_of(big[s], -1, prm, bd, mk, ps)
-        # 2. cross entries, spreading of the first increments
-        for t in prange(nwork):
-            if prm.inner:
-                _cross_owned(t, big, home_of, cross, mk)
-            if prm.warm:
+        # 2. spreading of the first increments
+        if prm.warm:
+            for t in prange(nwork):
                 _spread_slab(t, -1, big, B, fp.Tbox, Uf, zown, prm, mk)
         # 3. the passes
         n_iter = prm.n_iter
@@ -513,7 +536,7 @@ def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cross, mk, in
                 for h in range(home_first[t], home_first[t + 1]):
                     u = home_list[h]
                     _unit_pass(unit_first[u], unit_first[u + 1], k, prm.warm or k > 0, True, True, big, Uf, sph, fp,
-                               prm, mk, ps, cross, bd, loads)
+                               nodes, prm, mk, ps, cells, bd, loads)
             for t in prange(nwork):
                 _spread_slab(t, k, big, B, fp.Tbox, Uf, zown, prm, mk)
         # 4. the last load increments (and the final slip)
@@ -521,7 +544,7 @@ def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cross, mk, in
             for h in range(home_first[t], home_first[t + 1]):
                 u = home_list[h]
                 _unit_pass(unit_first[u], unit_first[u + 1], n_iter, True, prm.final_slip, False, big, Uf, sph, fp,
-                           prm, mk, ps, cross, bd, loads)
+                           nodes, prm, mk, ps, cells, bd, loads)
     # the other clusters, each on one worker
     order = queue.order
     for b in prange(nwork):
@@ -532,4 +555,4 @@ def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cross, mk, in
                 break
             cl = order[cq]
             cluster_step(queue.members[queue.first[cl]:queue.first[cl + 1]], Uf, sph, fp, nodes, prm,
-                         scratch.box[tid], scratch.rows[tid], cross, mk, inn, bd, ps, loads, zown)
+                         scratch.box[tid], cells, mk, inn, bd, ps, loads, zown)

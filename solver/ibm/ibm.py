@@ -8,12 +8,12 @@ Where the parts live (one job per module):
 * ``markers.py``: marker count, placement and volume (Uhlmann's rule, Fibonacci sphere);
 * ``delta.py``: the delta kernels (Roma 3-point, Peskin 4-point), stencils, plain interpolation
   and spreading;
-* ``clusters.py``: clusters of spheres that share no stencil node, and the neighbours whose
-  markers reach a sphere's inner cells (on ``solver.particles.neighbours.pair_list``);
+* ``clusters.py``: clusters of spheres that share no stencil node and no inner cell (on
+  ``solver.particles.neighbours.pair_list``);
 * ``footprints.py``: the spheres' boxes and footprints, their x-runs and slots, the node state
   and the node force on the runs;
-* ``setup.py``: per sphere and step, the box, the inner cells' volume fractions and momentum,
-  the markers' stencils and inner shares;
+* ``setup.py``: per sphere and step, the inner cells' volume fractions and momentum, the box,
+  the markers' stencils and the share of their spread force outside the spheres;
 * ``forcing.py``: the interpolation and spreading passes; clusters too large for one worker in
   parallel phases (z-slabs owned by the workers, owner-computes spreading), the others cluster
   by cluster;
@@ -73,15 +73,15 @@ import numba
 import numpy as np
 
 from ..particles.neighbours import pair_list
-from .clusters import clusters, count_cross
+from .clusters import clusters
 from .delta import delta_1d, interpolate, spread, stencils
 from .footprints import clear_runs, fill_boxes, footprints, merge_runs, node_state, scatter_runs
 from .forcing import forcing, plan_owners
 from .markers import fibonacci_sphere, marker_count, marker_volume
 from .settings import (HALF_DIAG, INNER, KERNEL_DEFAULT, KERNEL_WIDTH, KERNELS, N_ITER_DEFAULT,
                        RETRACTION_DEFAULT, IBMError, kernel_id)
-from .state import (Bodies, ClusterQueue, Cross, Footprint, InnerFluid, Loads, MarkerSet, Nodes, Owners, Params,
-                    PassSums, Runs, Scratch, Spheres)
+from .state import (Bodies, ClusterQueue, Footprint, InnerCells, InnerFluid, Loads, MarkerSet, Nodes, Owners,
+                    Params, PassSums, Runs, Scratch, Spheres)
 
 __all__ = ["IBM", "IBMError", "KERNELS", "KERNEL_WIDTH", "KERNEL_DEFAULT", "INNER", "N_ITER_DEFAULT",
            "RETRACTION_DEFAULT", "HALF_DIAG", "marker_count", "fibonacci_sphere", "marker_volume", "delta_1d",
@@ -114,8 +114,8 @@ class IBM:
     ``omega_end`` (N, 3), and the angular momentum ``L_end`` (N, 3) that goes with them
     (``omega_end`` uses this step's orientation; advancing gives ``L_end`` exactly).
     ``Fm`` and ``slip`` are work buffers: valid until the call after next. ``n_clusters``: the
-    number of independent clusters of spheres of the last call, ``n_cross``: the number of its
-    cross entries (markers of one sphere whose stencil reaches another's inner cells). ``timing``: set to a dict to
+    number of independent clusters of spheres of the last call, ``n_inner_cells``: the number of
+    its spheres' inner cells (cells with a non-zero inner fraction). ``timing``: set to a dict to
     collect the wall time of each stage of the step (seconds, accumulated under its name; for
     benchmarks).
     """
@@ -166,11 +166,13 @@ class IBM:
         # thread-private boxes of the per-sphere setup
         nthr = numba.config.NUMBA_NUM_THREADS
         B3 = self._B ** 3
-        self._scratch8 = np.zeros((nthr, 8 * B3 + (self._B + 1) ** 3))
-        self._scratch_rows = np.zeros((nthr, 2 * self._B ** 2), dtype=np.int64)
+        self._scratch4 = np.zeros((nthr, 4 * B3 + (self._B + 1) ** 3))
+        # most cells of a box with a non-zero inner fraction: their centres lie within R_in of the
+        # sphere's centre, so their unit cubes within R_in + HALF_DIAG
+        self._cap = min(B3, int(4.0 / 3.0 * math.pi * (self._R_in + HALF_DIAG) ** 3) + 1) if inner == "lattice" else 1
         self._field = None  # dense (3, N) force field (allocated on use)
         self._fm_flip = False  # which of the two marker-force buffers the next step writes
-        self.n_clusters = self.n_cross = 0
+        self.n_clusters = self.n_inner_cells = 0
         self._runs = None  # x-runs of the nodes forced in the last call (state.Runs)
         self.F_ibm = self.T_ibm = self.F_inner = self.T_inner = None
         self._centres = np.zeros((0, 3))
@@ -324,7 +326,7 @@ class IBM:
         implicit = rig is not None
         bodies = self._bodies(rig)
         # 1. clusters of spheres that share no stencil node with the others
-        cl_first, cl_sph, nb, cl_of = self._clusters(c, bodies, implicit)
+        cl_first, cl_sph, cl_of = self._clusters(c, bodies, implicit)
         ncl = cl_first.size - 1
         t0 = self._tick("clusters", t0)
         # 2. footprints, x-runs (slots numbered cluster by cluster), box -> slot maps
@@ -335,11 +337,11 @@ class IBM:
         t0 = self._tick("moments", t0)
         # 4. the forcing: the large clusters in parallel phases, the others cluster by cluster
         mk, warm = self._marker_set(nsph * self.n_markers)
-        cross = self._cross(c, nb)
-        self.n_cross = int(cross.x_first[-1])
+        cells = InnerCells(self._work("cell_n", nsph, (), np.int64), self._work("cell_k", nsph, (self._cap,), np.int32),
+                           self._work("cell_d", nsph, (self._cap,), np.int32), self._work("cell_a", nsph, (self._cap,)))
         inn, have_prev = self._inner_fluid(nsph)
         loads = Loads(*(np.zeros((nsph, 3)) for _ in range(6)))
-        ps = PassSums(np.zeros((nsph, 6)), np.zeros((nsph, 10)), np.zeros((nsph, 12)))
+        ps = PassSums(np.zeros((nsph, 6)), np.zeros((nsph, 10)), np.zeros((nsph, 6)), np.zeros((nsph, 6)))
         prm = Params(self.kid, self.a_input, self.inner == "lattice", self.dV, self.n_iter, warm, implicit,
                      have_prev, self.measure_slip)
         t0 = self._tick("setup", t0)
@@ -348,8 +350,9 @@ class IBM:
         if self._body_key is not None and big.size:  # body by body, as the clusters (``_clusters``)
             big = np.ascontiguousarray(big[np.lexsort((big, self._body_key[big]))])
         ow, nunit = self._owners(c, fp, nwork, bodies, implicit, big)
-        forcing(nwork, queue, ow, nunit, Spheres(c, v, w), fp, nodes, prm,
-                Scratch(self._scratch8, self._scratch_rows), cross, mk, inn, bodies, ps, loads)
+        forcing(nwork, queue, ow, nunit, Spheres(c, v, w), fp, nodes, prm, Scratch(self._scratch4), cells, mk, inn,
+                bodies, ps, loads)
+        self.n_inner_cells = int(cells.n.sum())
         t0 = self._tick("forcing", t0)
         # 5. the node force, loads and inner momenta after forcing (for the next step)
         self._finish(runs, nodes, mk, inn, bodies, loads, implicit, ncl)
@@ -380,9 +383,8 @@ class IBM:
         return Bodies(sph_agg, agg_first, order, arm, mass, Iw, Iinv, va, wa, np.zeros((NA, 6, 6)), np.zeros((NA, 6)))
 
     def _clusters(self, c, bodies, implicit):
-        """The clusters of spheres that share no stencil node with the others (their spheres
-        ``cl_sph[cl_first[k]:cl_first[k + 1]]``), the neighbours of each sphere whose markers may
-        reach its inner cells, the cluster of each sphere."""
+        """The clusters of spheres that share no stencil node and no inner cell with the others
+        (their spheres ``cl_sph[cl_first[k]:cl_first[k + 1]]``) and the cluster of each sphere."""
         nsph = c.shape[0]
         while True:
             cap = self._buf["pi"].shape[0] if "pi" in self._buf else 64 * nsph
@@ -396,10 +398,8 @@ class IBM:
         cl_of = self._work("cl_of", nsph, (), np.int64)
         cl_first = self._work("cl_first", nsph + 1, (), np.int64)
         cl_sph = self._work("cl_sph", nsph, (), np.int64)
-        nb = (self._work("nb_first", nsph + 1, (), np.int64), self._work("nb_list", max(npair, 1), (), np.int64),
-              self._work("nb_shift", max(npair, 1), (3,), np.int64))
-        cut_nb = self._cut_nb if self.inner == "lattice" else -1.0
-        ncl = clusters((npair, pi, pj, ps), c, cut_nb, bodies.sph_agg, bodies.mass.size, implicit,
+        nb = (self._work("nb_first", nsph + 1, (), np.int64), _EI, _EI.reshape(1, 1))
+        ncl = clusters((npair, pi, pj, ps), c, -1.0, bodies.sph_agg, bodies.mass.size, implicit,
                        (cl_of, cl_first, cl_sph), nb)
         self._body_key = None
         if implicit and nsph > 1:
@@ -411,7 +411,7 @@ class IBM:
             if np.any(np.diff(key) < 0):
                 self._body_key = key
                 cl_sph[:nsph] = np.lexsort((np.arange(nsph), key, cl_of[:nsph]))
-        return cl_first[:ncl + 1], cl_sph, nb, cl_of
+        return cl_first[:ncl + 1], cl_sph, cl_of
 
     #: with more than one worker, clusters of more than SPLIT_SHARE * nsph / nworkers spheres
     #: are forced by all workers together (owner-computes), the others each by one worker
@@ -475,7 +475,7 @@ class IBM:
         """Moments of the pre-collision populations on the runs and the node velocities."""
         fl = self.fluid
         geo = fl.geometry
-        nodes = Nodes(self._work("G", K + 1, (4,)), self._work("U", K + 1, (4,)),
+        nodes = Nodes(self._work("G", K + 1, (4,)), self._work("U", K + 1, (4,)), self._work("A", K + 1),
                       np.ascontiguousarray(fl.body_force, dtype=np.float64))
         fl.moments_on_runs(runs.row, runs.x0, runs.length, runs.base, nodes.G)
         node_state(runs, fl.shape[2], geo.nx, bool(geo.periodic[0]), self._solid, nodes, K)
@@ -490,26 +490,9 @@ class IBM:
         slip = self._work("slip_a" if self._fm_flip else "slip_b", M)
         warm = bool(self.warm_start and self._Fm_prev is not None and self._Fm_prev.shape == (M, 3))
         mk = MarkerSet(self.offsets, self._work("W", M, (3 * S1,)), self._work("T0", M, (), np.int64),
-                       self._work("mnorm", M), self._work("rm", M), self._work("gam", M, (4,)),
-                       self._work("beta", M), self._work("e", M, (3,)), slip, self._Fm_prev if warm else Fm, Fm,
+                       self._work("mnorm", M), self._work("rm", M), self._work("beta", M), self._work("e", M, (3,)), slip, self._Fm_prev if warm else Fm, Fm,
                        self._work("dFm", 2 * M, (3,)).reshape(2, M, 3))
         return mk, warm
-
-    def _cross(self, c, nb):
-        """The candidate cross entries (markers of the neighbours that may reach each sphere's
-        inner cells) and the arrays of the entries."""
-        nsph = c.shape[0]
-        NL = self.n_markers
-        nb_first, nb_list, nb_shift = nb
-        lattice_inner = self.inner == "lattice"
-        x_first = np.zeros(nsph + 1, dtype=np.int64)
-        cand = self._work("cand", max(int(nb_first[nsph]) * NL, 1) if lattice_inner else 1, (), np.int64)
-        if lattice_inner:
-            count_cross(c, self.offsets, nb_first, nb_list, nb_shift, self._hw, self._R_in + 1e-6, x_first, cand)
-            np.cumsum(x_first, out=x_first)
-        n = int(x_first[-1])
-        return Cross(nb_first, nb_list, nb_shift, cand, x_first, self._work("x_m", max(n, 1), (), np.int64),
-                     self._work("x_g", max(n, 1), (4,)))
 
     def _inner_fluid(self, nsph):
         """The inner-fluid momenta of this step (filled by the forcing) and the previous one's,

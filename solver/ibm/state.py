@@ -42,10 +42,12 @@ class Runs(NamedTuple):
 
 
 class Nodes(NamedTuple):
-    """Per slot: ``G`` = (jx, jy, jz, rho) from the lattice, ``U`` = (ux, uy, uz, h = 1/(2 rho));
-    ``g`` the uniform body force (3,)."""
+    """Per slot: ``G`` = (jx, jy, jz, rho) from the lattice, ``U`` = (ux, uy, uz, h = 1/(2 rho)),
+    ``A`` the inner fraction of the node summed over the spheres (sum_i alpha_i); ``g`` the
+    uniform body force (3,)."""
     G: np.ndarray
     U: np.ndarray
+    A: np.ndarray
     g: np.ndarray
 
 
@@ -92,29 +94,25 @@ class Owners(NamedTuple):
 
 
 class Scratch(NamedTuple):
-    """Thread-private work space of the per-sphere setup: the node box and its row ranges."""
+    """Thread-private work space of the per-sphere setup: the node box (4 lanes per node, then
+    the level set at the cell corners)."""
     box: np.ndarray
-    rows: np.ndarray
 
 
-class Cross(NamedTuple):
-    """The neighbours of each sphere whose markers may reach its inner cells (``nb_first``,
-    ``nb_list``, ``nb_shift``: image shift) and the cross entries: the candidate markers ``cand``,
-    per sphere the entries ``x_first[i]..x_first[i + 1] - 1``, each a marker ``x_m`` and its weighted
-    inner fraction and moment ``x_g`` (4,)."""
-    nb_first: np.ndarray
-    nb_list: np.ndarray
-    nb_shift: np.ndarray
-    cand: np.ndarray
-    x_first: np.ndarray
-    x_m: np.ndarray
-    x_g: np.ndarray
+class InnerCells(NamedTuple):
+    """Per sphere, the cells of its box with a non-zero inner fraction (``setup.py``): their
+    number ``n`` (nsph,), and per cell (nsph, cap) its slot ``k``, its box position ``d``
+    (dx + B (dy + B dz)) and its fraction ``alpha``."""
+    n: np.ndarray
+    k: np.ndarray
+    d: np.ndarray
+    alpha: np.ndarray
 
 
 class MarkerSet(NamedTuple):
     """Per marker: offsets from the centre ``offs`` (NL, 3); stencil (1-D weights ``W``, box-local
-    origin ``T0``, norm ``mnorm``), interpolated density ``rm``, inner share ``gam`` (4,) and the
-    share outside the spheres ``beta``; slip ``e`` and its size ``slip``; forces per unit volume:
+    origin ``T0``, norm ``mnorm``), interpolated density ``rm``, the share of a spread force that
+    lands outside every sphere's inner cells ``beta``; slip ``e`` and its size ``slip``; forces per unit volume:
     the previous step's ``Fm0``, this step's ``Fm`` and the increments ``dFm`` (2, M, 3) of pass
     k in ``dFm[k & 1]`` (pass -1: the warm start)."""
     offs: np.ndarray
@@ -122,7 +120,6 @@ class MarkerSet(NamedTuple):
     T0: np.ndarray
     mnorm: np.ndarray
     rm: np.ndarray
-    gam: np.ndarray
     beta: np.ndarray
     e: np.ndarray
     slip: np.ndarray
@@ -161,10 +158,13 @@ class Bodies(NamedTuple):
 
 class PassSums(NamedTuple):
     """Per sphere, per pass: right-hand side ``esum`` (6,) and matrix sums ``csum`` (10,) of the
-    body solve, and the force sums ``sums`` (12,) of the load increments."""
+    body solve, the marker force sums ``sums`` (6,) of the load increments, and ``share`` (6,)
+    the node force on its inner cells (force, moment about the centre) after the spreading
+    before."""
     esum: np.ndarray
     csum: np.ndarray
     sums: np.ndarray
+    share: np.ndarray
 
 
 class Loads(NamedTuple):

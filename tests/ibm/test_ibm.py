@@ -147,10 +147,10 @@ def test_no_spheres_cost_nothing():
     ib.clear()
 
 
-def test_agglomerates_far_apart_pay_no_pair_or_cross_entry_cost():
-    """Two doublets far apart form two clusters and list only the cross entries of each doublet
-    alone (its two touching spheres reach each other's inner cells); brought close (sphere
-    surfaces 0.5 apart) they form one cluster with more."""
+def test_agglomerates_far_apart_form_separate_clusters():
+    """Two doublets far apart form two clusters, each with the inner cells and the loads of a
+    doublet alone (a cluster's forcing reads and writes only its own nodes); brought close
+    (sphere surfaces 0.5 apart) they form one cluster."""
     a = 2.5
 
     def run(xs):
@@ -158,15 +158,17 @@ def test_agglomerates_far_apart_pay_no_pair_or_cross_entry_cost():
         agg = rigid.Agglomerates.create("doublet", np.array(xs), np.array([1.0, 0.0, 0.0, 0.0]), a, 1.5, Lx=40)
         ib = IBM(fl, a)
         fl.prepare()
-        ib.forces_for(agg)
+        F, T = ib.forces_for(agg)
         ib.clear()
-        return ib.n_clusters, ib.n_cross
+        return ib.n_clusters, ib.n_inner_cells, F
 
-    n1, c1 = run([[10.0, 20.0, 20.0]])
+    n1, c1, F1 = run([[10.0, 20.0, 20.0]])
     assert n1 == 1 and c1 > 0
-    assert run([[10.0, 20.0, 20.0], [30.0, 20.0, 20.0]]) == (2, 2 * c1)  # 20 apart, doublets along z
-    n, c = run([[10.0, 20.0, 20.0], [10.0 + 2 * a + 0.5, 20.0, 20.0]])
-    assert n == 1 and c > 2 * c1
+    n2, c2, F2 = run([[10.0, 20.0, 20.0], [30.0, 20.0, 20.0]])  # 20 apart, doublets along z
+    assert (n2, c2) == (2, 2 * c1)
+    assert_allclose(F2[:2], F1, rtol=0, atol=1e-15 * np.abs(F1).max())
+    assert_allclose(F2[2:], F1, rtol=0, atol=1e-15 * np.abs(F1).max())
+    assert run([[10.0, 20.0, 20.0], [10.0 + 2 * a + 0.5, 20.0, 20.0]])[0] == 1
 
 
 def test_total_force_is_the_force_on_the_fluid():
