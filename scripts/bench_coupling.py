@@ -11,8 +11,8 @@ the warm start of the forcing), then, in each repeat, times
     ``interactions``: everything that runs in ``solver/particles/`` interactions (neighbour lists,
     lubrication, soft-sphere forces, wall gaps),
 (d) ``coupled``: the whole ``Suspension.step``, of which ``fluid_forced``:
-    ``fluid.step(force, runs)`` (the fluid step with the IBM force field read on the IBM's forced
-    x-runs, or at every node with ``--dense-force``; ``prepare`` included),
+    ``fluid.step(node_force, slot_runs)`` (the fluid step with the IBM's node force read along
+    its x-runs; ``prepare`` included),
 and, apart, the particle update of a step with a contact within reach (the sub-stepped path,
 ``Suspension._substep``, timed with the state restored), with ``--ab N`` the forced fluid step
 with the force read on the forced runs and at every node against the fluid-only step, in N
@@ -153,10 +153,9 @@ def main(argv=None):
     ap.add_argument("--precision", default="float32", choices=["float32", "float64"])
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--n-iter", type=int, default=None, help="multi-direct forcing passes (case default: 3)")
-    ap.add_argument("--dense-force", action="store_true",
-                    help="forced fluid step reads the whole (3, N) force field, not just the IBM's forced x-runs")
     ap.add_argument("--ab", type=int, default=0, metavar="N",
-                    help="also time N interleaved rounds of fluid-only / forced (runs) / forced (dense) steps")
+                    help="also time N interleaved rounds of fluid-only / forced (slots) / forced (field on the runs) / "
+                         "forced (field everywhere) steps")
     ap.add_argument("--split-share", type=float, default=None,
                     help="IBM.SPLIT_SHARE: clusters above this share of nsph / threads are forced by all threads "
                          "together (inf: every cluster on one thread; 0: every cluster by all threads)")
@@ -187,11 +186,8 @@ def main(argv=None):
     geo = cr.geometry
     print(f"channel {geo.nx}x{geo.ny}x{geo.nz} {args.precision}, {b.n} {args.kind}s = {b.r.shape[0]} spheres, "
           f"{ib.n_markers} markers each, n_iter {ib.n_iter}, {args.threads} threads, "
-          f"force read {'at every node' if args.dense_force else 'on the forced runs'} (built in {t_build:.1f} s)")
+          f"node force read along its runs (built in {t_build:.1f} s)")
 
-    if args.dense_force:  # the fluid step reads the force field at every node (as before the runs)
-        step = fl.step
-        fl.step = lambda force=None, runs=None: step(force)
     clock = Clock()
     clock.wrap(fl, "prepare", "fluid_forced")
     clock.wrap(fl, "step", "fluid_forced")
@@ -270,9 +266,10 @@ def main(argv=None):
         else:
             ib.forces_for(b)
         F, runs = ib.force.copy(), tuple(np.array(a) for a in ib.forced_runs)
+        Fs, slot_runs = ib.node_force.copy(), tuple(np.array(a) for a in ib.slot_runs)
         ib.clear()
         step = type(fl).step  # not the wrapped or replaced instance attribute
-        variants = {"fluid": (None,), "forced_runs": (F, runs), "forced_dense": (F,)}
+        variants = {"fluid": (None,), "forced_slots": (Fs, slot_runs), "forced_runs": (F, runs), "forced_dense": (F,)}
         ts = {k: [] for k in variants}
         for _ in range(args.ab):
             for k, a in variants.items():
@@ -298,7 +295,8 @@ def main(argv=None):
               f" = {sub_ms / (1e3 * f):.3f} of the fluid step")
     if ab:
         print(f"  interleaved ({args.ab} x 2 steps each): forced step / fluid-only step = "
-              f"{ab['forced_runs']:.3f} (force read on the forced runs), {ab['forced_dense']:.3f} (at every node)")
+              f"{ab['forced_slots']:.3f} (node force on the slots, read along the runs), {ab['forced_runs']:.3f} "
+              f"(field read on the forced runs), {ab['forced_dense']:.3f} (field read at every node)")
     if ab_ibm:
         print(f"  interleaved ({args.ab_ibm} rounds, medians): fluid-only {ab_ibm['fluid_ms']:.2f} ms, IBM "
               f"{ab_ibm['ibm_ms']:.2f} ms, reference IBM {ab_ibm['ref_ibm_ms']:.2f} ms ({args.reference}); "

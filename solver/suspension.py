@@ -4,7 +4,7 @@ Per lattice step (dt = 1):
 
 1. ``fluid.prepare()``; the immersed boundaries (``solver/ibm/ibm.py``) compute the hydrodynamic load
    of every sphere, implicitly coupled to the rigid-body motion over the step, with the spring
-   forces at the start of the step as the other loads; ``fluid.step(ibm.force, ibm.forced_runs)``.
+   forces at the start of the step as the other loads; ``fluid.step(ibm.node_force, ibm.slot_runs)``.
 2. The agglomerates move (eq. 2 of the seed, ``solver/particles/rigid.py``) with the hydrodynamic load held
    over the step. When no spring can engage within the step, that is one step; otherwise the step
    is split into sub-steps (velocity Verlet for the soft-sphere springs of eq. A4, implicit
@@ -73,7 +73,7 @@ class Suspension:
                 T_o = self.T_ext if T_o is None else T_o + self.T_ext
             Fh, Th = self.ibm.forces_for(b, F_o, T_o)
         self.Fh, self.Th = Fh, Th
-        fl.step(self.ibm.force, self.ibm.forced_runs)  # reads the force only where it is set
+        fl.step(self.ibm.node_force, self.ibm.slot_runs)  # the node force, read along its runs
         self.ibm.clear()
         if self.fixed:
             return

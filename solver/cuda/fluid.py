@@ -137,20 +137,26 @@ class DeviceFluid(PopulationState):
         self._prepared = True
 
     def _upload_force(self, force, runs):
-        """Scatter the host force field's values on ``runs`` (every fluid node without runs) into
-        the device field; returns the device node list for :meth:`_clear_force`."""
+        """Scatter the host force's values on ``runs`` (every fluid node without runs) into the
+        device field (``force`` the (3, N) field, or with ``runs = (row_first, x0, length, base)``
+        the compact values of ``Fluid.step``); returns the device node list for
+        :meth:`_clear_force`."""
         NZ, NY, NX = self.shape
         if runs is None:
             nodes = self.fluid_nodes
         else:
-            row_first, x0, length = runs
+            row_first, x0, length = runs[:3]
             row = np.repeat(np.arange(NZ * NY, dtype=np.int64), np.diff(row_first))
             nodes = self._run_nodes(row, x0, length)
         if nodes.size == 0:
             return None
         if self._force is None:
             self._force = cuda.to_device(np.zeros(3 * self.N, dtype=self.dtype))
-        vals = np.ascontiguousarray(force.reshape(3, -1)[:, nodes], dtype=self.dtype)
+        if runs is not None and len(runs) == 4:  # compact: the slots of each run, in its order
+            at = _expand_runs(np.asarray(runs[3], dtype=np.int64), length)
+        else:
+            at = nodes
+        vals = np.ascontiguousarray(force.reshape(3, -1)[:, at], dtype=self.dtype)
         d_nodes = cuda.to_device(nodes)
         kernels.scatter_force[_launch(nodes.size)](self._force, self._rows, NX, d_nodes, cuda.to_device(vals))
         return d_nodes
@@ -159,7 +165,8 @@ class DeviceFluid(PopulationState):
         """Advance one time step. ``force``: optional host (3, N) field (flat or shaped) added to
         the uniform body force, in the population dtype; ``runs``: optional ``(row_first, x0,
         length)``, the x-runs where ``force`` may be non-zero (``Fluid.step``); only the values
-        on them are sent to the device (without ``runs``: the values at every fluid node)."""
+        on them are sent to the device (without ``runs``: the values at every fluid node). With
+        ``runs = (row_first, x0, length, base)`` ``force`` is compact (``Fluid.step``)."""
         self.prepare()
         NZ, NY, NX = self.shape
         geo = self.geometry

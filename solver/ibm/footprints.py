@@ -11,9 +11,9 @@ population array (layout f[z][y][q][x]), once per step. ``Tbox`` maps a node of 
 its slot. Per slot the velocity and 1/(2 rho) sit together (U = (ux, uy, uz, h)); solid nodes
 and nodes outside the fluid hold zeros, so they take no weight and get no force.
 
-The node force goes into a dense (3, N) field in the fluid dtype that the caller passes to
-``Fluid.step``; only the nodes of the runs are written, so ``clear_runs`` resets just those, and
-``Fluid.step(force, ibm.forced_runs)`` reads just those.
+The node force stays on the slots (:func:`node_force`: 3 K values in the fluid dtype), and
+``Fluid.step(ibm.node_force, ibm.slot_runs)`` reads it along the runs; no field-sized array is
+written or cleared.
 """
 import math
 
@@ -365,36 +365,26 @@ def node_state(runs, NX, nx, per_x, solid, nodes, K):
 
 
 @jit.parallel
-def scatter_runs(runs, NX, nx, per_x, N, solid, nodes, force):
-    """Node force of the step into the dense (3, N) field on the runs: F = 2 rho (u - u0), the
-    sum of all spread increments (u moved by F / (2 rho)); zero where no marker reached."""
+def node_force(runs, NX, nx, per_x, solid, nodes, K, out):
+    """The node force of the step on the slots, compact (``out``: 3 K values, component k of
+    slot s at k K + s; ``Fluid.step`` reads it along the runs): F = 2 rho (u - u0), the sum of all
+    spread increments (u moved by F / (2 rho)); zero at solid nodes and where no marker reached."""
     G, U, hx, hy, hz = _slot_arrays(nodes)
     for r in prange(runs.row.size):
         k = runs.base[r]
         n0 = runs.row[r] * NX
         px = runs.x0[r]
         for i in range(runs.length[r]):
-            n = n0 + px
-            if not solid[n]:
+            if solid[n0 + px]:
+                out[k] = 0.0
+                out[K + k] = 0.0
+                out[2 * K + k] = 0.0
+            else:
                 rho = G[k, 3]
                 inv = 1.0 / rho
                 f2 = 2.0 * rho
-                force[n] = f2 * (U[k, 0] - _velocity(G[k, 0], inv, hx))
-                force[N + n] = f2 * (U[k, 1] - _velocity(G[k, 1], inv, hy))
-                force[2 * N + n] = f2 * (U[k, 2] - _velocity(G[k, 2], inv, hz))
+                out[k] = f2 * (U[k, 0] - _velocity(G[k, 0], inv, hx))
+                out[K + k] = f2 * (U[k, 1] - _velocity(G[k, 1], inv, hy))
+                out[2 * K + k] = f2 * (U[k, 2] - _velocity(G[k, 2], inv, hz))
             k += 1
-            px = _next_x(px, nx, per_x)
-
-
-@jit.parallel
-def clear_runs(runs, NX, nx, per_x, N, force):
-    """Zero the (3, N) force field on the runs."""
-    for r in prange(runs.row.size):
-        n0 = runs.row[r] * NX
-        px = runs.x0[r]
-        for i in range(runs.length[r]):
-            n = n0 + px
-            force[n] = 0.0
-            force[N + n] = 0.0
-            force[2 * N + n] = 0.0
             px = _next_x(px, nx, per_x)

@@ -63,7 +63,7 @@ Use, per time step::
     Fh, Th = ibm.forces_for(agg, F_o, T_o)                  # (nsph, 3) each
     F, T = agg.loads(Fh, Th)
     agg.advance(F + F_o, T + T_o, 1.0)
-    fl.step(ibm.force, ibm.forced_runs)                     # force read on the forced runs only
+    fl.step(ibm.node_force, ibm.slot_runs)                  # the node force read along the runs
     ibm.clear()
 """
 import math
@@ -75,7 +75,7 @@ import numpy as np
 from ..particles.neighbours import pair_list
 from .clusters import clusters
 from .delta import delta_1d, interpolate, spread, stencils
-from .footprints import clear_runs, fill_boxes, footprints, merge_runs, node_state, scatter_runs
+from .footprints import fill_boxes, footprints, merge_runs, node_force, node_state
 from .forcing import forcing, plan_owners
 from .markers import fibonacci_sphere, marker_count, marker_volume
 from .settings import (HALF_DIAG, INNER, KERNEL_DEFAULT, KERNEL_WIDTH, KERNELS, N_ITER_DEFAULT,
@@ -104,8 +104,9 @@ class IBM:
     per step for the marker slip after the last pass (otherwise ``slip`` is the slip the last pass
     corrected, an upper bound). With no spheres nothing is computed and ``force`` is None.
 
-    After :meth:`forces` / :meth:`forces_for`: ``force`` (the (3, N) field to pass to
-    ``Fluid.step``, or None when no node is forced), the parts of the loads per sphere
+    After :meth:`forces` / :meth:`forces_for`: ``node_force`` and ``slot_runs`` (the node force
+    on the slots and its runs, for ``Fluid.step(ibm.node_force, ibm.slot_runs)``; None when no
+    node is forced), ``force`` (the same as a (3, N) field, built when asked for), the parts of the loads per sphere
     ``F_ibm``, ``T_ibm`` (markers) and ``F_inner``, ``T_inner`` (inner fluid), (nsph, 3) (None
     before the first call), ``total_force`` (the force on the fluid, (3,)), the
     inner-fluid momenta ``P_inner``, ``L_inner``, marker positions ``X`` (M, 3), marker forces per
@@ -170,7 +171,9 @@ class IBM:
         # most cells of a box with a non-zero inner fraction: their centres lie within R_in of the
         # sphere's centre, so their unit cubes within R_in + HALF_DIAG
         self._cap = min(B3, int(4.0 / 3.0 * math.pi * (self._R_in + HALF_DIAG) ** 3) + 1) if inner == "lattice" else 1
-        self._field = None  # dense (3, N) force field (allocated on use)
+        self._field = None  # the node force as a dense (3, N) field (built when ``force`` is asked for)
+        self._node_force = None  # the node force on the slots (3 K values, fluid dtype)
+        self._field_now = False  # whether _field holds this step's node force
         self._fm_flip = False  # which of the two marker-force buffers the next step writes
         self.n_clusters = self.n_inner_cells = 0
         self._runs = None  # x-runs of the nodes forced in the last call (state.Runs)
@@ -181,9 +184,44 @@ class IBM:
         self.timing = None
 
     @property
+    def node_force(self):
+        """The node force of the current step on the slots (3 K values in the fluid dtype:
+        component k of slot s at k K + s), for ``Fluid.step(ibm.node_force, ibm.slot_runs)``, or
+        None if no node is forced."""
+        return self._node_force if self._runs is not None else None
+
+    @property
+    def slot_runs(self):
+        """The x-runs of the forced nodes with their slots, ``(row_first, x0, length, base)``
+        (``Fluid.step``), or None if no node is forced."""
+        if self._runs is None:
+            return None
+        return self._runs.row_first, self._runs.x0, self._runs.length, self._runs.base
+
+    @property
     def force(self):
-        """The (3, N) force field of the current step for ``Fluid.step``, or None if empty."""
-        return self._field if self._runs is not None else None
+        """The node force of the current step as a (3, N) field (zero off the forced runs; built
+        on first use in a step: for tests and diagnostics, ``Fluid.step`` reads
+        :attr:`node_force`), or None if no node is forced."""
+        if self._runs is None:
+            return None
+        if self._field is None or not self._field_now:
+            fl = self.fluid
+            if self._field is None:
+                self._field = np.zeros((3, fl.N), dtype=fl.dtype)
+            else:
+                self._field[:] = 0.0
+            r = self._runs
+            x = np.repeat(r.x0 - (np.cumsum(r.length) - r.length), r.length) + np.arange(int(r.length.sum()))
+            geo = fl.geometry
+            if geo.periodic[0]:
+                x = np.where(x > geo.nx, x - geo.nx, x)
+            nodes = np.repeat(r.row, r.length) * fl.shape[2] + x
+            slots = np.repeat(r.base - (np.cumsum(r.length) - r.length), r.length) + np.arange(int(r.length.sum()))
+            K = self._node_force.size // 3
+            self._field[:, nodes] = self._node_force.reshape(3, K)[:, slots]
+            self._field_now = True
+        return self._field
 
     @property
     def forced_runs(self):
@@ -321,8 +359,6 @@ class IBM:
         t0 = time.perf_counter()
         fl = self.fluid
         fl.prepare()
-        if self._field is None:
-            self._field = np.zeros((3, fl.N), dtype=fl.dtype)
         implicit = rig is not None
         bodies = self._bodies(rig)
         # 1. clusters of spheres that share no stencil node with the others
@@ -505,11 +541,13 @@ class IBM:
         return InnerFluid(P0, L0, np.zeros(nsph), Pp, Lp), have_prev
 
     def _finish(self, runs, nodes, mk, inn, bodies, loads, implicit, ncl):
-        """The node force of the step into the force field, and the step's outputs."""
+        """The node force of the step on the slots, and the step's outputs."""
         fl = self.fluid
         geo = fl.geometry
-        scatter_runs(runs, fl.shape[2], geo.nx, bool(geo.periodic[0]), fl.N, self._solid, nodes,
-                     self._field.reshape(-1))
+        K = nodes.G.shape[0] - 1
+        self._node_force = self._work("node_force", 3 * K, (), fl.dtype)
+        node_force(runs, fl.shape[2], geo.nx, bool(geo.periodic[0]), self._solid, nodes, K, self._node_force)
+        self._field_now = False
         self._runs = runs
         self._Fm_prev = mk.Fm if self.warm_start else None
         self.F_ibm, self.T_ibm = loads.Fibm, loads.Tibm
@@ -525,17 +563,6 @@ class IBM:
         self.n_clusters = ncl
 
     def clear(self):
-        """Zero the force field at the nodes forced in the last call (call after the step)."""
-        if self._runs is not None:
-            geo = self.fluid.geometry
-            nthr = numba.get_num_threads()
-            serial = nthr > 1 and self._centres.shape[0] * self.n_markers < self.SERIAL_MARKERS
-            if serial:
-                numba.set_num_threads(1)
-            try:
-                clear_runs(self._runs, self.fluid.shape[2], geo.nx, bool(geo.periodic[0]), self.fluid.N,
-                           self._field.reshape(-1))
-            finally:
-                if serial:
-                    numba.set_num_threads(nthr)
-            self._runs = None
+        """End the step (call after the fluid step): ``force``, ``node_force`` and ``slot_runs``
+        are None until the next call. Nothing is written: the node force lives on the slots."""
+        self._runs = None

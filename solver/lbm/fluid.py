@@ -161,7 +161,10 @@ class Fluid(PopulationState):
         ``length[t]`` nodes from padded x index ``x0[t]`` (1..nx) on, past x = nx on at x = 1 when
         x is periodic. ``force`` must be zero off the runs: per chunk of a row only the span from
         its first to its last forced node is read, and rows without runs not at all, which saves
-        reading the whole field; without ``runs`` the field is read at every node."""
+        reading the whole field; without ``runs`` the field is read at every node. With
+        ``runs = (row_first, x0, length, base)`` (``IBM.slot_runs``) ``force`` is compact
+        instead: 3 K values, component k of slot s at k K + s, the nodes of run t on the slots
+        ``base[t]..`` in the run's order (``IBM.node_force``)."""
         self.prepare()
         nblk = max(1, numba.get_num_threads() * _BLOCKS_PER_THREAD)
         p = self.parity
@@ -172,8 +175,11 @@ class Fluid(PopulationState):
             force = force.reshape(-1)
             if runs is None:
                 runs = self._all_rows()
-        kernels.stream_collide(self.f, force, *runs, self.wrap, self.segs, self.shape[2], self.src_off[p],
-                               self.dst_off[p], self.cx, wrap, self.prm, nblk, 64 // self.dtype.itemsize)
+        compact = len(runs) == 4
+        base = runs[3] if compact else self._no_runs[1]
+        kernels.stream_collide(self.f, force, *runs[:3], base, compact, self.wrap, self.segs, self.shape[2],
+                               self.src_off[p], self.dst_off[p], self.cx, wrap, self.prm, nblk,
+                               64 // self.dtype.itemsize)
         if p == 1:
             for args in self._planes[1]:
                 kernels.copy_rows(self.f, self.shape[2], *args)

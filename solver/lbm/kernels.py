@@ -106,6 +106,39 @@ def _force_rows(buf, force, N, fnode, xs, lo, hi, line, mode):
 
 
 @jit.inline
+def _force_pieces(buf, force, K, xs, m, first, last, run_x0, run_len, run_base, nx_per, line, mode):
+    """Compact force (``force[k * K + slot]``, component k of slot ``slot``; the slots of run t
+    are ``run_base[t]..``, in the run's order): copy the pieces of the forced x-runs
+    ``first..last - 1`` of the row that lie in the chunk [xs, xs + m) into the force rows of the
+    chunk buffer (``mode`` LOAD; the rows are zero off them: CLEAR leaves them so), or prefetch
+    them (PREFETCH). A run past x = nx goes on at x = 1 (``nx_per`` = nx > 0)."""
+    xe = xs + m
+    for t in range(first, last):
+        a = run_x0[t]
+        e = a + run_len[t]
+        for part in range(2):
+            if part == 0:  # from x0 on (up to x = nx when x is periodic)
+                p0, p1, sb = max(a, xs), min(e if nx_per == 0 else min(e, nx_per + 1), xe), run_base[t] - a
+            else:  # past x = nx: from x = 1 on
+                if nx_per == 0 or e <= nx_per + 1:
+                    break
+                p0, p1, sb = max(1, xs), min(e - nx_per, xe), run_base[t] + nx_per - a
+            if p1 <= p0:
+                continue
+            n = np.uint64(p1 - p0)
+            for k in range(3):
+                so = np.uint64(k * K + sb + p0)
+                if mode == LOAD:
+                    qo = np.uint64((NQ + k) * CH + p0 - xs)
+                    for i in range(n):
+                        buf[qo + i] = force[so + i]
+                else:
+                    for i in range(0, p1 - p0, line):
+                        prefetch(force, so + np.uint64(i))
+                    prefetch(force, so + n - np.uint64(1))
+
+
+@jit.inline
 def _copy_in(f, src_off, node, xs, m, wrap, cx, buf, stride):
     """The pre-collision populations of the m nodes of a row from padded x ``xs`` on (flat
     population index ``node`` of the first, layout f[z][y][q][x]) into ``buf``, direction q at
@@ -156,18 +189,20 @@ def _collide_pair(ga, gb, cu, cf, w, st, k):
 
 
 @jit.parallel_fma
-def stream_collide(f, force, frow_first, frun_x0, frun_len, nx_per, segs, NX, src_off, dst_off, cx, wrap, prm,
-                   nblk, line):
+def stream_collide(f, force, frow_first, frun_x0, frun_len, frun_base, compact, nx_per, segs, NX, src_off, dst_off,
+                   cx, wrap, prm, nblk, line):
     """One fused stream + TRT collision + Guo forcing step over all fluid x-runs ``segs``.
 
-    f: flat populations (deviations); force: flat (3, N) node force field (added to the uniform
-    body force), zero off the forced x-runs: those of row r (= z*NY + y) are
-    ``frow_first[r]..frow_first[r + 1] - 1``, run t covering ``frun_len[t]`` nodes from padded x
-    ``frun_x0[t]`` on (past x = nx on at x = 1 when ``nx_per`` = nx > 0). Per chunk only the
-    span from the first to the last forced node is read, prefetched while the chunk before
-    collides (without the prefetch, each forced row costs three cache misses: that, not the
-    bytes, is what a force read costs); rows without runs are not read (no runs: no force;
-    ``force`` may then be a dummy of 3 entries).
+    f: flat populations (deviations); force: the node force (added to the uniform body force)
+    on the forced x-runs: those of row r (= z*NY + y) are ``frow_first[r]..frow_first[r + 1] -
+    1``, run t covering ``frun_len[t]`` nodes from padded x ``frun_x0[t]`` on (past x = nx on at
+    x = 1 when ``nx_per`` = nx > 0). ``compact``: ``force`` holds 3 K values, component k of the
+    slot s at k K + s, the slots of run t ``frun_base[t]..`` (``_force_pieces``); else ``force``
+    is the flat (3, N) field, zero off the runs, and per chunk the span from the first to the last
+    forced node is read. Either is prefetched while the chunk before collides (without the
+    prefetch, each forced row costs three cache misses: that, not the bytes, is what a force read
+    costs); rows without runs are not read (no runs: no force; ``force`` may then be a dummy of 3
+    entries).
     segs (nseg, 3): row r = z*NY + y, x_start, x_stop (padded indices); NX: padded row length;
     src_off / dst_off (19,): offset
     of the slot that direction q is read from / written to, relative to the node's flat index;
@@ -194,7 +229,11 @@ def stream_collide(f, force, frow_first, frun_x0, frun_len, nx_per, segs, NX, sr
                 _copy_in(f, src_off, node, xs, m, wrap, cx, buf, CH)
                 flo, fhi = _force_span(xs, m, frow_first[row], frow_first[row + 1], frun_x0, frun_len, nx_per)
                 if fhi > flo:
-                    _force_rows(buf, force, N, fnode, xs, flo, fhi, line, LOAD)
+                    if compact:
+                        _force_pieces(buf, force, N, xs, m, frow_first[row], frow_first[row + 1], frun_x0, frun_len,
+                                      frun_base, nx_per, line, LOAD)
+                    else:
+                        _force_rows(buf, force, N, fnode, xs, flo, fhi, line, LOAD)
                 # prefetch the next chunk's rows (and its forced pieces) while this one collides
                 nrow = -1
                 if xs + CH < x_stop:
@@ -210,7 +249,11 @@ def stream_collide(f, force, frow_first, frun_x0, frun_len, nx_per, segs, NX, sr
                     plo, phi = _force_span(nxs, CH, frow_first[nrow], frow_first[nrow + 1], frun_x0, frun_len,
                                            nx_per)
                     if phi > plo:
-                        _force_rows(buf, force, N, nrow * NX + nxs, nxs, plo, phi, line, PREFETCH)
+                        if compact:
+                            _force_pieces(buf, force, N, nxs, CH, frow_first[nrow], frow_first[nrow + 1], frun_x0,
+                                          frun_len, frun_base, nx_per, line, PREFETCH)
+                        else:
+                            _force_rows(buf, force, N, nrow * NX + nxs, nxs, plo, phi, line, PREFETCH)
                 for i in range(CHU):
                     g0 = buf[i + O0]
                     g1 = buf[i + O1]

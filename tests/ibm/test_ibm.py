@@ -187,8 +187,9 @@ def test_total_force_is_the_force_on_the_fluid():
         assert np.array_equal(tot, -ib.F_ibm.sum(axis=0))
         field = ib.force.reshape(3, -1).sum(axis=1)
         assert_allclose(tot, field, rtol=1e-10, atol=1e-14)
+        assert_allclose(ib.node_force.reshape(3, -1).sum(axis=1), field, rtol=1e-6, atol=1e-14)  # float32 sums
         assert abs(tot[0]) > 0.0
-        fl.step(ib.force, ib.forced_runs)
+        fl.step(ib.node_force, ib.slot_runs)
         ib.clear()
     ib.forces(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
     assert np.array_equal(ib.total_force, np.zeros(3))
@@ -543,7 +544,7 @@ def golden_run(kw, ibm_cls=IBM):
         if implicit:
             F, T = agg.loads(F, T)
             agg.advance(F + F_o, T, 1.0)
-        fl.step(ib.force, ib.forced_runs)  # as Suspension.step: the force read on the runs only
+        fl.step(ib.node_force, ib.slot_runs)  # as Suspension.step: the node force read along its runs
         ib.clear()
     out["f"] = np.array(fl.f, dtype=np.float64)
     return out

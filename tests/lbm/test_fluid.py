@@ -86,11 +86,13 @@ def _random_runs(fl, rng, nruns):
 @pytest.mark.parametrize("periodic,ridge", [((True, False, False), geometry.Ridge(3, 4, 8)),
                                             ((False, True, True), None)])
 def test_force_read_on_runs_only_matches_dense_field(dtype, periodic, ridge):
-    """``Fluid.step(force, runs)`` (force read around the forced x-runs only, as the IBM passes
-    it) gives exactly the step with the dense field that is zero off the runs, at both parities,
-    rows split by the ridge and runs across the periodic x boundary included."""
+    """``Fluid.step(force, runs)`` (force read around the forced x-runs only) and
+    ``Fluid.step(compact, runs + (base,))`` (the force on slots, as the IBM passes it, the runs'
+    slots in shuffled blocks) give exactly the step with the dense field that is zero off the
+    runs, at both parities, rows split by the ridge and runs across the periodic x boundary
+    included."""
     rng = np.random.default_rng(7)
-    fl = [make(13, 7, 9, nu=0.7, periodic=periodic, ridge=ridge, dtype=dtype) for _ in range(2)]
+    fl = [make(13, 7, 9, nu=0.7, periodic=periodic, ridge=ridge, dtype=dtype) for _ in range(3)]
     nodes = fl[0].fluid_nodes
     f0 = lattice.w[:, None] * (1 + 0.05 * rng.standard_normal((19, nodes.size)))
     for x in fl:
@@ -103,9 +105,21 @@ def test_force_read_on_runs_only_matches_dense_field(dtype, periodic, ridge):
         NZ, NY, NX = fl[0].shape
         no_runs = np.repeat(np.diff(runs[0]) == 0, NX)
         noise[:, no_runs] = 1.0  # rows without runs are not read
+        row_first, x0, ln = runs
+        nx = fl[0].geometry.nx
+        order = rng.permutation(ln.size)  # the runs' slot blocks in another order
+        base = np.zeros(ln.size, dtype=np.int64)
+        base[order] = np.cumsum(ln[order]) - ln[order]
+        compact = np.full((3, int(ln.sum())), np.nan, dtype=dtype)
+        row = np.repeat(np.arange(NZ * NY), np.diff(row_first))
+        for t in range(ln.size):
+            at = row[t] * NX + (x0[t] - 1 + np.arange(ln[t])) % nx + 1
+            compact[:, base[t]:base[t] + ln[t]] = F[:, at]
         fl[0].step(F)
         fl[1].step(noise, runs)
+        fl[2].step(compact.ravel(), runs + (base,))
         assert np.array_equal(fl[0].f, fl[1].f)
+        assert np.array_equal(fl[0].f, fl[2].f)
 
 
 # -- square duct ---------------------------------------------------------------------------------
