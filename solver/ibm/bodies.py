@@ -151,7 +151,7 @@ def solve6(A, b, x):
 @jit.kernel
 def inner_share(i, c, o, B, cells, nodes):
     """The node force on sphere i's inner cells, (sum alpha F, sum alpha (x - c_i) x F), with the
-    node force F = 2 rho (u - u0) of the spreading so far (as ``footprints.scatter_runs`` writes
+    node force F = 2 rho (u - u0) of the spreading so far (as ``footprints.node_force`` writes
     it: 1 / rho = 2 h exactly)."""
     G, U, g = nodes.G, nodes.U, nodes.g
     hx, hy, hz = 0.5 * g[0], 0.5 * g[1], 0.5 * g[2]

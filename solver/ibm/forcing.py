@@ -31,10 +31,17 @@ separated by barriers (:func:`forcing`). Its z planes are cut into one slab per 
 centred in its slab, in sphere order, and the spreading by owner-computes: it walks every sphere
 whose box reaches its slab, in global order, and writes only the stencil rows of its own
 planes, so every node sums its contributions in the same order (sphere by sphere, marker by
-marker) at any thread count, without atomics. Which worker computes what never enters the
-arithmetic: the results are bitwise the same at any thread count and share-out (tested at 1, 2
-and 3 threads), and bitwise those of the code before (commit 8dd4055, where a large cluster's
-passes ran on one thread).
+marker) at any thread count, without atomics; the spheres' inner fractions go onto the slots
+the same way. Which worker computes what never enters the arithmetic: the results are bitwise
+the same at any thread count and share-out (tested at 1, 2 and 3 threads).
+
+The inner fluid's part of the loads of each pass is the node force on each sphere's inner cells
+(``bodies.apply_loads``, over the compact list of ``setup.inner_cells``), which holds the spread
+forces of the sphere's own markers and of every neighbour's that reach its cells; the share of
+a marker's spread force outside the spheres (the added mass of the body solve) comes from the
+inner fractions summed on the slots. Both were per-marker sums before (own inner shares, plus
+"cross entries" for the neighbours' markers): the same values to round-off, measured 6e-14
+relative after four coupled steps (docs/performance-coupling.md).
 """
 import math
 
