@@ -53,16 +53,14 @@ def group(label, ngroup, first, members):
 
 
 @jit.kernel
-def clusters(pairs, c, cut_nb, sph_agg, n_agg, implicit, cl, nb):
-    """Clusters of spheres whose stencils may share nodes (the pairs ``pairs`` = (npair, pi, pj,
-    ps), ps the image shift) or that belong to one agglomerate (with ``implicit``; ``sph_agg``:
-    agglomerate of each sphere, ``n_agg`` of them). Returns the number of clusters and fills
-    ``cl`` = (cl_of, cl_first, cl_sph): the cluster of each sphere and the spheres of each
-    cluster; ``nb`` = (nb_first, nb_list, nb_shift): the pairs closer than ``cut_nb`` per sphere
-    (whose markers may reach its inner cells)."""
-    npair, pi, pj, ps = pairs
+def clusters(pairs, n, sph_agg, n_agg, implicit, cl):
+    """Clusters of the n spheres whose stencils may share nodes or reach each other's inner cells
+    (the pairs ``pairs`` = (npair, pi, pj, ...)) or that belong to one agglomerate (with
+    ``implicit``; ``sph_agg``: agglomerate of each sphere, ``n_agg`` of them). Returns the number
+    of clusters and fills ``cl`` = (cl_of, cl_first, cl_sph): the cluster of each sphere and the
+    spheres of each cluster."""
+    npair, pi, pj = pairs[0], pairs[1], pairs[2]
     cl_of, cl_first, cl_sph = cl
-    n = c.shape[0]
     parent = np.arange(n)
     for q in range(npair):
         _union(parent, pi[q], pj[q])
@@ -76,37 +74,4 @@ def clusters(pairs, c, cut_nb, sph_agg, n_agg, implicit, cl, nb):
                 _union(parent, first[a], i)
     ncl = _components(parent, cl_of[:n])
     group(cl_of[:n], ncl, cl_first, cl_sph)
-    _neighbours(pairs, c, cut_nb, nb)
     return ncl
-
-
-@jit.kernel
-def _neighbours(pairs, c, cut_nb, nb):
-    """The pairs closer than ``cut_nb`` (none if it is not positive), grouped by first sphere:
-    ``nb`` = (nb_first, nb_list, nb_shift)."""
-    npair, pi, pj, ps = pairs
-    nb_first, nb_list, nb_shift = nb
-    n = c.shape[0]
-    cut2 = cut_nb * cut_nb
-    for i in range(n + 1):
-        nb_first[i] = 0
-    keep = np.zeros(npair, dtype=np.bool_)
-    for q in range(npair):
-        i, j = pi[q], pj[q]
-        d2 = 0.0
-        for k in range(3):
-            d = c[j, k] + ps[q, k] - c[i, k]
-            d2 += d * d
-        if cut_nb > 0.0 and d2 < cut2:
-            keep[q] = True
-            nb_first[i + 1] += 1
-    for i in range(n):
-        nb_first[i + 1] += nb_first[i]
-    fill = nb_first[:n].copy()
-    for q in range(npair):
-        if keep[q]:
-            i = pi[q]
-            nb_list[fill[i]] = pj[q]
-            for k in range(3):
-                nb_shift[fill[i], k] = ps[q, k]
-            fill[i] += 1

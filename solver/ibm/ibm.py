@@ -434,9 +434,7 @@ class IBM:
         cl_of = self._work("cl_of", nsph, (), np.int64)
         cl_first = self._work("cl_first", nsph + 1, (), np.int64)
         cl_sph = self._work("cl_sph", nsph, (), np.int64)
-        nb = (self._work("nb_first", nsph + 1, (), np.int64), _EI, _EI.reshape(1, 1))
-        ncl = clusters((npair, pi, pj, ps), c, -1.0, bodies.sph_agg, bodies.mass.size, implicit,
-                       (cl_of, cl_first, cl_sph), nb)
+        ncl = clusters((npair, pi, pj), nsph, bodies.sph_agg, bodies.mass.size, implicit, (cl_of, cl_first, cl_sph))
         self._body_key = None
         if implicit and nsph > 1:
             # a broken agglomerate's parts need not hold consecutive spheres: every pass then
@@ -526,8 +524,8 @@ class IBM:
         slip = self._work("slip_a" if self._fm_flip else "slip_b", M)
         warm = bool(self.warm_start and self._Fm_prev is not None and self._Fm_prev.shape == (M, 3))
         mk = MarkerSet(self.offsets, self._work("W", M, (3 * S1,)), self._work("T0", M, (), np.int64),
-                       self._work("mnorm", M), self._work("rm", M), self._work("beta", M), self._work("e", M, (3,)), slip, self._Fm_prev if warm else Fm, Fm,
-                       self._work("dFm", 2 * M, (3,)).reshape(2, M, 3))
+                       self._work("mnorm", M), self._work("rm", M), self._work("beta", M), self._work("e", M, (3,)),
+                       slip, self._Fm_prev if warm else Fm, Fm, self._work("dFm", 2 * M, (3,)).reshape(2, M, 3))
         return mk, warm
 
     def _inner_fluid(self, nsph):
