@@ -184,5 +184,5 @@ def axis_weights(x, kid, w):
         return p
     base = int(math.floor(x + 0.5)) - 1
     for s in range(4):
-        w[s] = phi((base + s - 0.5) - x, 1)
+        w[s] = phi((base + s - 0.5) - x, kid)  # kid 1 here (a runtime value: phi is compiled once)
     return base

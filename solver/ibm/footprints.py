@@ -250,7 +250,7 @@ def merge_runs(fp, nx, per_x, nrows, sph_cl, ncl, work, tmp, runs):
     row_first = runs.row_first
     _bucket_intervals(fp, nx, per_x, nrows, sph_cl, work, row_first)  # row_first: fill pointers
     for r in prange(nrows):
-        row_first[r] = _merge_one_row(r, cnt[r], cnt[r + 1], nx, per_x, work, tmp)
+        row_first[r] = _merge_one_row(np.int64(r), cnt[r], cnt[r + 1], nx, per_x, work, tmp)
     nr = 0
     for r in range(nrows):
         n = row_first[r]
@@ -259,7 +259,7 @@ def merge_runs(fp, nx, per_x, nrows, sph_cl, ncl, work, tmp, runs):
     row_first[nrows] = nr
     for r in prange(nrows):
         _copy_runs(cnt[r], row_first[r], row_first[r + 1] - row_first[r], tmp, runs)
-    return nr, _number_slots(nr, ncl, runs)
+    return nr, _number_slots(np.int64(nr), ncl, runs)
 
 
 @jit.parallel

@@ -344,7 +344,7 @@ def _forces_of(i, it, prm, bd, mk, ps):
     if prm.implicit and it >= 0:
         a = bd.sph_agg[i]
         xs, arm = bd.xs, bd.arm
-        marker_forces(i, False, (xs[a, 0], xs[a, 1], xs[a, 2], xs[a, 3], xs[a, 4], xs[a, 5]),
+        marker_forces(i, it < 0, (xs[a, 0], xs[a, 1], xs[a, 2], xs[a, 3], xs[a, 4], xs[a, 5]),
                       (arm[i, 0], arm[i, 1], arm[i, 2]), prm, mk, ps, dFm)
     else:
         marker_forces(i, it < 0, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), prm, mk, ps, dFm)
@@ -395,9 +395,11 @@ def cluster_step(members, Uf, sph, fp, nodes, prm, box, cells, mk, inn, bd, ps, 
     :func:`forcing`, sphere after sphere in member order (``zown``: the spheres' planes, all of
     worker 0)."""
     B = fp.xa.shape[1]
+    every = np.int64(-1)  # every plane (a runtime value: add_alpha is compiled once)
+    worker0 = np.int64(0)
     for i in members:
         _setup_alpha(i, sph, fp, nodes, prm, box, inn, cells)
-        add_alpha(i, -1, zown[i], cells, nodes.A)
+        add_alpha(i, every, zown[i], cells, nodes.A)
     for i in members:
         _setup_stencils(i, sph, fp, nodes, prm, box, mk)
     for i in members:
@@ -417,7 +419,7 @@ def cluster_step(members, Uf, sph, fp, nodes, prm, box, cells, mk, inn, bd, ps, 
                         _solve(a, it, bd, ps)
         for i in members:
             _forces_of(i, it, prm, bd, mk, ps)
-            spread_owned(i, 0, B, fp.Tbox[i], Uf, zown[i], prm, mk, mk.dFm[it & 1])
+            spread_owned(i, worker0, B, fp.Tbox[i], Uf, zown[i], prm, mk, mk.dFm[it & 1])
         for i in members:
             apply_loads(i, prm, ps, cells, nodes, sph.c, fp.o, B, bd, loads)
         if it == n_iter - 1 and not prm.final_slip:
@@ -508,7 +510,12 @@ def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cells, mk, in
     nbig = big.size
     B = fp.xa.shape[1]
     # every store of the prange bodies is inside a kernel they call: numba 0.68 drops a store
-    # ``tuple.field[i] = v`` written directly (or inlined) in a prange body
+    # ``tuple.field[i] = v`` written directly (or inlined) in a prange body. The kernels get
+    # int64 workers (``np.int64(t)``; a prange index is unsigned) and runtime flags, not
+    # literals: each is compiled once
+    yes = nbig >= 0
+    no = nbig < 0
+    warm_pass = np.int64(-1)
     if nbig > 0:
         # 1. inner cells, their fractions on the slots, stencils, loads before the passes, first
         # increments (warm start)
@@ -520,7 +527,7 @@ def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cells, mk, in
                     _setup_alpha(big[s], sph, fp, nodes, prm, scratch.box[tid], inn, cells)
         if prm.inner:
             for t in prange(nwork):
-                _alpha_slab(t, big, zown, cells, nodes.A)
+                _alpha_slab(np.int64(t), big, zown, cells, nodes.A)
         for t in prange(nwork):
             tid = numba.get_thread_id()
             for h in range(home_first[t], home_first[t + 1]):
@@ -531,26 +538,26 @@ def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cells, mk, in
                     _start_loads(big[s], prm, inn, bd, loads)
                 if prm.warm:
                     for s in range(unit_first[u], unit_first[u + 1]):
-                        _forces_of(big[s], -1, prm, bd, mk, ps)
+                        _forces_of(big[s], warm_pass, prm, bd, mk, ps)
         # 2. spreading of the first increments
         if prm.warm:
             for t in prange(nwork):
-                _spread_slab(t, -1, big, B, fp.Tbox, Uf, zown, prm, mk)
+                _spread_slab(np.int64(t), warm_pass, big, B, fp.Tbox, Uf, zown, prm, mk)
         # 3. the passes
         n_iter = prm.n_iter
         for k in range(n_iter):
             for t in prange(nwork):
                 for h in range(home_first[t], home_first[t + 1]):
                     u = home_list[h]
-                    _unit_pass(unit_first[u], unit_first[u + 1], k, prm.warm or k > 0, True, True, big, Uf, sph, fp,
+                    _unit_pass(unit_first[u], unit_first[u + 1], k, prm.warm or k > 0, yes, yes, big, Uf, sph, fp,
                                nodes, prm, mk, ps, cells, bd, loads)
             for t in prange(nwork):
-                _spread_slab(t, k, big, B, fp.Tbox, Uf, zown, prm, mk)
+                _spread_slab(np.int64(t), k, big, B, fp.Tbox, Uf, zown, prm, mk)
         # 4. the last load increments (and the final slip)
         for t in prange(nwork):
             for h in range(home_first[t], home_first[t + 1]):
                 u = home_list[h]
-                _unit_pass(unit_first[u], unit_first[u + 1], n_iter, True, prm.final_slip, False, big, Uf, sph, fp,
+                _unit_pass(unit_first[u], unit_first[u + 1], n_iter, yes, prm.final_slip, no, big, Uf, sph, fp,
                            nodes, prm, mk, ps, cells, bd, loads)
     # the other clusters, each on one worker
     order = queue.order

@@ -150,6 +150,7 @@ class IBM:
         geo = fluid.geometry
         self._dims = np.array([geo.nx, geo.ny, geo.nz], dtype=np.int64)
         self._per = np.array([1 if p else 0 for p in geo.periodic], dtype=np.int64)
+        self._dims_f = self._dims.astype(np.float64)  # as the other callers of pair_list pass them
         self._solid = np.ascontiguousarray(geo.solid.ravel())
         # footprint of a sphere: stencil nodes of its markers (within hw of the shell along every
         # axis) and its inner cells (within R + half a cell diagonal of the centre)
@@ -427,7 +428,7 @@ class IBM:
             pi = self._work("pi", cap, (), np.int64)
             pj = self._work("pj", cap, (), np.int64)
             ps = self._work("ps", cap, (3,), np.int64)
-            npair = pair_list(c, self._cut_cl, self._dims, self._per, self._all_images, pi, pj, ps)
+            npair = pair_list(c, self._cut_cl, self._dims_f, self._per, self._all_images, pi, pj, ps)
             if npair >= 0:
                 break
             self._work("pi", 2 * (-npair), (), np.int64)

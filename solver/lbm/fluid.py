@@ -35,6 +35,11 @@ def _runs(dst, q, src, corr):
 INIT_CHUNK = 1 << 18
 
 
+def _flat(nodes):
+    """Node indices as a contiguous int64 array (one compiled variant of the gathers)."""
+    return np.ascontiguousarray(nodes, dtype=np.int64)
+
+
 class PopulationState:
     """The checkpoint state of a fluid, the same on every backend: the populations in the AA
     layout (flat ``f[z][y][q][x]``, deviations from the weights, as ``host_populations`` hands
@@ -214,7 +219,8 @@ class Fluid(PopulationState):
         self.prepare()
         rho = np.empty(nodes.size)
         j = np.empty((3, nodes.size))
-        kernels.moments(self.f, self.src_off[self.parity], self.shape[2], self._read_wrap, nodes, lattice.c.astype(float), rho, j)
+        kernels.moments(self.f, self.src_off[self.parity], self.shape[2], self._read_wrap, _flat(nodes),
+                        lattice.c.astype(float), rho, j)
         return rho, j
 
     def moments_on_runs(self, row, x0, length, base, out):
@@ -236,7 +242,7 @@ class Fluid(PopulationState):
         """Pre-collision populations f_q (full, not deviations) at flat padded ``nodes``: (19, n)."""
         self.prepare()
         out = np.empty((lattice.Q, nodes.size), dtype=self.dtype)
-        kernels.gather_populations(self.f, self.src_off[self.parity], self.shape[2], self._read_wrap, nodes, out)
+        kernels.gather_populations(self.f, self.src_off[self.parity], self.shape[2], self._read_wrap, _flat(nodes), out)
         return out.astype(float) + lattice.w[:, None]
 
     def set_populations(self, nodes, f_full):
@@ -288,7 +294,7 @@ class Fluid(PopulationState):
         included)."""
         self.prepare()
         M = np.empty((6, nodes.size))
-        kernels.second_moments(self.f, self.src_off[self.parity], self.shape[2], self._read_wrap, nodes,
+        kernels.second_moments(self.f, self.src_off[self.parity], self.shape[2], self._read_wrap, _flat(nodes),
                                lattice.c.astype(float), M)
         return M
 

@@ -128,7 +128,7 @@ def unique_pairs(c, cut, dims, periodic):
         pi = np.empty(cap, np.int64)
         pj = np.empty(cap, np.int64)
         ps = np.empty((cap, 3), np.int64)
-        cnt = pair_list(c, cut, dims, periodic, False, pi, pj, ps)
+        cnt = pair_list(c, cut, dims, periodic, n < 0, pi, pj, ps)  # no images (a runtime False: one compile)
         if cnt >= 0:
             break
         cap = -cnt

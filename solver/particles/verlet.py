@@ -68,7 +68,10 @@ def build_pair_list(pos, agg, geom, r_list):
     """Pairs (i, j), i < j, of spheres of different agglomerates with centre distance below r_list
     (minimum image on periodic axes), from ``neighbours.unique_pairs``, in cell-sweep order
     (:func:`_sweep_order`). Returns an (npairs, 2) int64 array."""
-    cand = unique_pairs(pos, r_list, geom[GEOM_LX:GEOM_LX + 3], geom[GEOM_PX:GEOM_PZ + 1])
+    per = np.empty(3, np.int64)  # int64 like every other caller's: unique_pairs is compiled once
+    for d in range(3):
+        per[d] = 1 if geom[GEOM_PX + d] != 0.0 else 0
+    cand = unique_pairs(pos, r_list, geom[GEOM_LX:GEOM_LX + 3], per)
     keep = np.empty(cand.shape[0], np.bool_)
     count = 0
     for p in range(cand.shape[0]):
