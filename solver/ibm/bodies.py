@@ -184,32 +184,20 @@ def apply_loads(i, prm, ps, cells, nodes, c, o, B, bd, loads):
     Fsph, Tsph, Fibm, Tibm, Fin, Tin = loads
     if prm.inner:
         now = inner_share(i, c, o, B, cells, nodes)
-        gf0, gf1, gf2 = now[0] - share[i, 0], now[1] - share[i, 1], now[2] - share[i, 2]
-        gt0, gt1, gt2 = now[3] - share[i, 3], now[4] - share[i, 4], now[5] - share[i, 5]
+        g = (now[0] - share[i, 0], now[1] - share[i, 1], now[2] - share[i, 2], now[3] - share[i, 3],
+             now[4] - share[i, 4], now[5] - share[i, 5])
         for k in range(6):
             share[i, k] = now[k]
     else:
-        gf0 = gf1 = gf2 = gt0 = gt1 = gt2 = 0.0
-    dfx = gf0 - dV * sums[i, 0]
-    dfy = gf1 - dV * sums[i, 1]
-    dfz = gf2 - dV * sums[i, 2]
-    dtx = gt0 - dV * sums[i, 3]
-    dty = gt1 - dV * sums[i, 4]
-    dtz = gt2 - dV * sums[i, 5]
-    Fsph[i, 0] += dfx
-    Fsph[i, 1] += dfy
-    Fsph[i, 2] += dfz
-    Tsph[i, 0] += dtx
-    Tsph[i, 1] += dty
-    Tsph[i, 2] += dtz
+        g = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    d = (g[0] - dV * sums[i, 0], g[1] - dV * sums[i, 1], g[2] - dV * sums[i, 2], g[3] - dV * sums[i, 3],
+         g[4] - dV * sums[i, 4], g[5] - dV * sums[i, 5])
     for k in range(3):
+        Fsph[i, k] += d[k]
+        Tsph[i, k] += d[3 + k]
         Fibm[i, k] -= dV * sums[i, k]
         Tibm[i, k] -= dV * sums[i, 3 + k]
-    Fin[i, 0] += gf0
-    Fin[i, 1] += gf1
-    Fin[i, 2] += gf2
-    Tin[i, 0] += gt0
-    Tin[i, 1] += gt1
-    Tin[i, 2] += gt2
+        Fin[i, k] += g[k]
+        Tin[i, k] += g[3 + k]
     if prm.implicit:
-        push_body(bd, i, dfx, dfy, dfz, dtx, dty, dtz)
+        push_body(bd, i, d[0], d[1], d[2], d[3], d[4], d[5])

@@ -24,6 +24,14 @@ from ..jit import prange
 from .settings import KERNEL_DEFAULT, KERNEL_WIDTH, kernel_id
 
 
+@jit.inline
+def combine3(a0, a1, a2, wx0, wx1, wx2):
+    """The sums of a separable 3-point stencil from its three per-x-offset partial sums (4-tuples,
+    each over the y-z rows of one x-offset): wx0 a0 + wx1 a1 + wx2 a2, lanes 0-2 (lane 3 zero)."""
+    return (wx0 * a0[0] + wx1 * a1[0] + wx2 * a2[0], wx0 * a0[1] + wx1 * a1[1] + wx2 * a2[1],
+            wx0 * a0[2] + wx1 * a1[2] + wx2 * a2[2], 0.0)
+
+
 @jit.kernel
 def phi(r, kid):
     """1-D kernel weight at distance ``r``: kid 0 = Roma 3-point, 1 = Peskin 4-point."""

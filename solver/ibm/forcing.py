@@ -52,6 +52,7 @@ from .. import jit
 from ..jit import prange, take_next, vfma, vspread
 from .bodies import add_force_moment, apply_loads, assemble_body, push_body, solve_body
 from .clusters import group
+from .delta import combine3
 from .footprints import padded_index
 from .setup import _corner_level_set, add_alpha, fill_box, inner_cells, marker_stencils, no_inner_cells
 
@@ -79,9 +80,7 @@ def _gather3(Uf, Tb, W, m, t0, B):
             a0 = vfma(a0, wzy, Uf, np.uint64(Tb[r]) * u4)
             a1 = vfma(a1, wzy, Uf, np.uint64(Tb[r + np.uint64(1)]) * u4)
             a2 = vfma(a2, wzy, Uf, np.uint64(Tb[r + np.uint64(2)]) * u4)
-    wx0, wx1, wx2 = W[m, 0], W[m, 1], W[m, 2]
-    return (wx0 * a0[0] + wx1 * a1[0] + wx2 * a2[0], wx0 * a0[1] + wx1 * a1[1] + wx2 * a2[1],
-            wx0 * a0[2] + wx1 * a1[2] + wx2 * a2[2], 0.0)
+    return combine3(a0, a1, a2, W[m, 0], W[m, 1], W[m, 2])
 
 
 @jit.inline

@@ -21,7 +21,7 @@ import numpy as np
 from .. import jit
 from ..jit import vfma
 from .bodies import add_force_moment
-from .delta import axis_weights, roma_weights
+from .delta import axis_weights, combine3, roma_weights
 from .settings import HALF_DIAG
 
 
@@ -172,8 +172,7 @@ def _roma_box_sums(box, t0, B, w):
             a0 = vfma(a0, wzy, box, q)
             a1 = vfma(a1, wzy, box, q + np.uint64(4))
             a2 = vfma(a2, wzy, box, q + np.uint64(8))
-    return (wx0 * a0[0] + wx1 * a1[0] + wx2 * a2[0], wx0 * a0[1] + wx1 * a1[1] + wx2 * a2[1],
-            wx0 * a0[2] + wx1 * a1[2] + wx2 * a2[2], 0.0)
+    return combine3(a0, a1, a2, wx0, wx1, wx2)
 
 
 @jit.inline
