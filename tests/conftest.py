@@ -105,3 +105,10 @@ def same_at_1_and_2_threads():
         assert_bitwise_equal(out[0], out[1])
         return out[0]
     return check
+
+
+def pytest_collection_modifyitems(config, items):
+    """The workflow tests (the longest files: Snakemake runs of the solver) first: with the two
+    xdist workers taking whole files in collection order (``--dist loadfile``), the short files
+    then fill in at the end instead of one worker finishing a long file alone."""
+    items.sort(key=lambda item: 0 if os.sep + "workflow" + os.sep in str(item.path) else 1)
