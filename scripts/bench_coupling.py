@@ -123,7 +123,7 @@ def interleaved_ibm(args, cr):
         dt = time.perf_counter() - t
         if r >= 3:
             ts["fluid"].append(dt)
-        for k in ("ibm", "ref_ibm"):
+        for k in (("ibm", "ref_ibm") if r % 2 == 0 else ("ref_ibm", "ibm")):  # each first every other round
             fl.prepare()
             t = time.perf_counter()
             call[k](objs[k], b)

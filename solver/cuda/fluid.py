@@ -23,7 +23,7 @@ from numba import cuda
 
 from . import kernels
 from ..lbm import lattice
-from ..lbm.fluid import Fluid, PopulationState
+from ..lbm.fluid import Fluid, PopulationState, expand_runs
 
 #: threads per block of the one-dimensional kernels (fewer when fewer items: the simulator runs
 #: every thread of a block)
@@ -38,14 +38,6 @@ def _launch(n):
     """(blocks, threads) of a one-dimensional kernel over n items."""
     t = max(1, min(THREADS, n))
     return _blocks(n, t), t
-
-
-def _expand_runs(start, length):
-    """``start[r] + i`` for i < ``length[r]``, runs concatenated (int64)."""
-    length = np.asarray(length, dtype=np.int64)
-    total = int(length.sum())
-    first = np.cumsum(length) - length
-    return np.repeat(np.asarray(start, dtype=np.int64) - first, length) + np.arange(total, dtype=np.int64)
 
 
 class DeviceFluid(PopulationState):
@@ -82,7 +74,7 @@ class DeviceFluid(PopulationState):
         self._solid = dev(geo.solid.ravel().astype(np.uint8))
         # bounce-back links, the host's runs expanded to single links
         q, d, s, n, corr = h.runs
-        self._links = (dev(np.repeat(q, n)), dev(_expand_runs(d, n)), dev(_expand_runs(s, n)),
+        self._links = (dev(np.repeat(q, n)), dev(expand_runs(d, n)), dev(expand_runs(s, n)),
                        dev(np.repeat(corr, n)))
         self._corr64 = dev(np.repeat(h._runs_f64[4], n))
         self._nlinks = int(n.sum())
@@ -113,7 +105,7 @@ class DeviceFluid(PopulationState):
         x = nx on at x = 1 when x is periodic."""
         NX = self.shape[2]
         geo = self.geometry
-        x = _expand_runs(x0, length)
+        x = expand_runs(x0, length)
         if geo.periodic[0]:
             x = np.where(x > geo.nx, x - geo.nx, x)
         return np.repeat(np.asarray(row, dtype=np.int64), np.asarray(length, dtype=np.int64)) * NX + x
@@ -153,7 +145,7 @@ class DeviceFluid(PopulationState):
         if self._force is None:
             self._force = cuda.to_device(np.zeros(3 * self.N, dtype=self.dtype))
         if runs is not None and len(runs) == 4:  # compact: the slots of each run, in its order
-            at = _expand_runs(np.asarray(runs[3], dtype=np.int64), length)
+            at = expand_runs(runs[3], length)
         else:
             at = nodes
         vals = np.ascontiguousarray(force.reshape(3, -1)[:, at], dtype=self.dtype)
@@ -244,7 +236,7 @@ class DeviceFluid(PopulationState):
         """Pre-collision density and momentum on x-runs of nodes (``Fluid.moments_on_runs``):
         ``out[base[r] + i] = (jx, jy, jz, rho)``, ``out`` (K, 4) float64."""
         nodes = self._run_nodes(row, x0, length)
-        out[_expand_runs(base, length)] = self._gather(kernels.moments, nodes, np.zeros((nodes.size, 4)), self._c64)
+        out[expand_runs(base, length)] = self._gather(kernels.moments, nodes, np.zeros((nodes.size, 4)), self._c64)
 
     def second_moments_at(self, nodes):
         """Pre-collision second moments of the deviations (xx, yy, zz, xy, xz, yz) at ``nodes``:

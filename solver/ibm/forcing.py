@@ -98,10 +98,11 @@ def _gather_any(Uf, Tb, W, m, t0, B, S1):
 @jit.inline
 def _scatter_rows(Uf, Tb, W, m, t0, B, S1, zo, t, f4):
     """U += w h f at the stencil nodes of marker m (box-local origin t0, width S1) that lie in the
-    box planes dz with ``zo[dz] == t`` (the planes worker t owns)."""
-    bz = t0 // (B * B)
+    box planes dz with ``zo[dz] == t`` (the planes worker t owns; ``t`` < 0: every plane, no
+    test)."""
+    bz = t0 // (B * B) if t >= 0 else 0
     for cc in range(S1):
-        if zo[bz + cc] != t:
+        if t >= 0 and zo[bz + cc] != t:
             continue
         for bb in range(S1):
             wzy, r = _stencil_row(W, m, t0, B, S1, cc, bb)
@@ -220,35 +221,14 @@ def spread_owned(i, t, B, Tb, Uf, zo, prm, mk, dFm):
     dV = prm.dV
     NL = mk.offs.shape[0]
     S1 = 3 if prm.kid == 0 else 4
-    whole = True  # worker t owns every plane of the box: no plane test per marker
+    owner = -1  # -1 while worker t owns every plane of the box: then no plane test per marker
     for dz in range(B):
         if zo[dz] != t:
-            whole = False
-    if whole and S1 == 3:
-        _spread_whole3(i, B, Tb, Uf, W, T0, NL, dV, dFm)
-        return
+            owner = t
     for j in range(NL):
         m = i * NL + j
         f4 = (dV * dFm[m, 0], dV * dFm[m, 1], dV * dFm[m, 2], 0.0)
-        _scatter_rows(Uf, Tb, W, m, T0[m], B, S1, zo, t, f4)
-
-
-@jit.kernel
-def _spread_whole3(i, B, Tb, Uf, W, T0, NL, dV, dFm):
-    """Roma kernel, every plane of sphere i's box owned: :func:`spread_owned` without the plane
-    test (the same operations in the same order)."""
-    u4 = np.uint64(4)
-    for j in range(NL):
-        m = i * NL + j
-        f4 = (dV * dFm[m, 0], dV * dFm[m, 1], dV * dFm[m, 2], 0.0)
-        t0 = T0[m]
-        for cc in range(3):
-            for bb in range(3):
-                wzy, r = _stencil_row(W, m, t0, B, 3, cc, bb)
-                ru = np.uint64(r)
-                vspread(Uf, np.uint64(Tb[ru]) * u4, wzy * W[m, 0], f4)
-                vspread(Uf, np.uint64(Tb[ru + np.uint64(1)]) * u4, wzy * W[m, 1], f4)
-                vspread(Uf, np.uint64(Tb[ru + np.uint64(2)]) * u4, wzy * W[m, 2], f4)
+        _scatter_rows(Uf, Tb, W, m, T0[m], B, S1, zo, owner, f4)
 
 
 @jit.kernel
@@ -339,14 +319,14 @@ def _forces_of(i, it, prm, bd, mk, ps):
     """The marker force increments of sphere i in pass ``it`` (:func:`marker_forces`; pass -1:
     the warm start) into ``mk.dFm[it & 1]`` (two buffers: a unit's load increments of pass
     it - 1 read its neighbours' increments while they compute those of pass it)."""
-    dFm = mk.dFm[it & 1]
+    X = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # the body's response (implicit coupling, not the warm start)
+    arm = (0.0, 0.0, 0.0)
     if prm.implicit and it >= 0:
         a = bd.sph_agg[i]
-        xs, arm = bd.xs, bd.arm
-        marker_forces(i, it < 0, (xs[a, 0], xs[a, 1], xs[a, 2], xs[a, 3], xs[a, 4], xs[a, 5]),
-                      (arm[i, 0], arm[i, 1], arm[i, 2]), prm, mk, ps, dFm)
-    else:
-        marker_forces(i, it < 0, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), prm, mk, ps, dFm)
+        xs = bd.xs
+        X = (xs[a, 0], xs[a, 1], xs[a, 2], xs[a, 3], xs[a, 4], xs[a, 5])
+        arm = (bd.arm[i, 0], bd.arm[i, 1], bd.arm[i, 2])
+    marker_forces(i, it < 0, X, arm, prm, mk, ps, mk.dFm[it & 1])
 
 
 @jit.kernel
@@ -451,13 +431,16 @@ def _spread_slab(t, k, big, B, Tbox, Uf, zown, prm, mk):
 
 
 @jit.kernel
-def _unit_pass(lo, hi, k, apply_prev, interp, advance, big, Uf, sph, fp, nodes, prm, mk, ps, cells, bd, loads):
-    """The per-unit part of pass k for the spheres ``big[lo:hi]`` of one unit (an agglomerate,
-    or a sphere), in sphere order: with ``apply_prev`` the load increments of the spreading
-    before (pass k - 1, or the warm start), with ``interp`` the interpolation of pass k, with
-    ``advance`` the body solve and the marker force increments of pass k."""
+def _unit_pass(lo, hi, k, big, Uf, sph, fp, nodes, prm, mk, ps, cells, bd, loads):
+    """The per-unit part of pass k (k = n_iter: after the last) for the spheres ``big[lo:hi]`` of
+    one unit (an agglomerate, or a sphere), in sphere order: the load increments of the spreading
+    before (pass k - 1, or the warm start; none before pass 0 without warm start), the
+    interpolation of pass k (after the last pass only for the final slip), and before the last
+    the body solve and the marker force increments of pass k."""
     B = fp.xa.shape[1]
-    if apply_prev:
+    interp = k < prm.n_iter or prm.final_slip
+    advance = k < prm.n_iter
+    if prm.warm or k > 0:
         for s in range(lo, hi):
             apply_loads(big[s], prm, ps, cells, nodes, sph.c, fp.o, B, bd, loads)
     if interp:
@@ -510,10 +493,8 @@ def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cells, mk, in
     B = fp.xa.shape[1]
     # every store of the prange bodies is inside a kernel they call: numba 0.68 drops a store
     # ``tuple.field[i] = v`` written directly (or inlined) in a prange body. The kernels get
-    # int64 workers (``np.int64(t)``; a prange index is unsigned) and runtime flags, not
-    # literals: each is compiled once
-    yes = nbig >= 0
-    no = nbig < 0
+    # int64 workers (``np.int64(t)``; a prange index is unsigned) and no literals: each is
+    # compiled once
     warm_pass = np.int64(-1)
     if nbig > 0:
         # 1. inner cells, their fractions on the slots, stencils, loads before the passes, first
@@ -548,16 +529,16 @@ def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cells, mk, in
             for t in prange(nwork):
                 for h in range(home_first[t], home_first[t + 1]):
                     u = home_list[h]
-                    _unit_pass(unit_first[u], unit_first[u + 1], k, prm.warm or k > 0, yes, yes, big, Uf, sph, fp,
-                               nodes, prm, mk, ps, cells, bd, loads)
+                    _unit_pass(unit_first[u], unit_first[u + 1], k, big, Uf, sph, fp, nodes, prm, mk, ps, cells, bd,
+                               loads)
             for t in prange(nwork):
                 _spread_slab(np.int64(t), k, big, B, fp.Tbox, Uf, zown, prm, mk)
         # 4. the last load increments (and the final slip)
         for t in prange(nwork):
             for h in range(home_first[t], home_first[t + 1]):
                 u = home_list[h]
-                _unit_pass(unit_first[u], unit_first[u + 1], n_iter, yes, prm.final_slip, no, big, Uf, sph, fp,
-                           nodes, prm, mk, ps, cells, bd, loads)
+                _unit_pass(unit_first[u], unit_first[u + 1], n_iter, big, Uf, sph, fp, nodes, prm, mk, ps, cells, bd,
+                           loads)
     # the other clusters, each on one worker
     order = queue.order
     for b in prange(nwork):

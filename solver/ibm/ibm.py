@@ -72,6 +72,7 @@ import time
 import numba
 import numpy as np
 
+from ..lbm.fluid import expand_runs
 from ..particles.neighbours import pair_list
 from .clusters import clusters
 from .delta import delta_1d, interpolate, spread, stencils
@@ -213,14 +214,13 @@ class IBM:
             else:
                 self._field[:] = 0.0
             r = self._runs
-            x = np.repeat(r.x0 - (np.cumsum(r.length) - r.length), r.length) + np.arange(int(r.length.sum()))
+            x = expand_runs(r.x0, r.length)
             geo = fl.geometry
             if geo.periodic[0]:
                 x = np.where(x > geo.nx, x - geo.nx, x)
             nodes = np.repeat(r.row, r.length) * fl.shape[2] + x
-            slots = np.repeat(r.base - (np.cumsum(r.length) - r.length), r.length) + np.arange(int(r.length.sum()))
             K = self._node_force.size // 3
-            self._field[:, nodes] = self._node_force.reshape(3, K)[:, slots]
+            self._field[:, nodes] = self._node_force.reshape(3, K)[:, expand_runs(r.base, r.length)]
             self._field_now = True
         return self._field
 

@@ -40,6 +40,14 @@ def _flat(nodes):
     return np.ascontiguousarray(nodes, dtype=np.int64)
 
 
+def expand_runs(start, length):
+    """``start[r] + i`` for i < ``length[r]``, runs concatenated (int64)."""
+    length = np.asarray(length, dtype=np.int64)
+    total = int(length.sum())
+    first = np.cumsum(length) - length
+    return np.repeat(np.asarray(start, dtype=np.int64) - first, length) + np.arange(total, dtype=np.int64)
+
+
 class PopulationState:
     """The checkpoint state of a fluid, the same on every backend: the populations in the AA
     layout (flat ``f[z][y][q][x]``, deviations from the weights, as ``host_populations`` hands

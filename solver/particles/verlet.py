@@ -6,7 +6,7 @@ import numpy as np
 
 from .. import jit
 from .neighbours import minimum_image, unique_pairs
-from .surfaces import GEOM_LX, GEOM_PX, GEOM_PZ, N_SURF, surface_gap
+from .surfaces import GEOM_LX, GEOM_PX, N_SURF, surface_gap
 
 
 @jit.kernel
