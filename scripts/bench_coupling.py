@@ -1,7 +1,7 @@
 """Cost of the particle coupling per time step against the fluid-only step, on the paper's channel.
 
-Builds the channel case through the project's own code path (``solver.case.validate`` of a case
-dict, ``solver.run.CaseRun``: scene, packing, calibrated input radius, Fluid, IBM, Interactions,
+Builds the channel case through the project's own code path (``solver.case.schema.validate`` of a case
+dict, ``solver.run.loop.CaseRun``: scene, packing, calibrated input radius, Fluid, IBM, Interactions,
 Suspension), starts it from the developed single-phase flow, runs a few warm-up steps (JIT and
 the warm start of the forcing), then, in each repeat, times
 
@@ -70,8 +70,8 @@ class Clock:
 
 
 def build(args):
-    from solver import settings as settings_mod
-    from solver import run as run_mod
+    from solver.case import settings as settings_mod
+    from solver.run import loop as run_mod
 
     res = {"a": args.a}
     if args.steps_per_shear_time:
@@ -240,7 +240,7 @@ def main(argv=None):
         print(f"  repeat {rep + 1}: " + "  ".join(f"{k} {1e3 * per_rep[k][-1]:.2f}" for k in keys) + "  (ms)")
 
     # the particle update when a contact is within reach: the sub-stepped path of
-    # Suspension.step (velocity Verlet with implicit lubrication; solver/suspension.py), timed on
+    # Suspension.step (velocity Verlet with implicit lubrication; solver/run/suspension.py), timed on
     # its own with the state restored after each call
     sub = []
     if sp.inter is not None and not sp.fixed:

@@ -25,7 +25,7 @@ def main(argv=None):
     import numba
     import numpy as np
 
-    from solver import units
+    from solver.case import units
     from solver.lbm import collision, diagnostics, fluid, geometry
 
     numba.set_num_threads(args.threads)

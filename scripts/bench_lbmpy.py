@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from solver import bench
+from solver.app import bench
 
 NU = 1.614
 F0 = 4.08e-5

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from solver import units
+from solver.case import units
 from solver.lbm import geometry
 from solver.particles import packing
 from solver.particles.surfaces import ContactGeometry

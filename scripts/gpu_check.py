@@ -6,17 +6,17 @@ writes every figure of docs/performance-gpu.md to one JSON file, with the card t
 2. ``fluid``: the fluid step of ``solver.cuda.fluid.DeviceFluid`` (whole steps: bounce-back and
    periodic copies included) in MLUPS on ``--grid`` (default the paper's channel 240x120x120 with
    a ridge of h = 0.2 H, w = L/10) for each ``--blocks`` threads per block along x, and the effective
-   bandwidth (``solver.bench.BYTES_PER_UPDATE``: 152 B per update in float32) over the measured
+   bandwidth (``solver.app.bench.BYTES_PER_UPDATE``: 152 B per update in float32) over the measured
    copy bandwidth; target >= 70 %.
 3. ``coupled``: at a = 6, quadruplets phi = 0.093 (the case of ``scripts/bench_coupling.py``, built
-   through ``solver.run.CaseRun`` with the fluid on the device, the immersed boundaries and the
+   through ``solver.run.loop.CaseRun`` with the fluid on the device, the immersed boundaries and the
    particles on the host): the median coupled step over the median fluid-only step; target <= 1.5.
 4. ``profile``: one case of config/paper.yaml (quadruplet, phi 0.093, h/H 0.2) for
    ``--shear-times`` shear times of coupled steps (the time loop's ``CaseRun.advance``, samples
    left out): steps per second, and the paper's 27-case study estimated at that rate; target <= 6 h.
 
 Until ``backend`` is a case key, the cases of 3 and 4 get the device fluid by building
-``CaseRun`` with ``solver.run``'s ``Fluid`` replaced by ``solver.cuda.make_fluid('cuda', ...)``.
+``CaseRun`` with ``solver.run.loop``'s ``Fluid`` replaced by ``solver.cuda.make_fluid('cuda', ...)``.
 ``--simulator`` runs 1 and 2 on numba's CUDA simulator on a tiny grid: a test of the script, not a
 measurement.
 
@@ -68,7 +68,7 @@ def parse_args(argv=None):
         if set(args.parts) - {"bandwidth", "fluid"}:
             ap.error("--simulator runs only the parts bandwidth and fluid (the coupled cases are far too large)")
         args.grid, args.blocks, args.steps, args.repeats, args.copy_mib = "6x6x8", [4, 8], 2, 1, 1 / 256
-    from solver.bench import parse_grid
+    from solver.app.bench import parse_grid
     try:
         args.grid = parse_grid(args.grid)
     except ValueError as err:
@@ -128,7 +128,7 @@ def bandwidth(cuda, args):
 def fluid(cuda, args, copy_Bps):
     """MLUPS of whole fluid steps per block size, and the fraction of the copy bandwidth."""
     import numpy as np
-    from solver.bench import BYTES_PER_UPDATE
+    from solver.app.bench import BYTES_PER_UPDATE
     from solver.cuda.fluid import DeviceFluid
     from solver.lbm import collision, geometry
 
@@ -153,12 +153,12 @@ def fluid(cuda, args, copy_Bps):
 
 @contextlib.contextmanager
 def device_fluid_in_caserun():
-    """``solver.run.CaseRun`` builds a ``DeviceFluid`` while this holds (until ``backend`` is a
+    """``solver.run.loop.CaseRun`` builds a ``DeviceFluid`` while this holds (until ``backend`` is a
     case key)."""
     from types import SimpleNamespace
     from solver import cuda as backend
-    from solver import run as run_mod
-    keep = run_mod.fluid_mod  # solver.lbm.fluid, replaced in solver.run's namespace only
+    from solver.run import loop as run_mod
+    keep = run_mod.fluid_mod  # solver.lbm.fluid, replaced in solver.run.loop's namespace only
     run_mod.fluid_mod = SimpleNamespace(Fluid=lambda *a, **k: backend.make_fluid("cuda", *a, **k))
     try:
         yield
@@ -190,8 +190,8 @@ def profile(cuda, args):
     import yaml
     sys.path.insert(0, os.path.join(ROOT, "workflow", "scripts"))
     import study
-    from solver import case as case_mod
-    from solver import run as run_mod
+    from solver.case import schema as case_mod
+    from solver.run import loop as run_mod
     import tempfile
     with open(PAPER_CONFIG) as fh:
         config = yaml.safe_load(fh)

@@ -9,7 +9,7 @@ import pytest
 import xarray as xr
 import yaml
 
-from solver.analytic import duct_velocity_and_rotation
+from solver.validation.analytic import duct_velocity_and_rotation
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

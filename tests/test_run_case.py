@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from solver import settings as settings_mod
-from solver import run as run_mod
+from solver.case import settings as settings_mod
+from solver.run import loop as run_mod
 
 TINY = {"agglomerate": "doublet", "phi": 0.04, "resolution": {"a": 2, "steps_per_shear_time": 300},
         "ibm": {"calibrated": False}, "time": {"spinup": 0.2, "stats": 0.3},

@@ -1,4 +1,4 @@
-"""The typed settings (``solver/settings.py``), the one reader of the validated case: what the
+"""The typed settings (``solver/case/settings.py``), the one reader of the validated case: what the
 builder refuses before any compute (non-finite numbers, by one schema rule), what it derives once
 (input radius, agglomerate count, cost), and the layering it keeps (no import cycle, nothing
 else indexes the case dict, validation loads neither the fluid nor the immersed boundary)."""
@@ -12,10 +12,10 @@ import sys
 
 import pytest
 
-from solver import case as case_mod
-from solver import cost
-from solver import settings as settings_mod
-from solver import units as units_mod
+from solver.case import schema as case_mod
+from solver.case import cost
+from solver.case import settings as settings_mod
+from solver.case import units as units_mod
 from solver.lbm import geometry
 from solver.particles import packing
 from solver.particles.params import PREFACTOR_CHOICES
@@ -201,14 +201,14 @@ def test_nothing_but_the_builder_and_validation_indexes_the_case():
             for f in files:
                 p = os.path.join(dirpath, f)
                 rel = os.path.relpath(p, ROOT)
-                if not f.endswith((".py", ".smk")) or rel in ("solver/case.py", "solver/settings.py"):
+                if not f.endswith((".py", ".smk")) or rel in ("solver/case/schema.py", "solver/case/settings.py"):
                     continue
                 hits += [f"{rel}:{i}" for i, line in enumerate(open(p), 1) if pattern.search(line)]
     assert not hits, hits
 
 
 def test_validation_loads_neither_the_fluid_nor_the_immersed_boundary():
-    code = ("import sys; from solver import settings; "
+    code = ("import sys; from solver.case import settings; "
             "settings.from_case({'agglomerate': 'doublet', 'resolution': {'a': 3, 'steps_per_shear_time': 500}}); "
             "heavy = [m for m in ('numba', 'solver.ibm.ibm', 'solver.lbm.fluid', 'solver.lbm.kernels') if m in sys.modules]; "
             "print(heavy); sys.exit(1 if heavy else 0)")

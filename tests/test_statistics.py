@@ -1,14 +1,14 @@
-"""F_n* statistics pooled at every step (solver/statistics.py) and their path into the file: the
+"""F_n* statistics pooled at every step (solver/stats/contact_statistics.py) and their path into the file: the
 histogram counts every contact at every step after the spin-up, first passages and upcrossings
 are exact, and a spike shorter than the output interval reaches the trace (the seed's Fig. 5)."""
 import numpy as np
 import pytest
 import xarray as xr
 
-from solver import case as case_mod
-from solver import settings as settings_mod
-from solver import run as run_mod
-from solver import statistics
+from solver.case import schema as case_mod
+from solver.case import settings as settings_mod
+from solver.run import loop as run_mod
+from solver.stats import contact_statistics as statistics
 
 
 def test_pooled_statistics_of_known_series():

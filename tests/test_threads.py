@@ -4,7 +4,7 @@ threads (fixture ``same_at_1_and_2_threads`` of conftest.py). The scenes are the
 the unit tests, imported from them."""
 import numpy as np
 
-from solver import suspension
+from solver.run import suspension
 from solver.ibm.ibm import IBM
 from solver.lbm import geometry
 from solver.lbm import lattice

@@ -1,5 +1,5 @@
-"""Batch-means intervals (solver/uncertainty.py) and the F_n* statistics built on them
-(solver/statistics.py): coverage at the stated rate on a correlated series with a known mean,
+"""Batch-means intervals (solver/stats/uncertainty.py) and the F_n* statistics built on them
+(solver/stats/contact_statistics.py): coverage at the stated rate on a correlated series with a known mean,
 too narrow with batches shorter than the integral time, and verdicts that turn "unresolved" when
 the noise grows."""
 from statistics import NormalDist
@@ -7,8 +7,8 @@ from statistics import NormalDist
 import numpy as np
 import pytest
 
-from solver import statistics
-from solver import uncertainty as unc
+from solver.stats import contact_statistics as statistics
+from solver.stats import uncertainty as unc
 
 PHI = 0.9
 TAU = (1 + PHI) / (1 - PHI)  # integral time of AR(1) x_t = PHI x_{t-1} + e_t, in steps

@@ -5,9 +5,9 @@ import pytest
 import xarray as xr
 import yaml
 
-from solver import case
-from solver import settings
-from solver import units
+from solver.case import schema as case
+from solver.case import settings
+from solver.case import units
 
 
 def test_paper_setting():

@@ -1,5 +1,5 @@
 """What each ``scene`` of a case builds: geometry, fluid parameters, time and force scales, the
-initial flow and the agglomerates. The time loop (``solver/run.py``) is the same for all.
+initial flow and the agglomerates. The time loop (``solver/run/loop.py``) is the same for all.
 
 - ``channel``: the seed's square channel (periodic x, four walls, optional ridge), flow driven by
   the body force f0 of eq. 1, agglomerates placed at random (``solver/particles/packing.py``);
@@ -18,13 +18,13 @@ import math
 import numpy as np
 
 from ..ibm import calibration
-from .. import case as case_mod
+from ..case import schema as case_mod
 from ..lbm import collision
 from ..lbm import geometry
 from ..particles import interactions
 from ..particles import packing
 from ..particles import rigid
-from ..analytic import duct_profile, duct_velocity_and_rotation
+from ..validation.analytic import duct_profile, duct_velocity_and_rotation
 
 @dataclass
 class Scene:

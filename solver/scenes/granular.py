@@ -303,7 +303,7 @@ def run_case(settings, out):
     case's channel units (a, u_tau, nu), soft-sphere parameters from its ``interactions`` block
     (no fluid, hence no lubrication), length ``time.spinup + time.stats`` in 1/gamma_w, samples
     every ``sampling.every``. Writes ``out`` (netCDF) and returns the status."""
-    from .. import case as case_mod
+    from ..case import schema as case_mod
 
     u, g = settings.units, settings.granular_box
     params = dict(n_spheres=g.n_agglomerates,

@@ -22,7 +22,7 @@ from ..lbm import collision, fluid, geometry
 from ..particles import interactions, rigid
 from ..particles.params import PREFACTOR_CHOICES as LAW_CHOICES
 from ..particles.squeeze import lambda_exact  # noqa: F401  (re-exported)
-from .. import suspension
+from ..run import suspension
 
 #: lubrication variants of the approach: "none" = the resolved interaction alone
 PREFACTOR_CHOICES = ("none", *LAW_CHOICES)

@@ -8,9 +8,9 @@ import tempfile
 
 import xarray as xr
 
-from .. import settings as settings_mod
-from .. import run as run_mod
-from ..statistics import histogram_percentiles
+from ..case import settings as settings_mod
+from ..run import loop as run_mod
+from ..stats.contact_statistics import histogram_percentiles
 
 
 def channel_stats(a=3.0, steps_per_shear_time=660, n_iter=3, precision="float32", prefactor="classical", seed=1,

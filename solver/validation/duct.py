@@ -1,7 +1,7 @@
-"""Steady laminar flow in a square duct against the analytic series (``solver.analytic``)."""
+"""Steady laminar flow in a square duct against the analytic series (``solver.validation.analytic``)."""
 import numpy as np
 
-from ..analytic import duct_profile
+from .analytic import duct_profile
 from ..lbm import collision, fluid, geometry, lattice
 
 

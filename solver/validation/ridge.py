@@ -3,7 +3,7 @@ given resolution: the force balance and the flow rate the resolution study compa
 finest run."""
 import numpy as np
 
-from .. import units
+from ..case import units
 from ..lbm import collision, diagnostics, fluid, geometry
 from ..scenes.flow import developed_velocity
 

@@ -8,8 +8,8 @@ import tempfile
 import numpy as np
 import xarray as xr
 
-from .. import settings as settings_mod
-from .. import run as run_mod
+from ..case import settings as settings_mod
+from ..run import loop as run_mod
 from ..particles import rigid
 
 B_REF, FN_REF, HALF_PERIOD = 0.592, 19.2, 7.80
@@ -19,7 +19,7 @@ def shear_run(kind, a, T, duration, axis=(1.0, 0.0, 0.0), box=12.0, every=0.05, 
               n_iter=None, out_dir=None):
     """One agglomerate ``kind`` of sphere radius ``a`` at the centre of a Couette cell of side
     ``box * a`` (``T`` steps per 1/gamma), its axis along ``axis``, for ``duration``/gamma, through
-    ``solver.case`` and ``solver.run``; returns the output dataset (loaded) and the run's wall
+    ``solver.case.schema`` and ``solver.run.loop``; returns the output dataset (loaded) and the run's wall
     seconds."""
     spec = {"scene": "couette", "agglomerate": kind, "resolution": {"a": a, "steps_per_shear_time": T},
             "box_over_a": [box, box, box], "initial_axis": list(axis), "time": {"spinup": 0.0, "stats": duration},

@@ -18,7 +18,7 @@ cudasim.simulator_or_skip()
 from solver.ibm.ibm import IBM  # noqa: E402
 from solver.lbm import geometry  # noqa: E402
 from solver.particles import rigid  # noqa: E402
-from solver.suspension import Suspension  # noqa: E402
+from solver.run.suspension import Suspension  # noqa: E402
 
 
 def _coupled(fl, steps=2):

@@ -8,7 +8,7 @@ from solver.lbm import diagnostics
 from solver.lbm import fluid
 from solver.lbm import geometry
 from solver.lbm import lattice
-from solver import units
+from solver.case import units
 from solver.validation import ridge
 from solver.validation.duct import duct_flow
 
@@ -132,7 +132,7 @@ def test_duct_velocity_and_rotation_at_any_point():
     """The series at continuous points: the node values of ``duct_profile``, and a rotation rate
     half the vorticity, omega = (0, du/dz / 2, -du/dy / 2), against central differences of the
     same series (step 1e-4 H: truncation ~1e-8 relative)."""
-    from solver.analytic import duct_profile, duct_velocity_and_rotation
+    from solver.validation.analytic import duct_profile, duct_velocity_and_rotation
     H, f0, mu = 24, 3e-5, 0.8
     prof = duct_profile(H, f0, mu)
     rng = np.random.default_rng(4)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from solver.particles import bonds, rigid
-from solver.suspension import contact_table
+from solver.run.suspension import contact_table
 
 A, RHO = 3.0, 2.5
 

@@ -7,7 +7,7 @@ from solver.lbm import geometry
 from solver.particles import interactions
 from solver.particles import packing
 from solver.particles import rigid
-from solver import units
+from solver.case import units
 
 
 def _spheres(kind, X, Q, a):

@@ -15,8 +15,8 @@ import pytest
 import xarray as xr
 import yaml
 
-from solver import run as run_mod
-from solver import settings as settings_mod
+from solver.run import loop as run_mod
+from solver.case import settings as settings_mod
 from solver.validation.shear import FN_REF
 
 from tests.scenes.test_shear_validation import TOLERANCE

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from solver import settings as settings_mod
-from solver import run as run_mod
+from solver.case import settings as settings_mod
+from solver.run import loop as run_mod
 
 BASE = {"resolution": {"a": 3, "steps_per_shear_time": 650}, "precision": "float32",
         "time": {"spinup": 0.0, "stats": 0.15}, "sampling": {"every": 0.05}, "initial_flow": "developed"}

@@ -11,7 +11,8 @@ import pytest
 import xarray as xr
 import yaml
 
-from solver import settings, uncertainty
+from solver.case import settings
+from solver.stats import uncertainty
 from tests.workflow import synth
 from tests.workflow.test_workflow import scheduled, snakemake
 

@@ -7,7 +7,7 @@ import sys
 import pandas as pd
 import yaml
 
-from solver import settings
+from solver.case import settings
 from tests.workflow import synth
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))

@@ -15,7 +15,7 @@ import figures  # noqa: E402
 import ncread  # noqa: E402
 import study  # noqa: E402
 import tables  # noqa: E402
-from solver import statistics  # noqa: E402
+from solver.stats import contact_statistics as statistics  # noqa: E402
 
 SHAPES = ("doublet", "triplet", "quadruplet")
 PHIS = (0.031, 0.062, 0.093)

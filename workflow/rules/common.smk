@@ -10,8 +10,8 @@ from snakemake.utils import validate
 
 sys.path.insert(0, os.path.join(workflow.basedir, "workflow", "scripts"))
 import study  # noqa: E402  (workflow/scripts/study.py)
-from solver import cost  # noqa: E402
-from solver import settings as settings_mod  # noqa: E402
+from solver.case import cost  # noqa: E402
+from solver.case import settings as settings_mod  # noqa: E402
 
 validate(config, os.path.join(workflow.basedir, "workflow", "schemas", "config.schema.yaml"), set_default=True)
 

@@ -6,7 +6,7 @@ point. Per case:
   statistics window (``bond_failure_t_star`` of their bonds, ``contact_agglomerate``) over the time
   the parents stayed intact within the window (each from the window's start to its first failure,
   or the whole window), with Garwood's exact 95 % Poisson interval
-  (``solver.uncertainty.poisson_rate_interval``);
+  (``solver.stats.uncertainty.poisson_rate_interval``);
 - beside it the first-passage outlook at the same threshold (= the strength) from the unbreakable
   run (``breakage.rates`` on ``first_passage_<mode>``), with its own Poisson interval;
 - the fraction of intact parents at the end, the fragment-size counts at the end
@@ -27,7 +27,7 @@ import pandas as pd  # noqa: E402
 import breakage  # noqa: E402  (the outlook's rates)
 import ncread  # noqa: E402
 import study  # noqa: E402
-from solver import uncertainty  # noqa: E402
+from solver.stats import uncertainty  # noqa: E402
 
 #: ``bond_failure_mode`` values (0: intact)
 FAILURE_MODES = {1: "tensile", 2: "compressive", 3: "tangential", 4: "moment"}
@@ -311,7 +311,7 @@ def markdown(df, config, figures, doc_dir="docs"):
              "the first time any contact of a parent reached it, in agglomerates that never break, over its "
              "own window.",
              "- Both are Poisson counts over an exposure (parents x time at risk); the intervals are Garwood's "
-             "exact 95 % intervals (`solver.uncertainty.poisson_rate_interval`). The two runs start alike "
+             "exact 95 % intervals (`solver.stats.uncertainty.poisson_rate_interval`). The two runs start alike "
              "(same seed and profile): until a first bond fails the breakable run should follow the unbreakable "
              "one, so a ratio far from 1 says how much the fragments change the loads of the parents still "
              "intact, beyond the sampling noise of the two counts.",

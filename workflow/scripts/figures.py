@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 
 import ncread  # noqa: E402
 import study  # noqa: E402
-from solver import statistics  # noqa: E402
+from solver.stats import contact_statistics as statistics  # noqa: E402
 
 FN_LABEL = r"$F_n^* = F_n/(\mu\dot\gamma_w a^2)$"
 
@@ -169,7 +169,7 @@ def fig5(groups, stem):
 # -- Fig. 6: PDF grid -------------------------------------------------------------------------
 def pdf_band(ds):
     """Pointwise 95 % interval (lo, hi) of the PDF from the time blocks, batched as in the summary
-    (``solver.statistics.density_band``); None for a file without blocks or with one batch."""
+    (``solver.stats.contact_statistics.density_band``); None for a file without blocks or with one batch."""
     parts = ncread.block_parts(ds)
     _, _, m, k = ncread.batching(ds)
     if parts is None or k < 2:

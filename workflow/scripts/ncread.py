@@ -4,9 +4,9 @@ import os
 
 import numpy as np
 import xarray as xr
-from solver import statistics
-from solver.statistics import histogram_percentiles as percentiles  # noqa: F401  (used by the scripts)
-from solver import uncertainty
+from solver.stats import contact_statistics as statistics
+from solver.stats.contact_statistics import histogram_percentiles as percentiles  # noqa: F401  (used by the scripts)
+from solver.stats import uncertainty
 
 
 def name_of(path):
@@ -81,7 +81,7 @@ def has_blocks(ds):
 
 
 def block_parts(ds):
-    """Per-block sufficient sums of the F_n* statistics (``solver.statistics.block_parts``), the
+    """Per-block sufficient sums of the F_n* statistics (``solver.stats.contact_statistics.block_parts``), the
     blocks that hold steps only; None for a file without time blocks."""
     if not has_blocks(ds):
         return None
@@ -100,7 +100,7 @@ def block_length(ds):
 
 def samples_integral_time(ds):
     """Integral time of F_n* (1/gamma_w) from the samples of every contact after the spin-up
-    (``solver.statistics.samples_integral_time``); NaN with fewer than 4 samples."""
+    (``solver.stats.contact_statistics.samples_integral_time``); NaN with fewer than 4 samples."""
     if "Fn_star" not in ds or ds.sizes.get("contact", 0) == 0:
         return float("nan")
     start, _ = window(ds)
@@ -114,7 +114,7 @@ def samples_integral_time(ds):
 
 def batching(ds):
     """(integral time, block length, blocks per batch, number of batches) of a run: batches of at
-    least ``solver.uncertainty.BATCH_FACTOR`` integral times (``solver.uncertainty.blocks_per_batch``)."""
+    least ``solver.stats.uncertainty.BATCH_FACTOR`` integral times (``solver.stats.uncertainty.blocks_per_batch``)."""
     parts = block_parts(ds)
     if parts is None:
         return float("nan"), float("nan"), 0, 0

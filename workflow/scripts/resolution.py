@@ -1,7 +1,7 @@
 """The resolution check (target ``resolution``): the seed's findings judged at each sphere radius of
 ``config/resolution.yaml`` and compared between radii. Reads the netCDF files only; the
 statistics, their intervals and the verdicts come from the summary and trend code of
-``tables.py`` (``solver/statistics.py``, ``solver/uncertainty.py``). Writes ``docs/resolution.md``,
+``tables.py`` (``solver/stats/contact_statistics.py``, ``solver/stats/uncertainty.py``). Writes ``docs/resolution.md``,
 its CSV (every case: statistics with intervals; every comparison: verdict per radius) and two
 figures (the PDFs at every radius overlaid per point; statistics against a)."""
 import os
@@ -17,7 +17,7 @@ import pandas as pd  # noqa: E402
 import ncread  # noqa: E402
 import tables  # noqa: E402
 
-#: statistics shown per case (name of solver.statistics.STAT_NAMES) and in the figure against a
+#: statistics shown per case (name of solver.stats.contact_statistics.STAT_NAMES) and in the figure against a
 SHOWN = ("mean", "std", "width_1_99", "p0_1", "p99_9", "P_gt20", "P_lt20", "tail_shape_tensile",
          "tail_shape_compressive", "collision_rate")
 PLOTTED = ("std", "width_1_99", "p99_9", "p0_1", "P_gt20", "P_lt20")
@@ -59,7 +59,7 @@ def verdicts_by_radius(df):
 def relative_error(df):
     """Per point and statistic: the value at the smallest radius relative to the largest, with the
     interval of the difference (``uncertainty.difference``) over the largest's value."""
-    from solver import uncertainty
+    from solver.stats import uncertainty
 
     radii = sorted(df.a.unique())
     lo, hi = radii[0], radii[-1]

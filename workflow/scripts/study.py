@@ -2,7 +2,7 @@
 
 Pure Python (no Snakemake), used by ``workflow/rules/common.smk`` when the DAG is built and by
 the tests; the cases are validated, and their cost estimated, by the solver in-process
-(``solver.settings``, ``solver.cost``). A case is the ``profile`` of the workflow config, deep-merged with the per-axis-value
+(``solver.case.settings``, ``solver.case.cost``). A case is the ``profile`` of the workflow config, deep-merged with the per-axis-value
 ``overrides`` (in axis order), with the three axis keys set to the point's values.
 """
 import copy
@@ -12,7 +12,7 @@ import os
 
 import yaml
 
-from solver.settings import deep_merge
+from solver.case.settings import deep_merge
 
 AXES = ("agglomerate", "phi", "h_over_H")
 WORKFLOW_KEYS = ("threads",)  # keys an override may hold besides case keys
@@ -93,7 +93,7 @@ def extra_cases(config, root="."):
 
 
 def validate_all(cases, build):
-    """{id: settings}; ``build`` is ``solver.settings.from_case``. A bad case raises ValueError
+    """{id: settings}; ``build`` is ``solver.case.settings.from_case``. A bad case raises ValueError
     naming the case id and (through the solver's message) the key and its allowed range."""
     done = {}
     for name, (raw, _) in cases.items():
@@ -110,7 +110,7 @@ def case_text(raw):
 
 
 def resources(units, threads, margin=1.5):
-    """Scheduler resources of one solver job from its cost estimate (``solver.cost.estimate``):
+    """Scheduler resources of one solver job from its cost estimate (``solver.case.cost.estimate``):
     mem_mb and runtime (minutes) with a safety margin."""
     mem_mb = int(math.ceil(float(units["memory_mb"]) * margin))
     runtime = int(math.ceil(float(units["runtime_s_per_thread_estimate"]) / max(threads, 1) * margin / 60.0)) + 10

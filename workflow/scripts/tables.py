@@ -1,18 +1,18 @@
 """Summary table of the particle-laden runs (one row per case, every pooled statistic with its 95 %
 batch-means interval) and the trend table that judges each finding of the seed's Results by
 differences with intervals, from the netCDF files only. The estimators are in the solver package
-(``solver/statistics.py``, ``solver/uncertainty.py``); this script only reads and tabulates."""
+(``solver/stats/contact_statistics.py``, ``solver/stats/uncertainty.py``); this script only reads and tabulates."""
 import sys
 
 import numpy as np
 import pandas as pd
 
 import ncread
-from solver import statistics
-from solver import uncertainty
+from solver.stats import contact_statistics as statistics
+from solver.stats import uncertainty
 
 UNDISTURBED_PEAK = 20.0  # F_n* from the wall shear rate of the undisturbed channel (seed, Results)
-#: summary column of each statistic of solver.statistics.STAT_NAMES
+#: summary column of each statistic of solver.stats.contact_statistics.STAT_NAMES
 COLUMN = {"mean": "Fn_mean", "std": "Fn_std", "p0_1": "Fn_p0_1", "p1": "Fn_p01", "p99": "Fn_p99",
           "p99_9": "Fn_p99_9", "width_1_99": "Fn_width_1_99", "width_0_1_99_9": "Fn_width_0_1_99_9",
           "collision_rate": "collisions_per_agglomerate_per_shear_time"}
@@ -163,7 +163,7 @@ FINDINGS = (
 
 def trend_details(df):
     """One row per finding, measure and comparison: the difference (second - first case) with its
-    interval (solver.uncertainty.difference) and the verdict (solver.uncertainty.verdict) against
+    interval (solver.stats.uncertainty.difference) and the verdict (solver.stats.uncertainty.verdict) against
     the seed's direction; ``in_seed`` False where the comparison involves a case the seed did not
     run (phi = 0.093 in a contraction)."""
     rows = []

@@ -5,7 +5,7 @@ values and non-finite numbers (NaN, +-inf: one rule for every number of the sche
 ``_finite_type``) are rejected with a message naming the key and the allowed range, before any
 compute starts. The cross-field checks that need the lattice parameters (resolution of the ridge,
 Mach number, relaxation rates, radius calibration) are made where the typed settings are built
-(``solver/settings.py``, the one reader of the validated dict).
+(``solver/case/settings.py``, the one reader of the validated dict).
 """
 import copy
 import functools

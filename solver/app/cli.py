@@ -25,10 +25,10 @@ def _set_threads(n):
 
 
 def cmd_run(args):
-    from . import case as case_mod
-    from . import settings as settings_mod
+    from ..case import schema as case_mod
+    from ..case import settings as settings_mod
 
-    from . import cuda as backends
+    from .. import cuda as backends
 
     try:
         settings = settings_mod.load(args.case)
@@ -41,7 +41,7 @@ def cmd_run(args):
     except backends.BackendError as err:
         print(f"error: {args.case}: {err}", file=sys.stderr)
         return 2
-    from . import run as run_mod  # the kernels load only for a valid case
+    from ..run import loop as run_mod  # the kernels load only for a valid case
     out_dir = os.path.dirname(os.path.abspath(args.out))
     if not os.path.isdir(out_dir):
         print(f"error: --out {args.out}: directory {out_dir} does not exist", file=sys.stderr)
@@ -61,9 +61,9 @@ def cmd_run(args):
 
 
 def cmd_units(args):
-    from . import case as case_mod
-    from . import cost
-    from . import settings as settings_mod
+    from ..case import schema as case_mod
+    from ..case import cost
+    from ..case import settings as settings_mod
 
     try:
         settings = settings_mod.load(args.case)
@@ -91,9 +91,9 @@ def cmd_units(args):
 def cmd_warmup(args):
     import tempfile
 
-    from . import case as case_mod
-    from . import run as run_mod
-    from . import settings as settings_mod
+    from ..case import schema as case_mod
+    from ..run import loop as run_mod
+    from ..case import settings as settings_mod
 
     try:
         cases = [settings_mod.load(p) for p in args.cases]
@@ -140,7 +140,7 @@ def _knob(text):
 def cmd_validate(args):
     import json
 
-    from .validation import runner
+    from ..validation import runner
 
     knobs = dict(args.set or [])
     try:

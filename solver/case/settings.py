@@ -16,10 +16,10 @@ from dataclasses import dataclass, field
 import copy
 import math
 
-from . import case as case_mod
+from . import schema as case_mod
 from . import units as units_mod
-from .ibm import radius_table
-from .ibm.settings import ForcingSettings
+from ..ibm import radius_table
+from ..ibm.settings import ForcingSettings
 
 
 @dataclass(frozen=True)
@@ -128,7 +128,7 @@ class Interactions:
     def params(self, a, mu, u_tau, rho_s, fluid=True):
         """The ``InteractionParams`` in lattice units, or None when every interaction is off.
         ``fluid=False`` (a dry scene) turns the lubrication laws off."""
-        from .particles.params import InteractionParams  # the laws load with the run, not with validation
+        from ..particles.params import InteractionParams  # the laws load with the run, not with validation
 
         p = InteractionParams(
             a=a, mu=mu, u_tau=u_tau, rho_s=rho_s, prefactor=self.prefactor,

@@ -9,7 +9,7 @@ is updated at every step of the statistics window instead. It holds
   count, sum, sum of squares, minimum and maximum;
 - the same per time block of ``block_steps`` steps (the case key ``statistics.block``, in
   1/gamma_w), with the collisions of each block: the unit of the batch-means confidence intervals
-  (``solver/uncertainty.py``), since the agglomerates of one step are not independent samples and
+  (``solver/stats/uncertainty.py``), since the agglomerates of one step are not independent samples and
   consecutive steps are correlated; the blocks sum to the pooled values;
 - per agglomerate and threshold θ, the time of the first step at which any of its contacts had
   F_n* >= θ (tensile) or F_n* <= -θ (compressive), and the number of upcrossings of θ (a contact
@@ -19,14 +19,14 @@ is updated at every step of the statistics window instead. It holds
 F_n* = F_n / (μ γ̇_w a²), tensile positive (eqs 3-4 and the Appendix of the seed).
 
 From the blocks, :func:`estimates` gives every pooled statistic with its 95 % batch-means
-interval (``solver/uncertainty.py``) and :func:`drift` the difference between the two halves of
+interval (``solver/stats/uncertainty.py``) and :func:`drift` the difference between the two halves of
 the window (stationarity).
 """
 import math
 
 import numpy as np
 
-from . import jit
+from .. import jit
 from . import uncertainty
 
 #: bins of the F_n* histogram (width 0.5)
@@ -212,9 +212,9 @@ def _named(iv, batched, nb, n_agglomerates, steps_per_shear_time, level):
 
 
 def estimates(edges, parts, m, n_agglomerates, steps_per_shear_time, level=uncertainty.LEVEL, tail_starts=None):
-    """{name: :class:`~solver.uncertainty.Interval`} of every statistic of :data:`STAT_NAMES` from the
+    """{name: :class:`~solver.stats.uncertainty.Interval`} of every statistic of :data:`STAT_NAMES` from the
     time blocks ``parts`` (:func:`block_parts`) merged into batches of ``m`` blocks: batch means with
-    the delete-one-batch jackknife (``solver/uncertainty.py``). The collision rate is per agglomerate
+    the delete-one-batch jackknife (``solver/stats/uncertainty.py``). The collision rate is per agglomerate
     per 1/gamma_w; the widths are p99 - p1 (the body) and p99.9 - p0.1 (the tails); the tail shapes
     (:func:`tail_shape`) start at the pooled 90th / 10th percentiles (or at ``tail_starts``). A
     percentile gets no interval (NaN) where a batch holds fewer than :data:`MIN_BEYOND` values
@@ -236,7 +236,7 @@ def drift(edges, parts, m, n_agglomerates, steps_per_shear_time, level=uncertain
     """Stationarity: {name: Interval} of (second half - first half) of the window for every
     statistic of :data:`STAT_NAMES`: each half (the middle block of an odd count left out) batched
     by ``m`` blocks on its own through :func:`estimates` (the tail shapes from the same starts),
-    then :func:`solver.uncertainty.difference`. The halves agree where the interval holds zero."""
+    then :func:`solver.stats.uncertainty.difference`. The halves agree where the interval holds zero."""
     edges = np.asarray(edges, dtype=float)
     parts = np.asarray(parts)
     u = _tail_starts(edges, parts)
@@ -259,7 +259,7 @@ def samples_integral_time(fn, dt):
     """Integral time (units of ``dt``) of the F_n* samples ``fn`` (n_samples, n_contacts) of the
     window: the larger of those of the contact-averaged F_n* and of the contact-averaged squared
     fluctuation (F_n* - mean)^2 (what the pooled mean and the widths and tails average),
-    :func:`solver.uncertainty.integral_time`. NaN without samples."""
+    :func:`solver.stats.uncertainty.integral_time`. NaN without samples."""
     fn = np.asarray(fn, dtype=float)
     if fn.ndim != 2 or fn.shape[0] < 4 or fn.shape[1] == 0:
         return float("nan")

@@ -20,7 +20,7 @@ of :data:`BATCH_FACTOR` integral times, the 95 % interval of the mean of an AR(1
 the true mean at the stated rate (``tests/test_uncertainty.py``, many replicas); shorter batches
 make it too narrow.
 
-Plain functions on arrays; the F_n* statistics built on them are in ``solver/statistics.py``.
+Plain functions on arrays; the F_n* statistics built on them are in ``solver/stats/contact_statistics.py``.
 """
 import functools
 import math

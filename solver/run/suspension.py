@@ -22,9 +22,9 @@ import math
 
 import numpy as np
 
-from .particles import contacts
-from .particles import rigid
-from .particles.neighbours import minimum_image
+from ..particles import contacts
+from ..particles import rigid
+from ..particles.neighbours import minimum_image
 
 
 class LostParticle(RuntimeError):

@@ -10,9 +10,9 @@ nodes of the channel).
 """
 import math
 
-from .lbm import geometry
-from .particles import packing
-from .particles import rigid
+from ..lbm import geometry
+from ..particles import packing
+from ..particles import rigid
 
 #: fluid node updates per second per thread (float32; float64 runs at about half)
 FLUID_UPDATES_PER_THREAD_S = 35e6

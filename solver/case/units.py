@@ -12,7 +12,7 @@ The peak velocity of the empty square duct is u_max = 0.073671 f0 H^2 / mu = 0.2
 from dataclasses import dataclass, asdict
 import math
 
-from .lbm import collision
+from ..lbm import collision
 
 #: u_mean and u_max of the laminar square duct in units of f0 H^2 / mu (Fourier series)
 DUCT_UMEAN = 0.035144

@@ -1,9 +1,9 @@
 """The time loop of one case: setup, stepping, sampling, checkpoints, progress and failure.
 
 The same loop serves every scene with a fluid (``solver/scenes/``): fluid step, immersed-boundary
-coupling, interactions and rigid-body update (``solver/suspension.py``); at every step after the
+coupling, interactions and rigid-body update (``solver/run/suspension.py``); at every step after the
 spin-up the contact forces (eqs 3-4 and the split per contact point) feed the pooled F_n*
-statistics (``solver/statistics.py``) and, for the traced agglomerates, the F_n* trace; every
+statistics (``solver/stats/contact_statistics.py``) and, for the traced agglomerates, the F_n* trace; every
 ``sampling.every`` 1/gamma_w a sample of the flow and of every contact is appended to the netCDF
 file (``solver/io/netcdf.py``); field snapshots at the requested times; a checkpoint at a
 wall-clock interval (the file is synced with it). A finished case removes its checkpoint unless
@@ -21,19 +21,19 @@ import zipfile
 import numpy as np
 import yaml
 
-from . import __version__
-from .lbm import collision
-from .lbm import diagnostics
-from . import cuda as backends
-from .ibm import ibm
-from .particles import bond_split
-from .particles import bonds as bonds_mod
-from .particles import interactions
-from .io import netcdf
-from . import settings as settings_mod
-from . import statistics
-from .particles import rigid
-from .scenes import flow as scenes
+from .. import __version__
+from ..lbm import collision
+from ..lbm import diagnostics
+from .. import cuda as backends
+from ..ibm import ibm
+from ..particles import bond_split
+from ..particles import bonds as bonds_mod
+from ..particles import interactions
+from ..io import netcdf
+from ..case import settings as settings_mod
+from ..stats import contact_statistics as statistics
+from ..particles import rigid
+from ..scenes import flow as scenes
 from . import suspension
 
 log = logging.getLogger("solver")
@@ -517,7 +517,7 @@ class CaseRun:
 def run_case(settings, out, resume=False, stop_after_steps=None):
     """Run the case of ``settings`` (``settings.Settings``) and write ``out`` (netCDF)."""
     if settings.scene == "granular_box":
-        from .scenes import granular
+        from ..scenes import granular
 
         return granular.run_case(settings, out)
     return CaseRun(settings, out).run(resume=resume, stop_after_steps=stop_after_steps)

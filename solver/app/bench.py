@@ -15,10 +15,10 @@ import numba
 import numpy as np
 from numba import prange
 
-from .lbm import collision
-from .lbm import fluid
-from .lbm import geometry
-from . import jit
+from ..lbm import collision
+from ..lbm import fluid
+from ..lbm import geometry
+from .. import jit
 
 BYTES_PER_UPDATE = {"float32": 152, "float64": 304}
 
