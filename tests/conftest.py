@@ -108,7 +108,8 @@ def same_at_1_and_2_threads():
 
 
 def pytest_collection_modifyitems(config, items):
-    """The workflow tests (the longest files: Snakemake runs of the solver) first: with the two
+    """The workflow tests (the longest files: Snakemake runs of the solver) and the install test (a
+    cold compile in a fresh install) first: with the two
     xdist workers taking whole files in collection order (``--dist loadfile``), the short files
     then fill in at the end instead of one worker finishing a long file alone."""
-    items.sort(key=lambda item: 0 if os.sep + "workflow" + os.sep in str(item.path) else 1)
+    items.sort(key=lambda item: 0 if os.sep + "workflow" + os.sep in str(item.path) or item.path.name == "test_install.py" else 1)
