@@ -9,31 +9,7 @@ on one thread (``forcing.py``). The pairs come from ``solver.particles.neighbour
 import numpy as np
 
 from .. import jit
-from ..particles.neighbours import find_root
-
-
-@jit.inline
-def _union(parent, a, b):
-    """Join the union-find sets of ``a`` and ``b`` (the smaller root becomes the root)."""
-    ra, rb = find_root(parent, a), find_root(parent, b)
-    if ra != rb:
-        parent[max(ra, rb)] = min(ra, rb)
-
-
-@jit.kernel
-def _components(parent, label):
-    """Number the union-find sets of ``parent`` in order of their first element: label[i] the
-    set of element i; returns the number of sets."""
-    n = parent.size
-    ncl = 0
-    root_label = np.full(n, -1)
-    for i in range(n):
-        r = find_root(parent, i)
-        if root_label[r] < 0:
-            root_label[r] = ncl
-            ncl += 1
-        label[i] = root_label[r]
-    return ncl
+from ..particles.neighbours import component_labels, union
 
 
 @jit.kernel
@@ -63,7 +39,7 @@ def clusters(pairs, n, sph_agg, n_agg, implicit, cl):
     cl_of, cl_first, cl_sph = cl
     parent = np.arange(n)
     for q in range(npair):
-        _union(parent, pi[q], pj[q])
+        union(parent, pi[q], pj[q])
     if implicit:
         first = np.full(n_agg, -1)
         for i in range(n):
@@ -71,7 +47,7 @@ def clusters(pairs, n, sph_agg, n_agg, implicit, cl):
             if first[a] < 0:
                 first[a] = i
             else:
-                _union(parent, first[a], i)
-    ncl = _components(parent, cl_of[:n])
+                union(parent, first[a], i)
+    ncl = component_labels(parent, cl_of[:n])
     group(cl_of[:n], ncl, cl_first, cl_sph)
     return ncl

@@ -4,8 +4,8 @@ each failed, and into which rigid bodies an agglomerate falls apart.
 Every contact point of an agglomerate (a row of ``suspension.contact_table``) is a bond. Its load
 is the per-contact load of the Appendix of the seed at that step (eqs 3-4, split per contact
 point; for a body that has lost a bond, the split of its own bond graph,
-``solver/particles/bond_split.py``), in the units of F_n* (``mu gamma_w a^2``; couples in
-``mu gamma_w a^3``):
+:meth:`Bonds.split_fragments` with ``contacts.GraphSplitter``), in the units of F_n*
+(``mu gamma_w a^2``; couples in ``mu gamma_w a^3``):
 
 * tensile: ``F_n > tensile`` (F_n tensile positive),
 * compressive: ``-F_n > compressive``,
@@ -20,8 +20,18 @@ still intact between them (connected components); a body that falls apart become
 body per component (``rigid.Agglomerates.split``), one that stays connected keeps moving as
 one rigid body with its new bond graph. An infinite strength is no limit; with every strength
 infinite nothing here runs (the case has no ``Bonds``).
+
+The time loop calls :meth:`Bonds.step` once per step of the statistics window; the bond
+variables of the output file are declared here too (:meth:`Bonds.declare`, :meth:`Bonds.record`,
+:meth:`Bonds.variables`).
 """
+from typing import NamedTuple
+
 import numpy as np
+
+from .contacts import graph_splitter
+from .neighbours import components
+from .rigid import NSPHERES
 
 #: failure modes; ``mode`` codes are 1 + their index (0: intact)
 MODES = ("tensile", "compressive", "tangential", "moment")
@@ -33,23 +43,18 @@ def bond_loads(Fn, Fv, Tv, nhat):
     return np.stack([Fn, -Fn, Ft, np.linalg.norm(Tv, axis=1)])
 
 
-def components(n, edges):
-    """Connected components of the graph on nodes 0..n-1 with ``edges`` (k, 2): a list of index
-    arrays, each ascending, ordered by their smallest node."""
-    label = np.arange(n)
+class Failures(NamedTuple):
+    """The bonds that failed in one step: bond rows (k,), their sphere pairs (k, 2), modes (k,)
+    (1 + index in :data:`MODES`), and the number of rigid bodies added by the regrouping."""
 
-    def root(i):
-        while label[i] != i:
-            label[i] = label[label[i]]
-            i = label[i]
-        return i
+    rows: np.ndarray
+    pairs: np.ndarray
+    modes: np.ndarray
+    new_bodies: int
 
-    for i, j in edges:
-        ri, rj = root(int(i)), root(int(j))
-        if ri != rj:
-            label[max(ri, rj)] = min(ri, rj)
-    roots = np.array([root(i) for i in range(n)])
-    return [np.flatnonzero(roots == r) for r in np.unique(roots)]
+    def describe(self):
+        """The failure modes, comma separated (for the log)."""
+        return ", ".join(MODES[m - 1] for m in self.modes)
 
 
 class Bonds:
@@ -150,6 +155,88 @@ class Bonds:
                 bodies.mark_fragment(b)
         self._graphs = None
         return bodies.n - n0
+
+    def step(self, bodies, loads, step, period_x=0.0):
+        """One step of the bond model: the bonds whose ``loads`` = (F_n*, F*, T*) of this step
+        ((nc,), (nc, 3), (nc, 3); NaN rows: broken bonds) exceed a strength fail (recorded with
+        ``step`` and their contact points, wrapped into [0, ``period_x``) where that is > 0),
+        and the bodies of ``bodies`` (``rigid.Agglomerates``) are regrouped. Returns the
+        :class:`Failures` (empty when none failed)."""
+        Fn, Fv, Tv = loads
+        i, j = self.pairs[:, 0], self.pairs[:, 1]
+        d = bodies.arm[j] - bodies.arm[i]  # both spheres of an intact bond are in one body
+        nhat = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+        idx, modes, failed_loads = self.check(Fn, Fv, Tv, nhat)
+        if idx.size == 0:
+            return Failures(idx, self.pairs[idx], modes, 0)
+        pos = bodies.r[i[idx]] + bodies.a * nhat[idx]
+        if period_x > 0:
+            pos[:, 0] %= period_x
+        self.fail(idx, modes, failed_loads, step, pos)
+        return Failures(idx, self.pairs[idx], modes, self.regroup(bodies, idx))
+
+    def split_fragments(self, bodies, Fc, Tc, Fn, Fv, Tv):
+        """The Appendix split over each body's own bond graph for the bodies of kind ``FRAGMENT``
+        (parts of a broken agglomerate, or agglomerates that have lost a bond;
+        ``contacts.GraphSplitter``), written into the rows of their intact bonds of ``Fn`` (nc,),
+        ``Fv``, ``Tv`` (nc, 3); the rows of broken bonds are set to NaN. ``Fc``, ``Tc`` (nsph, 3):
+        eq. 4 per sphere (``contacts.agglomerate_contacts``). Returns the largest residual
+        (force units)."""
+        broken = ~self.intact
+        Fn[broken] = np.nan
+        Fv[broken] = np.nan
+        Tv[broken] = np.nan
+        resid = 0.0
+        groups = {}
+        for b, spheres, edges, rows in self.fragment_graphs(bodies):
+            sp = graph_splitter(bodies.body[spheres] / bodies.a, edges, bodies.a)
+            groups.setdefault(id(sp), (sp, []))[1].append((b, spheres, rows))
+        for sp, members in groups.values():
+            bs = np.array([m[0] for m in members])
+            sph = np.stack([m[1] for m in members])
+            cl = sp.split(bodies.q[bs], Fc[sph], Tc[sph])
+            for k, (_, _, rows) in enumerate(members):
+                Fn[rows] = cl.normal[k]
+                Fv[rows] = cl.force[k]
+                Tv[rows] = cl.torque[k]
+            resid = max(resid, float(cl.residual.max()))
+        return resid
+
+    # -- output (solver/io/netcdf.py) ------------------------------------------------------------
+    def declare(self, lay):
+        """The bond dimensions and per-sample variables of the output file (a ``netcdf.Layout``)."""
+        t = ("time",)
+        lay.coord("fragment_size", np.arange(1, max(NSPHERES.values()) + 1), "1", "number of primary spheres of a body")
+        lay.coord("failure_mode", np.array(MODES), "1", "limit a bond can fail by")
+        lay.record("bond_intact", t + ("contact",), "1", "bond (contact point) intact: 1, failed: 0", np.int8)
+        lay.record("body_of_sphere", t + ("sphere",), "1",
+                   "rigid body of each primary sphere (the agglomerate, or a fragment of it after a failure)", np.int64)
+        lay.record("fragment_count", t + ("fragment_size",), "1", "number of rigid bodies of each size", np.int64)
+
+    def record(self, bodies):
+        """The per-sample bond variables of :meth:`declare` at the current state."""
+        return dict(bond_intact=self.intact.astype(np.int8), body_of_sphere=bodies.agg.copy(),
+                    fragment_count=self.fragment_sizes(bodies))
+
+    def variables(self, steps_per_shear_time):
+        """(name, dims, values, units, long_name) of the failures so far (rewritten at each flush)."""
+        failed = self.fail_step >= 0
+        t_fail = np.where(failed, self.fail_step / steps_per_shear_time, np.nan)
+        return [
+            ("bond_failure_t_star", ("contact",), t_fail, "1", "time t gamma_w of the step in which the bond failed (NaN: intact)"),
+            ("bond_failure_mode", ("contact",), self.fail_mode, "1",
+             f"limit the bond failed by: 0 intact, 1-{len(MODES)} = {' '.join(MODES)}"),
+            ("bond_failure_Fn_star", ("contact",), self.fail_load[:, 0], "1",
+             "normal force F_n* of the bond when it failed, tensile positive (NaN: intact)"),
+            ("bond_failure_Ft_star", ("contact",), self.fail_load[:, 1], "1",
+             "tangential force / (mu gamma_w a^2) of the bond when it failed (NaN: intact)"),
+            ("bond_failure_moment_star", ("contact",), self.fail_load[:, 2], "1",
+             "couple at the contact / (mu gamma_w a^3) when the bond failed (NaN: intact)"),
+            ("bond_failure_position", ("contact", "vec"), self.fail_position, "1",
+             "contact point of the bond when it failed, x in [0, nx) (lattice units; NaN: intact)"),
+            ("bond_strength", ("failure_mode",), np.array(self.strengths), "1",
+             "bond strengths of the failure modes (F_n* units; the moment / (mu gamma_w a^3); inf: no limit)"),
+        ]
 
     def fragment_sizes(self, bodies, max_size=4):
         """Number of bodies of each size 1..max_size (max_size,)."""

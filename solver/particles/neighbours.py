@@ -1,5 +1,5 @@
-"""Neighbours of spheres: the one pair search, the one minimum-image rule and the union-find used to
-group spheres into clusters. Plain numba functions on arrays, shared by the immersed boundaries
+"""Neighbours of spheres: the one pair search, the one minimum-image rule and the one union-find
+(clusters of spheres, the connected parts of a bond graph). Plain numba functions on arrays, shared by the immersed boundaries
 (stencil clusters), the interactions (lubrication and contact pair lists) and the packing."""
 import math
 
@@ -115,6 +115,46 @@ def find_root(parent, a):
         parent[a] = parent[parent[a]]
         a = parent[a]
     return a
+
+
+@jit.inline
+def union(parent, a, b):
+    """Join the union-find sets of ``a`` and ``b`` (the smaller root becomes the root)."""
+    ra, rb = find_root(parent, a), find_root(parent, b)
+    if ra != rb:
+        parent[max(ra, rb)] = min(ra, rb)
+
+
+@jit.kernel
+def component_labels(parent, label):
+    """Number the union-find sets of ``parent`` in order of their first element: label[i] the
+    set of element i; returns the number of sets."""
+    n = parent.size
+    ncl = 0
+    root_label = np.full(n, -1)
+    for i in range(n):
+        r = find_root(parent, i)
+        if root_label[r] < 0:
+            root_label[r] = ncl
+            ncl += 1
+        label[i] = root_label[r]
+    return ncl
+
+
+@jit.kernel
+def _label_graph(n, edges, label):
+    parent = np.arange(n)
+    for e in range(edges.shape[0]):
+        union(parent, edges[e, 0], edges[e, 1])
+    return component_labels(parent, label)
+
+
+def components(n, edges):
+    """Connected components of the graph on nodes 0..n-1 with ``edges`` (k, 2): a list of index
+    arrays, each ascending, ordered by their smallest node (the union-find above)."""
+    label = np.empty(n, dtype=np.int64)
+    ncl = _label_graph(n, np.ascontiguousarray(np.asarray(edges, dtype=np.int64).reshape(-1, 2)), label)
+    return [np.flatnonzero(label == k) for k in range(ncl)]
 
 
 @jit.kernel

@@ -26,7 +26,6 @@ from ..lbm import collision
 from ..lbm import diagnostics
 from .. import cuda as backends
 from ..ibm import ibm
-from ..particles import bond_split
 from ..particles import bonds as bonds_mod
 from ..particles import interactions
 from ..io import netcdf
@@ -202,7 +201,7 @@ class CaseRun:
         lay.coord("block", (self.n_spinup + self.block_steps * np.arange(st.n_blocks)) / self.T, "1",
                   "t* at the start of the time block of the statistics window")
         if self.bonds is not None:
-            self._layout_bonds(lay)
+            self.bonds.declare(lay)
         lay.dim("trace_time")
         lay.static("trace_contact", ("trace_contact",), self.trace_contacts, "1",
                    "contact index (along contact) of each traced contact")
@@ -210,38 +209,6 @@ class CaseRun:
         lay.record("trace_Fn_star", ("trace_time", "trace_contact"), "1",
                    "F_n* of the traced contacts at every trace step", np.float32)
         lay.time_coordinate("trace_time", "trace_t_star")
-
-    def _layout_bonds(self, lay):
-        t = ("time",)
-        nmax = max(NSPH for NSPH in rigid.NSPHERES.values())
-        lay.coord("fragment_size", np.arange(1, nmax + 1), "1", "number of primary spheres of a body")
-        lay.coord("failure_mode", np.array(bonds_mod.MODES), "1", "limit a bond can fail by")
-        lay.record("bond_intact", t + ("contact",), "1", "bond (contact point) intact: 1, failed: 0", np.int8)
-        lay.record("body_of_sphere", t + ("sphere",), "1",
-                   "rigid body of each primary sphere (the agglomerate, or a fragment of it after a failure)", np.int64)
-        lay.record("fragment_count", t + ("fragment_size",), "1", "number of rigid bodies of each size", np.int64)
-
-    def _bond_variables(self):
-        """(name, dims, values, units, long_name) of the failures so far (rewritten at each flush)."""
-        bd = self.bonds
-        failed = bd.fail_step >= 0
-        t_fail = np.where(failed, bd.fail_step / self.T, np.nan)
-        modes = " ".join(bonds_mod.MODES)
-        return [
-            ("bond_failure_t_star", ("contact",), t_fail, "1", "time t gamma_w of the step in which the bond failed (NaN: intact)"),
-            ("bond_failure_mode", ("contact",), bd.fail_mode, "1",
-             f"limit the bond failed by: 0 intact, 1-{len(bonds_mod.MODES)} = {modes}"),
-            ("bond_failure_Fn_star", ("contact",), bd.fail_load[:, 0], "1",
-             "normal force F_n* of the bond when it failed, tensile positive (NaN: intact)"),
-            ("bond_failure_Ft_star", ("contact",), bd.fail_load[:, 1], "1",
-             "tangential force / (mu gamma_w a^2) of the bond when it failed (NaN: intact)"),
-            ("bond_failure_moment_star", ("contact",), bd.fail_load[:, 2], "1",
-             "couple at the contact / (mu gamma_w a^3) when the bond failed (NaN: intact)"),
-            ("bond_failure_position", ("contact", "vec"), bd.fail_position, "1",
-             "contact point of the bond when it failed, x in [0, nx) (lattice units; NaN: intact)"),
-            ("bond_strength", ("failure_mode",), np.array(bd.strengths), "1",
-             "bond strengths of the failure modes (F_n* units; the moment / (mu gamma_w a^3); inf: no limit)"),
-        ]
 
     def attrs(self, status):
         a = {f"case_{k}": v for k, v in netcdf.flatten(self.settings.case).items()}
@@ -325,7 +292,7 @@ class CaseRun:
                 t, v = zip(*self.trace_buf)
                 w.append_block("trace_time", trace_t_star=np.array(t), trace_Fn_star=np.array(v))
                 self.trace_buf.clear()
-            extra = self._bond_variables() if self.bonds is not None else []
+            extra = self.bonds.variables(self.T) if self.bonds is not None else []
             for name, dims, values, units, long_name in self.stats.variables() + extra:
                 w.put(name, dims, values, units, long_name)
             w.put("collisions_stats", (), np.int64(self.susp.collisions - self.collisions_at_spinup
@@ -367,7 +334,7 @@ class CaseRun:
             Fn, Fv, Tv = suspension.gather_contacts(per_kind, self.stats.contact_agg, self.n_parents)
             resid = max((float(cl.residual.max()) for _, cl in per_kind.values() if cl.residual.size), default=0.0)
             if self.bonds is not None:
-                resid = max(resid, bond_split.fragment_contacts(sp.bodies, self.bonds, Fc, Tc, Fn, Fv, Tv))
+                resid = max(resid, self.bonds.split_fragments(sp.bodies, Fc, Tc, Fn, Fv, Tv))
             fu = self.scene.force_unit
             self._contacts = (Fn / fu, Fv / fu, Tv / (fu * sp.bodies.a), resid / fu)
             self._contacts_at = self.fluid.time
@@ -386,8 +353,7 @@ class CaseRun:
             active_collisions=sp.active_contacts, max_overlap_over_a=sp.max_overlap, contact_residual=resid)
         sp.max_overlap = 0.0
         if self.bonds is not None:
-            row.update(bond_intact=self.bonds.intact.astype(np.int8), body_of_sphere=b.agg.copy(),
-                       fragment_count=self.bonds.fragment_sizes(b))
+            row.update(self.bonds.record(b))
         return row
 
     def per_step(self):
@@ -409,27 +375,18 @@ class CaseRun:
             self.trace_buf.append((t_star, Fn[self.trace_contacts].astype(np.float32)))
 
     def _break_bonds(self):
-        """The bonds whose load of this step exceeds a strength fail; their agglomerates are
-        regrouped into rigid bodies (``particles.bonds``). The loads of the failing bonds stay
-        those of this step (in the statistics); from the next step they are NaN."""
-        Fn, Fv, Tv, _ = self.contact_forces()
-        bd, b = self.bonds, self.susp.bodies
-        i, j = bd.pairs[:, 0], bd.pairs[:, 1]
-        d = b.arm[j] - b.arm[i]  # both spheres of an intact bond are in one body
-        nhat = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
-        idx, modes, loads = bd.check(Fn, Fv, Tv, nhat)
-        if idx.size == 0:
+        """The bond model's step (``particles.bonds``): failures under this step's loads, the
+        bodies regrouped. The loads of the failing bonds stay those of this step (in the
+        statistics); from the next step they are NaN."""
+        geo = self.geometry
+        f = self.bonds.step(self.susp.bodies, self.contact_forces()[:3], self.fluid.time,
+                            float(geo.nx) if geo.periodic[0] else 0.0)
+        if f.rows.size == 0:
             return
-        pos = b.r[i[idx]] + b.a * nhat[idx]
-        nx = self.geometry.nx
-        if self.geometry.periodic[0]:
-            pos[:, 0] %= nx
-        bd.fail(idx, modes, loads, self.fluid.time, pos)
-        bd.regroup(b, idx)
         if self.susp.inter is not None:
-            self.susp.inter.hold(bd.pairs[idx])
+            self.susp.inter.hold(f.pairs)
         log.info("step %d (t* = %.3f): %d bond(s) failed (%s); %d rigid bodies", self.fluid.time,
-                 self.fluid.time / self.T, idx.size, ", ".join(bonds_mod.MODES[m - 1] for m in modes), b.n)
+                 self.fluid.time / self.T, f.rows.size, f.describe(), self.susp.bodies.n)
 
     def _sample_box(self, s):
         sp = self.susp

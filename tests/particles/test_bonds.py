@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from solver.particles import bonds, rigid
+from solver.particles.neighbours import components
 from solver.run.suspension import contact_table
 
 A, RHO = 3.0, 2.5
@@ -139,9 +140,9 @@ def test_regroup_splits_by_the_intact_bonds_only():
 
 
 def test_components():
-    parts = bonds.components(4, np.array([[0, 2], [1, 3]]))
+    parts = components(4, np.array([[0, 2], [1, 3]]))
     assert [p.tolist() for p in parts] == [[0, 2], [1, 3]]
-    assert [p.tolist() for p in bonds.components(3, np.zeros((0, 2), int))] == [[0], [1], [2]]
+    assert [p.tolist() for p in components(3, np.zeros((0, 2), int))] == [[0], [1], [2]]
 
 
 def test_the_coupling_of_a_broken_agglomerate_does_not_depend_on_how_its_parts_are_numbered():

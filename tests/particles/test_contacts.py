@@ -4,7 +4,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from solver.particles.contacts import (
-    ContactSplitter, agglomerate_contacts, sphere_contact_loads, split_contacts, splitter,
+    agglomerate_contacts, sphere_contact_loads, splitter,
 )
 from solver.particles.rigid import Agglomerates, quat_to_matrix, random_orientation, shape
 
@@ -224,11 +224,11 @@ def test_mixed_state_and_shortcuts():
     sel, cl = per_kind["doublet"]
     assert list(sel) == [0, 4]
     _, idx = b.spheres_of("doublet")
-    ref = split_contacts("doublet", A, b.q[sel], Fc[idx], Tc[idx])
+    ref = splitter("doublet", A).split(b.q[sel], Fc[idx], Tc[idx])
     assert_allclose(cl.force, ref.force)
     # the lone sphere feels no contact load: F_c = m0 dv/dt - F = 0
     s = b.first[1]
     assert_allclose(Fc[s], 0.0, atol=1e-12)
     assert_allclose(Tc[s], 0.0, atol=1e-12)
-    assert isinstance(ContactSplitter("sphere", A).split(b.q[[1]], Fc[[s]][None], Tc[[s]][None]).force,
+    assert isinstance(splitter("sphere", A).split(b.q[[1]], Fc[[s]][None], Tc[[s]][None]).force,
                       np.ndarray)

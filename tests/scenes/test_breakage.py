@@ -136,20 +136,30 @@ def test_infinite_strengths_change_no_output(tmp_path):
             np.array_equal(a[v].values, b[v].values, equal_nan=True), v
 
 
-def test_a_run_with_fragments_resumes_bitwise(tmp_path):
+def test_a_run_with_fragments_resumes_bitwise(tmp_path, cli):
+    """Stopped after the first failures and resumed in a new process (nothing cached from the
+    first part: every bond graph's splitter is rebuilt), a run whose bonds go on failing after
+    the resume equals the uninterrupted run in every variable, bitwise."""
     spec = dict(CHANNEL, bonds={"tensile": 0.3}, time={"spinup": 0.1, "stats": 0.2})
-    s = settings_mod.from_case(spec)
-    whole = str(tmp_path / "whole.nc")
-    run_mod.CaseRun(s, whole).run()
-    part = str(tmp_path / "part.nc")
-    assert run_mod.CaseRun(s, part).run(stop_after_steps=22) == "interrupted"  # after the first failures
-    with xr.open_dataset(part) as ds:
-        assert np.isfinite(ds.bond_failure_t_star.values).any()
-    assert run_mod.CaseRun(s, part).run(resume=True) == "complete"
-    with xr.open_dataset(whole) as a, xr.open_dataset(part) as b:
+    (tmp_path / "case.yaml").write_text(yaml.safe_dump(spec))
+    r = cli("run", "case.yaml", "--out", "whole.nc", "--threads", "1", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    stop = 11  # the first failures at step 11 (the first of the window), more at step 12
+    r = cli("run", "case.yaml", "--out", "part.nc", "--threads", "1", "--stop-after-steps", stop, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    with xr.open_dataset(tmp_path / "part.nc") as ds:
+        assert ds.attrs["status"] == "interrupted" and np.isfinite(ds.bond_failure_t_star.values).any()
+    r = cli("run", "case.yaml", "--out", "part.nc", "--threads", "1", "--resume", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    with xr.open_dataset(tmp_path / "whole.nc") as a, xr.open_dataset(tmp_path / "part.nc") as b:
+        T = a.attrs["steps_per_shear_time"]
+        t_fail = a.bond_failure_t_star.values
+        assert (t_fail < (stop + 0.5) / T).sum() >= 1 and (t_fail > (stop + 0.5) / T).sum() >= 1  # before and after
+        assert set(a.data_vars) == set(b.data_vars)
         for v in a.data_vars:
-            if a[v].dtype.kind not in "OSU":
-                assert np.array_equal(a[v].values, b[v].values, equal_nan=True), v
+            same = np.array_equal(a[v].values, b[v].values) if a[v].dtype.kind in "OSU" else \
+                np.array_equal(a[v].values, b[v].values, equal_nan=True)
+            assert same, v
 
 
 @pytest.mark.parametrize("bonds,key", [({"tensile": -1.0}, "bonds.tensile"), ({"moment": "strong"}, "bonds.moment"),

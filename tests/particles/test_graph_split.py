@@ -1,4 +1,5 @@
-"""Per-bond split of the contact loads of any connected bond graph of 1-4 spheres (bond_split)."""
+"""Per-bond split of the contact loads of any connected bond graph of 1-4 spheres
+(``contacts.GraphSplitter``), the intact doublet, triplet and quadruplet among them."""
 import itertools
 import zlib
 
@@ -6,9 +7,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from solver.particles.bond_split import (BEND, BRIDGE, CYCLE_FULL, FORCE, GraphSplitter,
-                                         graph_splitter)
-from solver.particles.contacts import ContactSplitter
+from solver.particles.contacts import (BEND, BRIDGE, CYCLE_FULL, FORCE, GraphSplitter, graph_splitter,
+                                       splitter)
 from solver.particles.rigid import quat_to_matrix, random_orientation, shape
 
 A = 1.7
@@ -94,25 +94,33 @@ def _recombine(pairs, a, nhat, force, torque, n):
 
 # ------------------------------------------------------------------- 1. intact shapes
 @pytest.mark.parametrize("kind", ["doublet", "triplet", "quadruplet"])
-def test_intact_shapes_match_contact_splitter(kind):
+def test_intact_shapes_get_the_closure_of_the_seed(kind):
+    """The intact shapes' splitter (``splitter(kind, a)``) has the Appendix's unknowns: the doublet a
+    full force and couple, the triplet a force and the in-plane bending couple N x n_ij per bond,
+    the quadruplet forces only; a graph of the same shape about any origin splits alike."""
     rng = np.random.default_rng(11)
     d, pairs = shape(kind, A)
-    cs = ContactSplitter(kind, A)
-    g = GraphSplitter(d + rng.normal(size=3), pairs, A)  # any origin
+    cs = splitter(kind, A)
+    g = GraphSplitter((d + rng.normal(size=3)) / A, pairs, A)  # any origin
     assert g.rank == cs.rank == 6 * g.n - 6
     expect = {"doublet": [BRIDGE], "triplet": [BEND] * 3, "quadruplet": [FORCE] * 6}[kind]
-    assert g.closure == expect
-    # the same unknowns: couple directions span the same lines as ContactSplitter's
-    for c in range(g.nc):
-        Bg, Bc = g.couple_basis[c], cs.couple_basis[c]
-        assert Bg.shape == Bc.shape
-        assert_allclose(np.abs(Bg.T @ Bc), np.eye(Bg.shape[1]), atol=1e-14)
+    assert g.closure == cs.closure == expect
+    for c, (i, j) in enumerate(pairs):
+        B = cs.couple_basis[c]
+        if kind == "doublet":
+            assert_allclose(B, np.eye(3), atol=0)
+        elif kind == "triplet":
+            N = np.cross(d[1] - d[0], d[2] - d[0])
+            b = np.cross(N / np.linalg.norm(N), (d[j] - d[i]) / (2 * A))
+            assert_allclose(np.abs(B[:, 0] @ b) / np.linalg.norm(b), 1.0, atol=1e-14)
+        else:
+            assert B.shape == (3, 0)
     q, _, Fc, Tc = _setup(rng, d, 20)
     r1, r2 = g.split(q, Fc, Tc), cs.split(q, Fc, Tc)
     for f in ("force", "torque", "normal", "nhat"):
         assert_allclose(getattr(r1, f), getattr(r2, f), rtol=0, atol=RTOL * A, err_msg=f)
     assert_allclose(r1.residual, 0.0, atol=RTOL)
-    # also from per-contact loads recombined by ContactSplitter (another equilibrium generator)
+    # also from per-contact loads recombined (another equilibrium generator)
     f0 = rng.normal(size=(20, cs.nc, 3))
     t0 = A * rng.normal(size=(20, cs.nc, 3))
     Fc2, Tc2 = cs.recombine(q, f0, t0)
@@ -121,19 +129,23 @@ def test_intact_shapes_match_contact_splitter(kind):
         assert_allclose(getattr(r1, f), getattr(r2, f), rtol=0, atol=RTOL * A, err_msg=f)
 
 
-def test_doublet_operator_is_contact_splitters():
-    """The tree operator (cut statics) reproduces the doublet's left inverse, even off equilibrium."""
-    d, pairs = shape("doublet", A)
-    g, cs = GraphSplitter(d, pairs, A), ContactSplitter("doublet", A)
-    assert_allclose(g.S, cs.S, atol=1e-15)
-    assert_allclose(g.A, cs.A, atol=1e-15)
+def test_doublet_operator_reads_sphere_0():
+    """The tree operator (cut statics) of the doublet is the Appendix's left inverse, exactly:
+    f_01 = F_c,0 and t_01 / a = T_c,0 / a - n_01 x F_c,0, even off equilibrium."""
+    g = splitter("doublet", A)
+    n01 = g.nhat[0]
+    S = np.zeros((6, 12))
+    S[0:3, 0:3] = np.eye(3)
+    S[3:6, 6:9] = np.eye(3)
+    S[3:6, 0:3] = -np.array([[0.0, -n01[2], n01[1]], [n01[2], 0.0, -n01[0]], [-n01[1], n01[0], 0.0]])
+    assert np.array_equal(g.S, S)
 
 
 # ------------------------------------------------------------------- 2. every connected graph
 def test_graph_enumeration_and_ranks():
     counts = {}
     for d, bonds, _ in GRAPHS:
-        g = graph_splitter(d, bonds, A)
+        g = graph_splitter(d / A, bonds, A)
         assert g.rank == 6 * g.n - 6
         key = (g.n, g.nc)
         counts[key] = counts.get(key, 0) + 1
@@ -152,7 +164,7 @@ def test_graph_enumeration_and_ranks():
 @pytest.mark.parametrize("d,bonds,name", GRAPHS, ids=[g[2] for g in GRAPHS])
 def test_every_graph_balances_and_recombines(d, bonds, name):
     rng = np.random.default_rng(zlib.crc32(name.encode()))
-    g = graph_splitter(d, bonds, A)
+    g = graph_splitter(d / A, bonds, A)
     q, _, Fc, Tc = _setup(rng, d)
     r = g.split(q, Fc, Tc)
     scale = np.abs(Fc).max() + np.abs(Tc).max() / A
@@ -182,11 +194,11 @@ def test_bond_order_and_direction_are_conventions():
     d, _ = shape("quadruplet", A)
     bonds = np.array([[0, 1], [1, 2], [2, 0], [2, 3], [3, 1]])
     q, _, Fc, Tc = _setup(rng, d)
-    r = GraphSplitter(d, bonds, A).split(q, Fc, Tc)
+    r = GraphSplitter(d / A, bonds, A).split(q, Fc, Tc)
     perm = [3, 0, 4, 2, 1]
     b2 = bonds[perm].copy()
     b2[1] = b2[1][::-1]
-    r2 = GraphSplitter(d, b2, A).split(q, Fc, Tc)
+    r2 = GraphSplitter(d / A, b2, A).split(q, Fc, Tc)
     sign = np.ones(5)
     sign[1] = -1
     assert_allclose(r2.force, r.force[:, perm] * sign[:, None], atol=RTOL * 10)
@@ -195,21 +207,21 @@ def test_bond_order_and_direction_are_conventions():
 
 
 # ------------------------------------------------------------------- 3. bridges are exact
-WITH_BRIDGE = [g for g in GRAPHS if graph_splitter(g[0], g[1], A).bridge.any()]
+WITH_BRIDGE = [g for g in GRAPHS if graph_splitter(g[0] / A, g[1], A).bridge.any()]
 
 
 def test_bridges_found():
     """Bridges: all bonds of trees (3 + 12 + 16 graphs) and the pendant of a triangle (12)."""
     assert len(WITH_BRIDGE) == 6 + 12 + 16 + 12
     for d, bonds, _ in GRAPHS:
-        g = graph_splitter(d, bonds, A)
+        g = graph_splitter(d / A, bonds, A)
         assert g.bridge.sum() == (g.nc if g.nc == g.n - 1 else (1 if g.nc == 4 and g.bridge.any()
                                                                 else 0))
 
 
 @pytest.mark.parametrize("d,bonds,name", WITH_BRIDGE, ids=[g[2] for g in WITH_BRIDGE])
 def test_bridge_loads_are_cut_statics(d, bonds, name):
-    g = graph_splitter(d, bonds, A)
+    g = graph_splitter(d / A, bonds, A)
     rng = np.random.default_rng(zlib.crc32((name + "cut").encode()))
     q, pos, Fc, Tc = _setup(rng, d)
     r = g.split(q, Fc, Tc)
@@ -246,11 +258,11 @@ def _connected_to(bonds, cut, i, k):
 def test_disconnected_graph_raises():
     d, _ = shape("quadruplet", A)
     with pytest.raises(ValueError, match="not connected"):
-        GraphSplitter(d, [(0, 1), (2, 3)], A)
+        GraphSplitter(d / A, [(0, 1), (2, 3)], A)
     with pytest.raises(ValueError, match="not connected"):
-        GraphSplitter(d[:2], np.zeros((0, 2), dtype=np.int64), A)
+        GraphSplitter(d[:2] / A, np.zeros((0, 2), dtype=np.int64), A)
     with pytest.raises(ValueError):
-        GraphSplitter(d[:2] * 2, [(0, 1)], A)  # not touching
+        GraphSplitter(d[:2] * 2 / A, [(0, 1)], A)  # not touching
 
 
 def test_single_sphere_is_empty():
@@ -265,9 +277,14 @@ def test_single_sphere_is_empty():
     assert_allclose(r.residual, 0.0)
 
 
-def test_cache():
+def test_cache_is_keyed_by_the_exact_geometry():
+    """A splitter depends on its own offsets only: a graph of nearly the same shape gets its own,
+    so the splitters of a run do not depend on which graph came first (bitwise resume)."""
     d, pairs = shape("triplet", A)
-    g = graph_splitter(d, pairs, A)
-    assert graph_splitter(d + 1e-15, [tuple(p) for p in pairs], A) is g
-    assert graph_splitter(2 * d, pairs, 2 * A) is not g
-    assert graph_splitter(d, pairs[[1, 0, 2]], A) is not g
+    g = graph_splitter(d / A, pairs, A)
+    assert graph_splitter((d / A).copy(), [tuple(p) for p in pairs], A) is g
+    near = graph_splitter(d / A + 1e-15, pairs, A)
+    assert near is not g and np.array_equal(near.S, GraphSplitter(d / A + 1e-15, pairs, A).S)
+    assert graph_splitter(d / A, pairs, 2 * A) is not g
+    assert graph_splitter(d / A, pairs[[1, 0, 2]], A) is not g
+    assert splitter("triplet", A) is splitter("triplet", A)
