@@ -30,7 +30,7 @@ def main(argv=None):
 
     numba.set_num_threads(args.threads)
     spst = args.steps_per_shear_time or (500 if args.a == 3 else 1320)
-    u = units.channel_units(a=args.a, h_over_H=0.2, steps_per_shear_time=spst)
+    u = units.channel_units(channel=units.Channel(h_over_H=0.2), resolution=units.Resolution(a=args.a, steps_per_shear_time=spst))
     fl = fluid.Fluid(geometry.channel(u), collision.rates(u.nu), (u.f0, 0, 0), np.float32)
     fl.run(3)
     F = np.broadcast_to(fl.body_force[:, None], (3, fl.fluid_nodes.size))

@@ -20,7 +20,7 @@ CASES = (("quadruplet", 0.093, 6.0), ("quadruplet", 0.093, 3.0))
 
 
 def time_case(kind, phi, a, repeats):
-    u = units.channel_units(a=a)
+    u = units.channel_units(resolution=units.Resolution(a=a))
     geo = geometry.channel(u)
     cg = ContactGeometry.from_lattice(geo)
     n, achieved = packing.count_for_fraction(phi, kind, a, geo.fluid_count)

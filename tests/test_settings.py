@@ -136,7 +136,7 @@ def test_schema_and_laws_allow_the_same_prefactors():
 
 @pytest.mark.parametrize("h, contraction", [(0.0, "one-sided"), (0.3, "one-sided"), (0.2, "symmetric")])
 def test_channel_fluid_count_without_the_mask(h, contraction):
-    u = units_mod.channel_units(a=2, h_over_H=h, contraction=contraction, steps_per_shear_time=400)
+    u = units_mod.channel_units(channel=units_mod.Channel(h_over_H=h, contraction=contraction), resolution=units_mod.Resolution(a=2, steps_per_shear_time=400))
     assert geometry.channel_fluid_count(u) == geometry.channel(u).fluid_count
 
 

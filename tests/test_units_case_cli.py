@@ -11,7 +11,7 @@ from solver.case import units
 
 
 def test_paper_setting():
-    u = units.channel_units(Re_w=2.6, a=6, steps_per_shear_time=1320)
+    u = units.channel_units(channel=units.Channel(Re_w=2.6), resolution=units.Resolution(a=6, steps_per_shear_time=1320))
     assert (u.H, u.L) == (120, 240)
     assert abs(u.nu - 1.614) < 1e-3
     assert abs(u.f0 - 4.08e-5) < 0.01e-5
@@ -22,7 +22,7 @@ def test_paper_setting():
 
 
 def test_mach_target_sets_time_step():
-    u = units.channel_units(a=6, mach_target=0.05)
+    u = units.channel_units(resolution=units.Resolution(a=6, mach=0.05))
     assert abs(u.mach_expected - 0.05) < 1e-12
 
 

@@ -18,25 +18,9 @@ import math
 
 from . import schema as case_mod
 from . import units as units_mod
+from .units import Collision, Resolution
 from ..ibm import radius_table
 from ..ibm.settings import ForcingSettings
-
-
-@dataclass(frozen=True)
-class Resolution:
-    """``resolution``: sphere radius a (lattice units), steps per 1/gamma_w, or the Mach number that sets them."""
-
-    a: float
-    steps_per_shear_time: float
-    mach: float | None
-
-
-@dataclass(frozen=True)
-class Collision:
-    """``collision``: operator (``trt`` | ``bgk``) and the TRT magic parameter."""
-
-    model: str
-    magic: float
 
 
 @dataclass(frozen=True)
@@ -215,14 +199,13 @@ class Settings:
 def channel_units(case):
     """Lattice parameters (``units.ChannelUnits``) of a validated case's channel; CaseError naming the field."""
     res = case["resolution"]
+    channel = units_mod.Channel(
+        Re_w=case["Re_w"], a_over_H=case["a_over_H"], L_over_H=case["L_over_H"], density_ratio=case["density_ratio"],
+        h_over_H=case["h_over_H"], w_over_L=case["w_over_L"], contraction=case["contraction"])
     try:
-        return units_mod.channel_units(
-            Re_w=case["Re_w"], a=res["a"], a_over_H=case["a_over_H"], L_over_H=case["L_over_H"],
-            density_ratio=case["density_ratio"], h_over_H=case["h_over_H"], w_over_L=case["w_over_L"],
-            contraction=case["contraction"], steps_per_shear_time=res["steps_per_shear_time"],
-            mach_cap=case["mach_cap"], mach_target=res["mach"], collision_model=case["collision"]["model"],
-            magic=case["collision"]["magic"],
-        )
+        return units_mod.channel_units(channel, Resolution(res["a"], res["steps_per_shear_time"], res["mach"]),
+                                       Collision(case["collision"]["model"], case["collision"]["magic"]),
+                                       case["mach_cap"])
     except units_mod.UnitsError as err:
         raise case_mod.CaseError(f"invalid case: {err}") from None
 

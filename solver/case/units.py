@@ -95,29 +95,52 @@ class ChannelUnits:
         return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
 
 
-def channel_units(
-    Re_w=2.6,
-    a=6.0,
-    a_over_H=0.05,
-    L_over_H=2.0,
-    density_ratio=2.5,
-    h_over_H=0.0,
-    w_over_L=0.1,
-    contraction="one-sided",
-    steps_per_shear_time=1320.0,
-    mach_cap=MACH_CAP_DEFAULT,
-    mach_target=None,
-    collision_model="trt",
-    magic=collision.MAGIC_DEFAULT,
-):
+@dataclass(frozen=True)
+class Channel:
+    """The dimensionless channel of a case: wall Reynolds number (eq. 1 of the seed), sphere radius
+    and length over H, density ratio rho_s / rho, ridge height over H, its width over L, and
+    ``contraction`` (``one-sided`` | ``symmetric``)."""
+
+    Re_w: float = 2.6
+    a_over_H: float = 0.05
+    L_over_H: float = 2.0
+    density_ratio: float = 2.5
+    h_over_H: float = 0.0
+    w_over_L: float = 0.1
+    contraction: str = "one-sided"
+
+
+@dataclass(frozen=True)
+class Resolution:
+    """``resolution``: sphere radius a (lattice units), steps per 1/gamma_w, or the Mach number that sets them."""
+
+    a: float = 6.0
+    steps_per_shear_time: float = 1320.0
+    mach: float | None = None
+
+
+@dataclass(frozen=True)
+class Collision:
+    """``collision``: operator (``trt`` | ``bgk``) and the TRT magic parameter."""
+
+    model: str = "trt"
+    magic: float = collision.MAGIC_DEFAULT
+
+
+def channel_units(channel=Channel(), resolution=Resolution(), coll=Collision(), mach_cap=MACH_CAP_DEFAULT):
     """Derive the lattice parameters of a channel case.
 
-    ``a`` is the (hydrodynamic) sphere radius in lattice units and sets the resolution:
+    ``resolution.a`` is the (hydrodynamic) sphere radius in lattice units and sets the resolution:
     H = a / a_over_H (rounded to whole nodes). The time resolution is either
-    ``steps_per_shear_time`` (1/gamma_w in time steps) or, when ``mach_target`` is given, the
+    ``steps_per_shear_time`` (1/gamma_w in time steps) or, when ``resolution.mach`` is given, the
     number of steps that puts the expected peak Mach number at that target.
     Raises UnitsError naming the field and its allowed range.
     """
+    Re_w, a_over_H, L_over_H = channel.Re_w, channel.a_over_H, channel.L_over_H
+    density_ratio, h_over_H, w_over_L, contraction = (channel.density_ratio, channel.h_over_H, channel.w_over_L,
+                                                      channel.contraction)
+    a, steps_per_shear_time, mach_target = resolution.a, resolution.steps_per_shear_time, resolution.mach
+    collision_model, magic = coll.model, coll.magic
     _require(Re_w > 0 and math.isfinite(Re_w), "Re_w", Re_w, "(0, inf)")
     _require(a > 0 and math.isfinite(a), "resolution.a", a, "(0, inf) lattice units")
     _require(0 < a_over_H < 0.5, "a_over_H", a_over_H, "(0, 0.5)")

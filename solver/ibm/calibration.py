@@ -66,6 +66,10 @@ NU_GRID = (0.5 * NU_SEED, NU_SEED, 2.0 * NU_SEED)
 BOX_FACTOR = 4.0
 #: forcing passes per step in calibration runs (warm start: the steady state does not depend on it)
 CALIBRATION_N_ITER = 30
+#: the forcing of a calibration run: the IBM's defaults with CALIBRATION_N_ITER passes
+CALIBRATION_FORCING = ForcingSettings(n_iter=CALIBRATION_N_ITER)
+#: particle Reynolds number 2 a U / nu of a calibration run (the body force's default)
+RE_TARGET = 1e-3
 PHI_MAX_SERIES = 0.2
 
 
@@ -144,21 +148,22 @@ def default_centre(L):
     return (0.5 * L + 0.13, 0.5 * L + 0.29, 0.5 * L + 0.41)
 
 
-def ladd_run(a_input, L, nu, *, n_iter=CALIBRATION_N_ITER, kernel=ibm.KERNEL_DEFAULT,
-             retraction=ibm.RETRACTION_DEFAULT, warm_start=True, g=None, centre=None, tol=1e-5,
-             check=None, max_steps=200000, dtype=np.float64, Re_target=1e-3, a_guess="auto"):
+def ladd_run(a_input, L, nu, *, forcing=CALIBRATION_FORCING, g=None, centre=None, tol=1e-5, max_steps=200000,
+             dtype=np.float64, a_guess="auto"):
     """Fixed sphere in a periodic cube of side ``L`` with the body force ``g`` (x) on all nodes;
-    runs to steady state and returns a ``LaddResult``.
+    runs to steady state and returns a ``LaddResult``. ``forcing``: the IBM's
+    ``ForcingSettings``.
 
-    ``g`` defaults to the value that gives 2 a U / nu ~ ``Re_target``; ``a_guess`` ('auto':
-    a_input + 0.2; None: start from rest) sets the initial uniform flow.
+    ``g`` defaults to the value that gives 2 a U / nu ~ ``RE_TARGET``; ``a_guess`` ('auto':
+    a_input + 0.2; None: start from rest) sets the initial uniform flow. Convergence is checked
+    every ~1/8 of the slowest viscous decay time to ``tol`` (relative), within ``max_steps``.
     """
     L = int(L)
     if a_guess == "auto":
         a_guess = a_input + 0.2
     K0 = drag_coefficient_sc(solid_fraction(a_input, L))
     if g is None:
-        U0 = 0.5 * Re_target * nu / a_input
+        U0 = 0.5 * RE_TARGET * nu / a_input
         g = float(U0 * 6.0 * np.pi * nu * a_input * K0 / L ** 3)
     geo = geometry.Geometry(L, L, L, periodic=(True, True, True))
     fl = fluid.Fluid(geo, collision.rates(nu), body_force=(g, 0.0, 0.0), dtype=dtype)
@@ -168,13 +173,11 @@ def ladd_run(a_input, L, nu, *, n_iter=CALIBRATION_N_ITER, kernel=ibm.KERNEL_DEF
         u0 = np.zeros((3, n_f))
         u0[0] = U0
         fl.initialise(np.ones(n_f), u0)
-    ib = ibm.IBM(fl, a_input, n_iter=n_iter, kernel=kernel, retraction=retraction, inner="none",
-                 warm_start=warm_start, measure_slip=True)
+    ib = ibm.IBM(fl, a_input, forcing, inner="none", measure_slip=True)
     c = np.array([default_centre(L) if centre is None else centre], dtype=np.float64)
     zero = np.zeros((1, 3))
     nodes = fl.fluid_nodes
-    if check is None:
-        check = max(10, int(round(0.05 * L * L / nu)))  # ~ 1/8 of the slowest viscous decay time
+    check = max(10, int(round(0.05 * L * L / nu)))  # ~ 1/8 of the slowest viscous decay time
     Fbody = g * L ** 3
     Us = []
     converged = False
@@ -266,8 +269,7 @@ def build_table(radii, nus=None, *, settings=None, box_factor=BOX_FACTOR, tol=1e
     with warm start; without it the runs use the settings' n_iter)."""
     settings = dict(ForcingSettings().as_dict(), **(settings or {}))
     n_iter = n_iter_runs if settings["warm_start"] else settings["n_iter"]
-    run_kw = dict(kernel=settings["kernel"], retraction=settings["retraction"],
-                  warm_start=settings["warm_start"], n_iter=n_iter, tol=tol)
+    run_kw = dict(forcing=ForcingSettings(**dict(settings, n_iter=n_iter)), tol=tol)
     entries = []
     for a in radii:
         L = int(round(box_factor * a))
@@ -294,6 +296,6 @@ def build_table(radii, nus=None, *, settings=None, box_factor=BOX_FACTOR, tol=1e
                     marker_count="round(pi/3 (12 r^2 + 1)), r = a_input - retraction",
                     marker_volume="(4 pi/3)((r + 1/2)^3 - (r - 1/2)^3) / N_L",
                     n_iter_runs=n_iter, centre="L/2 + (0.13, 0.29, 0.41)", tol=tol,
-                    tol_radius=tol_radius, dtype="float64", Re_target=1e-3),
+                    tol_radius=tol_radius, dtype="float64", Re_target=RE_TARGET),
         entries=entries,
     )

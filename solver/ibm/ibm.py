@@ -80,7 +80,7 @@ from .footprints import fill_boxes, footprints, merge_runs, node_force, node_sta
 from .forcing import forcing, plan_owners
 from .markers import fibonacci_sphere, marker_count, marker_volume
 from .settings import (HALF_DIAG, INNER, KERNEL_DEFAULT, KERNEL_WIDTH, KERNELS, N_ITER_DEFAULT,
-                       RETRACTION_DEFAULT, IBMError, kernel_id)
+                       RETRACTION_DEFAULT, ForcingSettings, IBMError, kernel_id)
 from .state import (Bodies, ClusterQueue, Footprint, InnerCells, InnerFluid, Loads, MarkerSet, Nodes, Owners,
                     Params, PassSums, Runs, Scratch, Spheres)
 
@@ -98,10 +98,11 @@ class IBM:
     """Direct-forcing immersed boundaries of equal spheres on a ``Fluid``.
 
     ``a_input``: input radius (lattice units; from ``calibration.input_radius`` for a wanted
-    hydrodynamic radius), ``n_iter``: multi-direct forcing iterations (>= 1), ``kernel``:
-    'roma3' | 'peskin4', ``retraction``: the marker shell sits at ``a_input - retraction``,
-    ``inner``: 'lattice' | 'none', ``warm_start``: start each step's forcing from the previous
-    step's marker forces (see forcing.py), ``measure_slip``: one more interpolation
+    hydrodynamic radius), ``forcing``: the ``settings.ForcingSettings`` (checked there): the delta
+    kernel ('roma3' | 'peskin4'), ``n_iter`` multi-direct forcing passes (>= 1), ``retraction``
+    (the marker shell sits at ``a_input - retraction``) and ``warm_start`` (start each step's
+    forcing from the previous step's marker forces, see forcing.py); ``inner``: 'lattice' |
+    'none', ``measure_slip``: one more interpolation
     per step for the marker slip after the last pass (otherwise ``slip`` is the slip the last pass
     corrected, an upper bound). With no spheres nothing is computed and ``force`` is None.
 
@@ -122,27 +123,26 @@ class IBM:
     benchmarks).
     """
 
-    def __init__(self, fluid, a_input, n_iter=N_ITER_DEFAULT, kernel=KERNEL_DEFAULT,
-                 retraction=RETRACTION_DEFAULT, inner="lattice", warm_start=True, measure_slip=False):
+    def __init__(self, fluid, a_input, forcing=None, inner="lattice", measure_slip=False):
+        f = ForcingSettings() if forcing is None else forcing
         self.fluid = fluid
         self.measure_slip = bool(measure_slip)
         self._buf = {}
-        self.warm_start = bool(warm_start)
+        self.warm_start = f.warm_start
         self._Fm_prev = None
-        self.kid = kernel_id(kernel)
+        self.kid = kernel_id(f.kernel)
         if not (a_input > 0 and math.isfinite(a_input)):
             raise IBMError(f"ibm.a_input = {a_input!r} is outside the allowed range (0, inf)")
-        if int(n_iter) != n_iter or n_iter < 1:
-            raise IBMError(f"ibm.n_iter = {n_iter!r} is outside the allowed range: integer >= 1")
-        if not (0.0 <= retraction < a_input):
-            raise IBMError(f"ibm.retraction = {retraction!r} is outside the allowed range [0, a_input)")
+        if not f.retraction < a_input:
+            raise IBMError(f"ibm.retraction = {f.retraction!r} is outside the allowed range [0, a_input)")
         if inner not in INNER:
             raise IBMError(f"ibm.inner = {inner!r} is outside the allowed set: {' | '.join(INNER)}")
-        self.kernel = kernel
-        self.S1 = KERNEL_WIDTH[kernel]
+        self.forcing = f
+        self.kernel = f.kernel
+        self.S1 = KERNEL_WIDTH[f.kernel]
         self.a_input = float(a_input)
-        self.n_iter = int(n_iter)
-        self.retraction = float(retraction)
+        self.n_iter = f.n_iter
+        self.retraction = f.retraction
         self.inner = inner
         self.r_marker = self.a_input - self.retraction
         self.n_markers = marker_count(self.r_marker)

@@ -34,7 +34,12 @@ class ForcingSettings:
     warm_start: bool = True
 
     def __post_init__(self):
+        """Each knob checked once, here (IBMError naming it and its allowed range)."""
         kernel_id(self.kernel)
+        if isinstance(self.n_iter, bool) or int(self.n_iter) != self.n_iter or self.n_iter < 1:
+            raise IBMError(f"ibm.n_iter = {self.n_iter!r} is outside the allowed range: integer >= 1")
+        if not (math.isfinite(self.retraction) and self.retraction >= 0.0):
+            raise IBMError(f"ibm.retraction = {self.retraction!r} is outside the allowed range [0, a_input)")
         object.__setattr__(self, "n_iter", int(self.n_iter))
         object.__setattr__(self, "retraction", float(self.retraction))
         object.__setattr__(self, "warm_start", bool(self.warm_start))

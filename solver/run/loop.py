@@ -122,9 +122,7 @@ class CaseRun:
         bodies = rigid.Agglomerates.create(sc.kind, sc.X, sc.Q, sc.a, s.density_ratio,
                                            Lx=float(geo.nx) if geo.periodic[0] else 0.0, v=sc.V, omega=sc.W)
         a_in = s.ibm.a_input
-        f = s.ibm.forcing
-        ib = ibm.IBM(self.fluid, a_in, n_iter=f.n_iter, kernel=f.kernel, retraction=f.retraction,
-                     warm_start=f.warm_start)
+        ib = ibm.IBM(self.fluid, a_in, s.ibm.forcing)
         sc.attrs.update(a_input=a_in, ibm_markers_per_sphere=ib.n_markers)
         sc.table += f"\n  IBM: input radius {a_in:.4f} for a = {sc.a:g}, {ib.n_markers} markers per sphere"
         inter = None

@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from ..ibm import calibration, ibm, radius_table
+from ..ibm.settings import ForcingSettings
 from ..lbm import collision, fluid, geometry
 from ..particles import interactions, rigid
 from ..particles.params import PREFACTOR_CHOICES as LAW_CHOICES
@@ -56,7 +57,7 @@ def approach_run(a, prefactor, box_over_a=(12, 9, 9), gap0_over_a=0.6, precision
                                         soft_sphere=False, soft_sphere_wall=False)
     inter = interactions.Interactions(ip, interactions.ContactGeometry(float(Lx), float(Ly), float(Lz),
                                                                        (True,) * 3))
-    sp = suspension.Suspension(fl, b, ibm.IBM(fl, radius_table.input_radius(a, nu), n_iter=n_iter), inter)
+    sp = suspension.Suspension(fl, b, ibm.IBM(fl, radius_table.input_radius(a, nu), ForcingSettings(n_iter=n_iter)), inter)
     F = 6 * np.pi * nu * a * U_FORCE
     sp.F_ext = np.array([[F, 0, 0], [-F, 0, 0]])
     sp.T_ext = np.zeros((2, 3))

@@ -10,12 +10,12 @@ from ..scenes.flow import developed_velocity
 
 def steady_channel(h_over_H, contraction="one-sided", a=1.2, T=400, dtype=np.float64, start="rest", tol=1e-7,
                    chunk=200, max_chunks=100):
-    """The channel of ``units.channel_units(a, h_over_H, contraction, steps_per_shear_time=T)`` run
+    """The channel of ``units.channel_units`` (a, h_over_H, contraction, steps_per_shear_time=T) run
     to steady state: until the total wall force changes by less than ``tol`` of its streamwise
     value between checks ``chunk`` steps apart. ``start``: "rest", or "duct" (the developed
     empty-duct profile, which converges sooner). Returns ``(units, geometry, fluid, F, steps)``,
     F the total force (3,) of the walls and the ridge on the fluid."""
-    u = units.channel_units(a=a, h_over_H=h_over_H, contraction=contraction, steps_per_shear_time=T)
+    u = units.channel_units(channel=units.Channel(h_over_H=h_over_H, contraction=contraction), resolution=units.Resolution(a=a, steps_per_shear_time=T))
     geo = geometry.channel(u)
     fl = fluid.Fluid(geo, collision.rates(u.nu), (u.f0, 0, 0), dtype)
     if start == "duct":

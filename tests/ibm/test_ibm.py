@@ -18,6 +18,7 @@ from solver.lbm import geometry
 from solver.ibm import ibm
 from solver.particles import rigid
 from solver.ibm.ibm import IBM
+from solver.ibm.settings import ForcingSettings
 from solver.validation.drag import sc_drag
 
 NU3 = cal.nu_production(3.0)  # 0.807: production viscosity at a = 3
@@ -197,9 +198,14 @@ def test_total_force_is_the_force_on_the_fluid():
 
 def test_settings_are_checked():
     fl = periodic_box(8, 0.5)
-    for kw in (dict(kernel="cubic"), dict(n_iter=0), dict(retraction=-0.1), dict(inner="rigid")):
-        with pytest.raises(ibm.IBMError):
-            IBM(fl, 2.0, **kw)
+    for kw, key in ((dict(kernel="cubic"), "ibm.kernel"), (dict(n_iter=0), "ibm.n_iter"),
+                    (dict(n_iter=1.5), "ibm.n_iter"), (dict(retraction=-0.1), "ibm.retraction")):
+        with pytest.raises(ibm.IBMError, match=key):
+            ForcingSettings(**kw)
+    with pytest.raises(ibm.IBMError, match="ibm.retraction"):
+        IBM(fl, 2.0, ForcingSettings(retraction=2.0))  # the shell inside the sphere: checked with a_input
+    with pytest.raises(ibm.IBMError, match="ibm.inner"):
+        IBM(fl, 2.0, inner="rigid")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -281,8 +287,8 @@ def test_drag_across_the_periodic_corner_and_position_dependence():
 
 
 def test_warm_started_steady_state_does_not_depend_on_n_iter():
-    r30 = cal.ladd_run(2.72, 12, NU3, n_iter=30, tol=3e-5)
-    r6 = cal.ladd_run(2.72, 12, NU3, n_iter=6, tol=3e-5)
+    r30 = cal.ladd_run(2.72, 12, NU3, forcing=ForcingSettings(n_iter=30), tol=3e-5)
+    r6 = cal.ladd_run(2.72, 12, NU3, forcing=ForcingSettings(n_iter=6), tol=3e-5)
     assert r6.a_h == pytest.approx(r30.a_h, abs=2e-3)
     assert r30.max_slip_over_U < 1e-3
 
@@ -361,7 +367,7 @@ def settle(a, L, nu, rho_s, steps, Ue=1e-3, n_iter=ibm.N_ITER_DEFAULT):
     Fe = 6 * np.pi * nu * a * K * Ue
     gf = -Fe / L ** 3
     fl = periodic_box(L, nu, (gf, 0.0, 0.0))
-    ib = IBM(fl, cal.input_radius(a, nu), n_iter=n_iter)
+    ib = IBM(fl, cal.input_radius(a, nu), ForcingSettings(n_iter=n_iter))
     agg = rigid.Agglomerates.create("sphere", [[L / 2 + 0.23, L / 2 + 0.37, L / 2 + 0.1]], (1, 0, 0, 0), a,
                                     rho_s, Lx=L)
     F_o = np.array([[Fe, 0.0, 0.0]])
@@ -424,7 +430,7 @@ def couette_rotation(a, box, nu, rho_s, steps, gamma=None, n_iter=ibm.N_ITER_DEF
     u0 = np.zeros((3, nodes.size))
     u0[0] = gamma * (z - box / 2)
     fl.initialise(np.ones(nodes.size), u0)
-    ib = IBM(fl, cal.input_radius(a, nu), n_iter=n_iter)
+    ib = IBM(fl, cal.input_radius(a, nu), ForcingSettings(n_iter=n_iter))
     agg = rigid.Agglomerates.create("sphere", [[box / 2 + 0.23, box / 2 + 0.37, box / 2]], (1, 0, 0, 0), a,
                                     rho_s, Lx=box)
     w = []

@@ -199,7 +199,7 @@ def test_force_balance_at_steady_state(h, kind):
 
 
 def test_mass_conserved_to_round_off():
-    u = units.channel_units(a=0.6, h_over_H=0.3, steps_per_shear_time=100)
+    u = units.channel_units(channel=units.Channel(h_over_H=0.3), resolution=units.Resolution(a=0.6, steps_per_shear_time=100))
     geo = geometry.channel(u)
     fl = fluid.Fluid(geo, collision.rates(u.nu), (u.f0, 0, 0), np.float64)
     m0 = diagnostics.summary(fl).mass

@@ -18,7 +18,7 @@ def _spheres(kind, X, Q, a):
 
 @pytest.mark.parametrize("kind,phi,h", [("quadruplet", 0.093, 0.0), ("doublet", 0.062, 0.3), ("triplet", 0.15, 0.2)])
 def test_packing_reaches_phi_without_overlap(kind, phi, h):
-    u = units.channel_units(a=6, h_over_H=h)
+    u = units.channel_units(channel=units.Channel(h_over_H=h), resolution=units.Resolution(a=6))
     geo = geometry.channel(u)
     cg = interactions.ContactGeometry.from_lattice(geo)
     n, achieved = packing.count_for_fraction(phi, kind, 6.0, geo.fluid_count)
@@ -37,7 +37,7 @@ def test_packing_reaches_phi_without_overlap(kind, phi, h):
 
 
 def test_too_dense_is_a_clear_error():
-    u = units.channel_units(a=6)
+    u = units.channel_units(resolution=units.Resolution(a=6))
     geo = geometry.channel(u)
     cg = interactions.ContactGeometry.from_lattice(geo)
     n, _ = packing.count_for_fraction(0.3, "quadruplet", 6.0, geo.fluid_count)
