@@ -272,6 +272,23 @@ class Interactions:
             return True
         return False
 
+    def list_state(self):
+        """The Verlet lists and their reference positions (arrays of a checkpoint; empty before
+        the first build)."""
+        if self._pos_ref is None:
+            return {}
+        return dict(pairs=self.pairs, wall=self.wall_list, pos_ref=self._pos_ref, agg_ref=self._agg_ref)
+
+    def restore_lists(self, st):
+        """The lists of :meth:`list_state`, as they were (a resumed run rebuilds them when the
+        uninterrupted one would have)."""
+        if "pos_ref" not in st:
+            return
+        self.build(st["pos_ref"], st["agg_ref"])
+        self.pairs = np.ascontiguousarray(st["pairs"], dtype=np.int64)
+        self.wall_list = np.ascontiguousarray(st["wall"], dtype=np.int64)
+        self._alloc_contacts(self.pairs.shape[0], self.wall_list.shape[0])
+
     def forces(self, pos, vel, agg, f_soft, f_lub, explicit_lubrication=True):
         """Soft-sphere forces into ``f_soft`` and, if ``explicit_lubrication``, lubrication forces
         into ``f_lub`` (both (nsph, 3), overwritten). Returns a ContactStats."""

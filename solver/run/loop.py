@@ -9,14 +9,9 @@ file (``solver/io/netcdf.py``); field snapshots at the requested times; a checkp
 wall-clock interval (the file is synced with it). A finished case removes its checkpoint unless
 ``checkpoint.keep``.
 """
-import hashlib
-import json
 import logging
 import math
 import os
-import sys
-import time
-import zipfile
 
 import numpy as np
 import yaml
@@ -34,57 +29,20 @@ from ..stats import contact_statistics as statistics
 from ..particles import rigid
 from ..scenes import flow as scenes
 from . import suspension
+from .timeloop import SimulationError, TimeLoop, case_hash
 
 log = logging.getLogger("solver")
 
-class SimulationError(RuntimeError):
-    """The run went unstable or lost track of its state."""
+__all__ = ["CaseRun", "SimulationError", "run_case", "warmup", "warmup_case"]
 
 
-def _case_hash(settings):
-    """A digest of the validated case (the checkpoint belongs to it), without ``backend``: a
-    checkpoint of either backend resumes on the other."""
-    case = {k: v for k, v in settings.case.items() if k != "backend"}
-    return hashlib.sha256(json.dumps(case, sort_keys=True).encode()).hexdigest()[:16]
-
-
-class Progress:
-    """Progress bar on a terminal (tqdm), log lines otherwise."""
-
-    def __init__(self, total, initial, every_s=10.0):
-        self.total, self.every_s = total, every_s
-        self.t0 = time.perf_counter()
-        self.last = self.t0
-        self.start_step = initial
-        self.bar = None
-        if sys.stderr.isatty():
-            from tqdm import tqdm
-            self.bar = tqdm(total=total, initial=initial, unit="step", dynamic_ncols=True)
-
-    def update(self, step, t_star, mlups, mach):
-        now = time.perf_counter()
-        done = step - self.start_step
-        eta = (self.total - step) * (now - self.t0) / done if done else float("nan")
-        if self.bar is not None:
-            self.bar.n = step
-            self.bar.set_postfix_str(f"t*={t_star:.2f} MLUPS={mlups:.0f} Ma={mach:.4f}", refresh=True)
-        elif now - self.last >= self.every_s or step == self.total:
-            self.last = now
-            log.info("step %d/%d  t*=%.3f  ETA %.0f s  MLUPS %.1f  peak Mach %.4f",
-                     step, self.total, t_star, eta, mlups, mach)
-
-    def close(self):
-        if self.bar is not None:
-            self.bar.close()
-
-
-class CaseRun:
-    """One case with a fluid: the scene, the fluid, the agglomerates, samples and checkpoints."""
+class CaseRun(TimeLoop):
+    """One case with a fluid: the scene, the fluid, the agglomerates and what is recorded of them,
+    on the one time loop (``timeloop.TimeLoop``)."""
 
     def __init__(self, settings, out):
+        super().__init__(out, settings.checkpoint, case_hash(settings))
         self.settings = s = settings
-        self.out = out
-        self.ckpt = f"{out}.ckpt.npz"
         sc = self.scene = scenes.build(s)
         self.geometry = sc.geometry
         rates = collision.rates(sc.nu, s.collision.model, s.collision.magic)
@@ -95,9 +53,6 @@ class CaseRun:
         self.n_spinup, self.n_total = s.time.steps(T)
         self.sample_every = max(1, int(round(s.sampling.every * T)))
         self.snap_steps = sorted({int(round(t * T)) for t in s.sampling.snapshots})
-        self.wall_s = 0.0
-        self._t_start = 0
-        self.writer = None
         if self.susp is not None:
             b = self.susp.bodies
             cagg, self.contact_spheres = suspension.contact_table(b)
@@ -132,7 +87,7 @@ class CaseRun:
                                      steps_per_contact=s.interactions.steps_per_contact, fixed=sc.fixed)
 
     # -- output layout ------------------------------------------------------------------------
-    def _layout(self):
+    def layout(self):
         """Dimensions and variables of the output file (``solver/io/netcdf.py``)."""
         lay = netcdf.Layout()
         lay.dim("time")
@@ -222,9 +177,19 @@ class CaseRun:
         return a
 
     @property
+    def steps(self):
+        """Steps done (the fluid's time)."""
+        return self.fluid.time
+
+    @property
     def mlups(self):
         steps = self.fluid.time - self._t_start
         return steps * self.geometry.fluid_count / self.wall_s / 1e6 if self.wall_s > 0 else 0.0
+
+    rate = mlups
+
+    def header(self):
+        return f"case: {self.out} (scene {self.scene.name})\nlattice parameters:\n{self.scene.table}"
 
     # -- state, checkpoints and files --------------------------------------------------------
     def initialise(self):
@@ -233,58 +198,29 @@ class CaseRun:
             u = init(self.fluid)
             self.fluid.initialise(np.ones(u.shape[1]), u)
 
-    def save_checkpoint(self):
-        self.flush("running")
-        tmp = f"{self.ckpt}.tmp.npz"
-        arrays = {f"count__{k}": np.array(v) for k, v in self.writer.counts.items()}
+    def get_state(self):
+        """The arrays of a checkpoint: the populations as the fluid hands them over, the bodies
+        and interactions, the statistics and the bonds."""
+        arrays = dict(self.fluid.get_state())
         if self.susp is not None:
             arrays.update({f"susp__{k}": v for k, v in self.susp.get_state().items()})
             arrays.update({f"stats__{k}": v for k, v in self.stats.get_state().items()})
             if self.bonds is not None:
                 arrays.update(self.bonds.get_state())
             arrays["collisions_at_spinup"] = np.array(self.collisions_at_spinup)
-        np.savez(tmp, **self.fluid.get_state(), wall_s=self.wall_s, case_hash=_case_hash(self.settings), **arrays)
-        os.replace(tmp, self.ckpt)
+        return arrays
 
-    def load_checkpoint(self):
-        """Restore the state of the checkpoint; returns the record counts of the output file. A
-        checkpoint that cannot be read (truncated, corrupt, missing arrays) raises
-        SimulationError naming the file and what to do; nothing is written before it is read."""
-        try:
-            with np.load(self.ckpt, allow_pickle=False) as z:
-                state = {k: z[k] for k in z.files}
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
-            raise SimulationError(
-                f"checkpoint {self.ckpt} cannot be read ({type(err).__name__}: {err}); restore it from a copy, "
-                f"or remove it to start the case over (the output {self.out} is left as it was)") from None
-        if str(state.get("case_hash")) != _case_hash(self.settings):
-            raise SimulationError(f"checkpoint {self.ckpt} belongs to a different case; remove it or run without --resume")
-        try:
-            counts = {k[7:]: int(v) for k, v in state.items() if k.startswith("count__")}
-            self.fluid.set_state(state)
-            self.wall_s = float(state["wall_s"])
-            if self.susp is not None:
-                self.susp.set_state({k[6:]: v for k, v in state.items() if k.startswith("susp__")})
-                self.stats.set_state({k[7:]: v for k, v in state.items() if k.startswith("stats__")})
-                if self.bonds is not None:
-                    self.bonds.set_state(state)
-                self.collisions_at_spinup = int(state["collisions_at_spinup"])
-        except (KeyError, ValueError) as err:
-            raise SimulationError(
-                f"checkpoint {self.ckpt} is incomplete ({type(err).__name__}: {err}); restore it from a copy, "
-                f"or remove it to start the case over (the output {self.out} is left as it was)") from None
-        log.info("resumed from %s at step %d", self.ckpt, self.fluid.time)
-        return counts
+    def set_state(self, state):
+        self.fluid.set_state(state)
+        if self.susp is not None:
+            self.susp.set_state({k[6:]: v for k, v in state.items() if k.startswith("susp__")})
+            self.stats.set_state({k[7:]: v for k, v in state.items() if k.startswith("stats__")})
+            if self.bonds is not None:
+                self.bonds.set_state(state)
+            self.collisions_at_spinup = int(state["collisions_at_spinup"])
 
-    def open_output(self, counts=None):
-        if counts is not None and not os.path.exists(self.out):
-            raise SimulationError(f"checkpoint {self.ckpt} found but its output {self.out} is missing; "
-                                  f"remove the checkpoint to start again")
-        self.writer = netcdf.Writer(self.out, self._layout(), self.attrs("running"), counts=counts)
-
-    def flush(self, status):
-        """Buffered trace records, the running statistics and the attributes into the file; sync."""
-        w = self.writer
+    def flush_variables(self, w):
+        """Buffered trace records and the running statistics into the file."""
         if self.susp is not None:
             if self.trace_buf:
                 t, v = zip(*self.trace_buf)
@@ -296,8 +232,6 @@ class CaseRun:
             w.put("collisions_stats", (), np.int64(self.susp.collisions - self.collisions_at_spinup
                                                   if self.fluid.time > self.n_spinup else 0), "1",
                   "contact events (soft-sphere springs engaging) in the statistics window")
-        w.set_attrs(self.attrs(status))
-        w.sync()
 
     # -- sampling -----------------------------------------------------------------------------
     def check(self, s):
@@ -321,7 +255,7 @@ class CaseRun:
         if self.scene.extras:
             row.update(self._sample_box(s))
         self.writer.append("time", **row)
-        return s
+        return s.mach_max
 
     def contact_forces(self):
         """Per-contact normal force, force and torque vectors of the current step, in force units
@@ -413,69 +347,21 @@ class CaseRun:
         else:
             self.fluid.step()
 
-    def run(self, resume=False, checkpoint_s=None, stop_after_steps=None):
-        checkpoint_s = checkpoint_s or self.settings.checkpoint.wall_interval
-        if resume and os.path.exists(self.ckpt):
-            self.open_output(self.load_checkpoint())
-        else:
-            self.initialise()
-            self.open_output()
-        log.info("case: %s (scene %s)\nlattice parameters:\n%s", self.out, self.scene.name, self.scene.table)
-        fl = self.fluid
-        self._t_start = fl.time
-        wall0 = self.wall_s
-        t0 = time.perf_counter()
-        last_ckpt = t0
-        prog = Progress(self.n_total, fl.time)
-        status = "complete"
-        try:
-            if fl.time == 0:
-                self.sample()
-                if 0 in self.snap_steps:
-                    self.snapshot()
-            while fl.time < self.n_total:
-                self.advance()
-                if fl.time in self.snap_steps:
-                    self.snapshot()
-                if fl.time % self.sample_every == 0:
-                    mach = self.sample().mach_max
-                    self.wall_s = wall0 + time.perf_counter() - t0
-                    prog.update(fl.time, fl.time / self.T, self.mlups, mach)
-                    if time.perf_counter() - last_ckpt > checkpoint_s:
-                        self.save_checkpoint()
-                        last_ckpt = time.perf_counter()
-                if stop_after_steps is not None and fl.time - self._t_start >= stop_after_steps:
-                    status = "interrupted"
-                    break
-            if status == "complete" and fl.time % self.sample_every:
-                self.check(diagnostics.summary(fl))
-        except SimulationError as err:
-            self.wall_s = wall0 + time.perf_counter() - t0
-            self.flush(f"failed: {err}")
-            self.writer.close()
-            raise
-        finally:
-            prog.close()
-        self.wall_s = wall0 + time.perf_counter() - t0
-        if status == "complete" and not self.settings.checkpoint.keep:
-            self.flush(status)
-            self.writer.close()
-            if os.path.exists(self.ckpt):
-                os.remove(self.ckpt)
-        else:
-            self.save_checkpoint()
-            self.flush(status)
-            self.writer.close()
-        return status
+    def finish(self):
+        """A complete run ends with the checks of a sample, also between samples."""
+        if self.fluid.time % self.sample_every:
+            self.check(diagnostics.summary(self.fluid))
 
 
 def run_case(settings, out, resume=False, stop_after_steps=None):
     """Run the case of ``settings`` (``settings.Settings``) and write ``out`` (netCDF)."""
     if settings.scene == "granular_box":
-        from ..scenes import granular
+        from . import dry
 
-        return granular.run_case(settings, out)
-    return CaseRun(settings, out).run(resume=resume, stop_after_steps=stop_after_steps)
+        run = dry.from_settings(settings, out)
+    else:
+        run = CaseRun(settings, out)
+    return run.run(resume=resume, stop_after_steps=stop_after_steps)
 
 
 #: the tiny grid and run of a kernel warm-up (``warmup_case``)

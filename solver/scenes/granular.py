@@ -3,8 +3,9 @@
 This is the seed's own check of its collision model (Appendix, "Soft-Sphere Interactions"): a
 granular gas with r.m.s. velocity u_tau, colliding through the soft-sphere springs of eq. A4 only
 (no fluid, hence no lubrication), must keep its kinetic energy (elastic, frictionless collisions)
-with overlaps of at most ~0.01 a. The physics lives in ``solver.particles.interactions``; this module only
-sets the scene up, integrates it and records diagnostics.
+with overlaps of at most ~0.01 a. The physics lives in ``solver.particles.interactions``; this module
+sets the scene up and integrates it (``GranularBox``); the one time loop records it
+(``solver/run/dry.py``).
 
 Integration: velocity Verlet (kick-drift-kick), symplectic, so the elastic energy of a linear spring
 is returned to the spheres to O(dt^2) at the end of a contact. Default time step: 1/20 of the
@@ -17,12 +18,9 @@ Units: lattice units throughout (dx = dt_lattice = 1, fluid density 1). ``t_star
 import math
 
 import numpy as np
-import xarray as xr
-import yaml
 
-from ..io import netcdf as output
 from ..particles import packing
-from ..particles.interactions import ContactGeometry, InteractionParams, Interactions, SURFACE_NAMES
+from ..particles.interactions import ContactGeometry, InteractionParams, Interactions
 
 DEFAULTS = {
     "n_spheres": 40,
@@ -213,75 +211,6 @@ class GranularBox:
         return self.stats.elastic_energy
 
 
-def run_granular_box(params=None, n_steps=None, duration=None, sample_every=50,
-                     positions=None, velocities=None, iparams=None):
-    """Run the dry granular box and return its diagnostics as an xarray.Dataset.
-
-    ``n_steps`` (Verlet steps) or ``duration`` (lattice time units) sets the length; samples are
-    taken every ``sample_every`` steps (and at the start). Time series on ``time``: kinetic and
-    elastic energy, the largest overlap at the sample and since the previous one, the cumulative
-    number of collision events (total, sphere-sphere, sphere-wall), engaged contacts, ``t_star``.
-    Per collision event on ``event``: kind (0 sphere-sphere, 1 sphere-wall), start time, largest
-    overlap. See :func:`overlap_statistics` for the summary of the events.
-    """
-    box = GranularBox(params, positions, velocities, iparams)
-    if n_steps is None:
-        if duration is None:
-            raise ValueError("give n_steps or duration")
-        n_steps = int(math.ceil(duration / box.dt))
-    n_steps = int(n_steps)
-    sample_every = max(1, int(sample_every))
-    rows = []
-    window_max = 0.0
-
-    def sample():
-        ev = box.events
-        n_ss = ev.count(KIND_SS)
-        rows.append((box.t, box.kinetic_energy(), box.elastic_energy(), box.stats.max_overlap, window_max,
-                     len(ev.kind), n_ss, len(ev.kind) - n_ss, box.stats.n_contacts))
-
-    sample()
-    for k in range(1, n_steps + 1):
-        box.step()
-        window_max = max(window_max, box.stats.max_overlap)
-        if k % sample_every == 0 or k == n_steps:
-            sample()
-            window_max = 0.0
-    return _dataset(box, np.array(rows), n_steps)
-
-
-def _dataset(box, rows, n_steps):
-    t = rows[:, 0]
-    e_unit = "1"  # lattice units: rho0 dx^5 dt^-2
-    ds = xr.Dataset(
-        data_vars={
-            "t_star": ("time", t * box.gamma_w, {"units": "1", "long_name": "time times the wall shear rate u_tau^2/nu"}),
-            "kinetic_energy_solids": ("time", rows[:, 1], {"units": e_unit, "long_name": "total kinetic energy of the spheres (lattice units)"}),
-            "elastic_energy_solids": ("time", rows[:, 2], {"units": e_unit, "long_name": "elastic energy stored in engaged soft-sphere springs (lattice units)"}),
-            "max_overlap_over_a": ("time", rows[:, 3], {"units": "1", "long_name": "largest overlap max(0, -s)/a over all contacts at the sample"}),
-            "max_overlap_window_over_a": ("time", rows[:, 4], {"units": "1", "long_name": "largest overlap max(0, -s)/a over the steps since the previous sample"}),
-            "collisions": ("time", rows[:, 5].astype(np.int64), {"units": "1", "long_name": "cumulative number of collision events started (sphere-sphere + sphere-wall)"}),
-            "collisions_ss": ("time", rows[:, 6].astype(np.int64), {"units": "1", "long_name": "cumulative number of sphere-sphere collision events"}),
-            "collisions_sw": ("time", rows[:, 7].astype(np.int64), {"units": "1", "long_name": "cumulative number of sphere-wall collision events"}),
-            "contacts_active": ("time", rows[:, 8].astype(np.int64), {"units": "1", "long_name": "number of engaged soft-sphere springs"}),
-            "event_kind": ("event", np.array(box.events.kind, dtype=np.int64), {"units": "1", "long_name": "collision kind", "flag_values": "0 1", "flag_meanings": "sphere_sphere sphere_wall"}),
-            "event_start_time": ("event", np.array(box.events.start, dtype=np.float64), {"units": "1", "long_name": "time at which the spring engaged (lattice time steps)"}),
-            "event_max_overlap_over_a": ("event", np.array(box.events.max_overlap, dtype=np.float64), {"units": "1", "long_name": "largest overlap max(0, -s)/a during the collision event"}),
-        },
-        coords={"time": ("time", t, {"units": "1", "long_name": "time (lattice time steps)"})},
-    )
-    ip = box.iparams
-    attrs = {f"param_{k}": v for k, v in box.p.items()}
-    attrs.update(
-        scene="granular_box", integrator="velocity Verlet", dt=box.dt, n_steps=n_steps, n_spheres=box.n,
-        m0=ip.m0, k=ip.k, delta0_ss=ip.delta0_ss, delta0_sw=ip.delta0_sw,
-        contact_half_period_ss=ip.contact_half_period_ss, contact_half_period_sw=ip.contact_half_period_sw,
-        gamma_w=box.gamma_w, surfaces=" ".join(SURFACE_NAMES),
-    )
-    ds.attrs.update(attrs)
-    return ds
-
-
 def overlap_statistics(ds, threshold=0.01):
     """Per kind ('ss', 'sw', 'all'): number of events, fraction with largest overlap below
     ``threshold`` (in units of a), largest overlap."""
@@ -296,29 +225,3 @@ def overlap_statistics(ds, threshold=0.01):
             "max_overlap_over_a": float(x.max()) if x.size else 0.0,
         }
     return out
-
-
-def run_case(settings, out):
-    """The ``granular_box`` scene of the ``settings.Settings`` ``settings``: lattice scales from the
-    case's channel units (a, u_tau, nu), soft-sphere parameters from its ``interactions`` block
-    (no fluid, hence no lubrication), length ``time.spinup + time.stats`` in 1/gamma_w, samples
-    every ``sampling.every``. Writes ``out`` (netCDF) and returns the status."""
-    from ..case import schema as case_mod
-
-    u, g = settings.units, settings.granular_box
-    params = dict(n_spheres=g.n_agglomerates,
-                  box_over_a=list(g.box_over_a) if g.box_over_a is not None else DEFAULTS["box_over_a"],
-                  a=u.a, density_ratio=settings.density_ratio, u_tau=u.u_tau, nu=u.nu,
-                  u_rms_over_utau=g.u_rms_over_utau, seed=settings.seed)
-    ip = settings.interactions.params(u.a, u.mu, u.u_tau, settings.density_ratio, fluid=False)
-    if ip is None:
-        raise case_mod.CaseError("granular_box needs soft-sphere interactions; set interactions.soft_sphere: true")
-    duration = (settings.time.spinup + settings.time.stats) * u.steps_per_shear_time
-    box = GranularBox(params, iparams=ip)
-    every = max(1, int(round(settings.sampling.every * u.steps_per_shear_time / box.dt)))
-    ds = run_granular_box(params, duration=duration, sample_every=every, iparams=ip)
-    attrs = {f"case_{k}": v for k, v in output.flatten(settings.case).items()}
-    attrs.update(scene="granular_box", status="complete", case_yaml=yaml.safe_dump(settings.case),
-                 **{k: v for k, v in u.as_dict().items() if isinstance(v, (int, float, str))})
-    output.write_dataset(out, ds, attrs)
-    return "complete"

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from solver.scenes.granular import (GranularBox, kinetic_theory_fraction_below, overlap_statistics, run_granular_box,
-                             stiffness_factor_for)
+from solver.run.dry import run_granular_box
+from solver.scenes.granular import GranularBox, kinetic_theory_fraction_below, overlap_statistics, stiffness_factor_for
 from solver.particles.interactions import InteractionParams
 
 A = 6.0
@@ -100,7 +100,7 @@ def test_dataset_metadata(gas):
     assert gas["event_kind"].dims == ("event",)
     assert np.all(np.diff(gas["collisions"].values) >= 0)
     gamma_w = UTAU ** 2 / 1.61377
-    np.testing.assert_allclose(gas["t_star"].values, gas["time"].values * gamma_w, rtol=1e-12)
+    np.testing.assert_allclose(gas["t_star"].values, gas["lattice_time"].values * gamma_w, rtol=1e-12)
     assert gas.attrs["param_n_spheres"] == 40 and gas.attrs["scene"] == "granular_box"
     assert gas.attrs["dt"] == pytest.approx(0.05 * math.pi * math.sqrt(gas.attrs["m0"] / gas.attrs["k"]))
     # the sampled overlap never exceeds the largest event overlap
@@ -172,3 +172,27 @@ def test_two_sphere_collision(speed, b_over_a):
         assert overlap < 0.01
     else:
         assert np.isfinite(overlap) and overlap < 0.15
+
+
+def test_the_granular_box_runs_on_the_one_time_loop_and_resumes_bitwise(tmp_path, cli):
+    """Through the CLI: the dry box stopped part way and resumed (a new process) writes the same
+    file as the uninterrupted run, events and Verlet-list rebuilds included."""
+    spec = {"scene": "granular_box", "agglomerate": "sphere", "n_agglomerates": 12, "box_over_a": [8, 8, 8],
+            "resolution": {"a": 3, "steps_per_shear_time": 660}, "time": {"spinup": 0.0, "stats": 2.0},
+            "sampling": {"every": 0.1}}
+    import yaml
+    import xarray as xr
+    (tmp_path / "box.yaml").write_text(yaml.safe_dump(spec))
+    r = cli("run", "box.yaml", "--out", "whole.nc", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    r = cli("run", "box.yaml", "--out", "part.nc", "--stop-after-steps", 700, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (tmp_path / "part.nc.ckpt.npz").exists()
+    r = cli("run", "box.yaml", "--out", "part.nc", "--resume", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    with xr.open_dataset(tmp_path / "whole.nc") as a, xr.open_dataset(tmp_path / "part.nc") as b:
+        assert a.attrs["status"] == b.attrs["status"] == "complete"
+        assert int(a.collisions[-1]) > 20 and a.sizes["event"] == int(a.collisions[-1])
+        assert set(a.data_vars) == set(b.data_vars)
+        for v in list(a.data_vars) + ["t_star"]:
+            assert np.array_equal(a[v].values, b[v].values), v
