@@ -11,7 +11,6 @@ before any compute; :func:`make_fluid` builds the fluid of a backend. Nothing he
 import numpy as np
 
 BACKENDS = ("cpu", "cuda")
-BACKEND_DEFAULT = "cpu"
 
 
 class BackendError(RuntimeError):

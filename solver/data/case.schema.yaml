@@ -366,7 +366,7 @@ properties:
       stiffness_factor:
         description: >
           spring work from s = delta0 to 0 over the kinetic energy m0 u_tau^2 / 2; the seed's 0.75
-          keeps a head-on contact at u_tau below 0.01 a overlap, solver.granular.stiffness_factor_for
+          keeps a head-on contact at u_tau below 0.01 a overlap, solver.scenes.granular.stiffness_factor_for
           gives the value that does so for a chosen share of a Maxwellian gas's contacts
         type: number
         exclusiveMinimum: 0
