@@ -52,7 +52,7 @@ if "$PYTHON" -c "import snakemake_executor_plugin_slurm" 2>/dev/null; then
     say "executor plugin present: $("$PYTHON" -m pip show snakemake-executor-plugin-slurm 2>/dev/null | sed -n 's/^Version: //p')"
 else
     say "pip installing '${PLUGIN:-snakemake-executor-plugin-slurm}' into $("$PYTHON" -c 'import sys; print(sys.executable)')"
-    "$PYTHON" -m pip install -q "${PLUGIN:-snakemake-executor-plugin-slurm}"
+    "$PYTHON" -m pip install -q --root-user-action=ignore "${PLUGIN:-snakemake-executor-plugin-slurm}"
 fi
 
 # -- 3. configuration, sized from this machine

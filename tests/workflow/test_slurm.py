@@ -55,7 +55,8 @@ def slurm_cluster(request):
     if r is None or r.returncode != 0:
         pytest.skip(f"SLURM does not respond (sinfo: {r.stderr.strip() if r else 'timed out'}); {HOW}")
     nodes = [line.split() for line in r.stdout.splitlines() if line.strip()]
-    up = [int(mem.rstrip("+")) for state, mem in nodes if state.rstrip("*~#$@+") in ("idle", "mixed", "allocated")]
+    # a node that does not respond is "idle*" (a suffix), one drained or down is "drained" or "down"
+    up = [int(mem.rstrip("+")) for state, mem in nodes if state in ("idle", "mixed", "allocated", "completing")]
     if not up:
         pytest.skip(f"no SLURM node up (sinfo: {r.stdout.strip() or 'no nodes'}); {HOW}")
     return max(up)
