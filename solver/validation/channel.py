@@ -13,18 +13,18 @@ from ..run import loop as run_mod
 from ..stats.contact_statistics import histogram_percentiles
 
 
-def channel_stats(a=3.0, steps_per_shear_time=660, n_iter=3, precision="float32", prefactor="classical", seed=1,
-                  agglomerate="quadruplet", phi=0.062, h_over_H=0.0, spinup=2.0, stats=6.0, mach_cap=0.2,
-                  out_dir=None):
-    """Run the case (developed flow) and return a dict: ``mean``, ``std``, ``p01``, ``p99`` of
-    F_n*, ``samples`` (contacts x steps pooled), ``peak_mach``, ``wall_s``, ``steps``,
-    ``fluid_nodes``."""
-    raw = {"scene": "channel", "agglomerate": agglomerate, "phi": phi, "h_over_H": h_over_H,
-           "resolution": {"a": a, "steps_per_shear_time": steps_per_shear_time}, "initial_flow": "developed",
-           "time": {"spinup": spinup, "stats": stats}, "sampling": {"every": 0.5}, "precision": precision,
-           "mach_cap": mach_cap, "seed": int(seed), "ibm": {"n_iter": int(n_iter)},
-           "interactions": {"prefactor": prefactor}}
-    case = settings_mod.from_case(raw)
+#: the case of :func:`channel_stats` (case keys; a call overrides any of them)
+BASE = {"scene": "channel", "agglomerate": "quadruplet", "phi": 0.062, "h_over_H": 0.0,
+        "resolution": {"a": 3.0, "steps_per_shear_time": 660}, "initial_flow": "developed",
+        "time": {"spinup": 2.0, "stats": 6.0}, "sampling": {"every": 0.5}, "precision": "float32",
+        "mach_cap": 0.2, "seed": 1, "ibm": {"n_iter": 3}, "interactions": {"prefactor": "classical"}}
+
+
+def channel_stats(over=None, out_dir=None):
+    """Run the case :data:`BASE` with the case keys ``over`` deep-merged in (developed flow) and
+    return a dict: ``mean``, ``std``, ``p01``, ``p99`` of F_n*, ``samples`` (contacts x steps
+    pooled), ``peak_mach``, ``wall_s``, ``steps``, ``fluid_nodes``."""
+    case = settings_mod.from_case(settings_mod.deep_merge(BASE, over))
     out = os.path.join(out_dir or tempfile.mkdtemp(prefix="channel_"), "run.nc")
     cr = run_mod.CaseRun(case, out)
     cr.run()

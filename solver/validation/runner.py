@@ -137,9 +137,10 @@ def run_problem(problem, given=None):
             items.append((f"lambda at s/a = {sa:g}", float(lam[k]) if ok else float("nan"), float(lambda_exact(sa))))
         return _rows(problem, knobs, items, time.perf_counter() - t0, r["nodes"], r["steps"])
     if problem == "multiphase":
-        r = channel_stats(a=a, steps_per_shear_time=float(knobs["steps_per_shear_time"]) * a / 3.0,
-                          n_iter=int(knobs["n_iter"]), precision=knobs["precision"], prefactor=knobs["prefactor"],
-                          seed=int(knobs["seed"]), spinup=float(knobs["spinup"]), stats=float(knobs["stats"]))
+        r = channel_stats({"resolution": {"a": a, "steps_per_shear_time": float(knobs["steps_per_shear_time"]) * a / 3.0},
+                           "ibm": {"n_iter": int(knobs["n_iter"])}, "precision": knobs["precision"],
+                           "interactions": {"prefactor": knobs["prefactor"]}, "seed": int(knobs["seed"]),
+                           "time": {"spinup": float(knobs["spinup"]), "stats": float(knobs["stats"])}})
         items = [(q, r[q], float("nan")) for q in ("mean", "std", "p01", "p99")] + [("peak Mach", r["peak_mach"], float("nan"))]
         return _rows(problem, knobs, items, time.perf_counter() - t0, r["fluid_nodes"], r["steps"])
     raise ProblemError(problem)

@@ -533,7 +533,8 @@ def golden_run(kw, ibm_cls=IBM):
     a = kw.pop("a", 2.5)
     (fl,) = _scene_fluids(periodic, None if ridge is None else geometry.Ridge(*ridge), n=1)
     agg = _scene_bodies(a)
-    ib = ibm_cls(fl, a, **kw)
+    forcing = ForcingSettings(**{k: kw.pop(k) for k in ("kernel", "n_iter", "retraction", "warm_start") if k in kw})
+    ib = ibm_cls(fl, a, forcing, **kw)
     F_o = np.full((4, 3), 1e-4)
     out = {}
     for s in range(GOLDEN_STEPS):
