@@ -16,6 +16,8 @@ import os
 import netCDF4
 import numpy as np
 
+from .. import code_commit
+
 CONVENTIONS = "CF-1.8"
 #: aim of the chunk size of record variables, in bytes
 CHUNK_BYTES = 1 << 16
@@ -34,8 +36,9 @@ def flatten(d, prefix="", sep="_"):
 
 
 def clean_attrs(attrs):
-    """Attribute values netCDF can hold: numbers, strings, 1-D numeric arrays (booleans as 0/1)."""
-    out = {"Conventions": CONVENTIONS}
+    """Attribute values netCDF can hold: numbers, strings, 1-D numeric arrays (booleans as 0/1);
+    every file also records the commit of the code that wrote it (``code_commit``, unless given)."""
+    out = {"Conventions": CONVENTIONS, "code_commit": code_commit()}
     for k, v in attrs.items():
         k = k.replace(".", "_")
         if v is None:

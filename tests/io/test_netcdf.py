@@ -1,6 +1,7 @@
 """The netCDF writer (solver/io/netcdf.py): records appended along unlimited dimensions, a resumed
 file written on from its checkpointed counts, the attribute conventions, and a file that stays
 readable when its process is killed."""
+import re
 import subprocess
 import sys
 import textwrap
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
+import solver
 from solver.io import netcdf
 
 
@@ -40,6 +42,9 @@ def test_records_append_and_read_back(tmp_path):
     assert ds.attrs["Conventions"] == "CF-1.8" and ds.attrs["case_phi"] == 0.1
     assert ds.attrs["flag"] == 1 and ds.attrs["none"] == "none"
     assert not any("." in k for k in ds.attrs)
+    # provenance: the commit of this checkout (40 hex digits, "+dirty" with local changes)
+    assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?|unknown", ds.attrs["code_commit"])
+    assert ds.attrs["code_commit"] == solver.code_commit()
     for v in list(ds.data_vars) + list(ds.coords):
         assert ds[v].attrs["units"] and ds[v].attrs["long_name"], v
 
