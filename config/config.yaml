@@ -20,6 +20,12 @@ profile:
   interactions: {prefactor: classical}
   seed: 1
 
+# Independent runs of every point (seeds profile.seed .. profile.seed + replicas - 1; replica 1 keeps
+# the point's name, replica k > 1 is <point>_r<k>): every interval of the tables comes from them
+# (Student t, replicas - 1 degrees of freedom). One run of 40/gamma_w holds only 1-4 batches of
+# 8 integral times of F_n*, too few for an interval that holds its coverage (tests/test_coverage.py).
+replicas: 3
+
 # Per axis value, deep-merged into the profile (in axis order); may also set `threads`.
 # Example: overrides: {phi: {0.031: {time: {stats: 60}}}}
 overrides: {}

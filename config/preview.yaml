@@ -28,6 +28,7 @@ profile:
 # Example: overrides: {phi: {0.031: {time: {stats: 60}}}}
 overrides: {}
 
+replicas: 1                       # one run per point: no intervals (the tables say so)
 threads: 1                        # numba threads (and cpus_per_task) of each solver job
 
 # Extra single cases, files <case_dir>/<name>.yaml, run besides the study (single-phase ones get

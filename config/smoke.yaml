@@ -21,6 +21,7 @@ profile:
   interactions: {prefactor: classical}
   seed: 1
   checkpoint: {wall_interval: 1}
+replicas: 1                       # one run per point (the tables say so)
 threads: 1
 cases:
   - smoke_uniform

@@ -64,13 +64,23 @@ def fake_results(workdir, names):
             os.utime(p, (stamp + 100 * i, stamp + 100 * i))
 
 
-def test_default_study_is_27_solver_jobs(tmp_path):
-    r = snakemake(tmp_path, default_config(), "-n", "--cores", "2")
+def test_default_study_is_3_replicas_of_27_points(tmp_path):
+    config = default_config()
+    assert config["replicas"] == 3
+    r = snakemake(tmp_path, config, "-n", "--cores", "2")
     assert r.returncode == 0, r.stdout + r.stderr
     names = scheduled(r.stdout)
-    assert len(names) == 27 and "quadruplet_phi0.062_h0.2" in names
+    assert len(names) == 3 * 27 and len(set(names)) == 81
+    assert {"quadruplet_phi0.062_h0.2", "quadruplet_phi0.062_h0.2_r2", "quadruplet_phi0.062_h0.2_r3"} <= set(names)
     assert len(scheduled(r.stdout, "warmup")) == 1
     assert not (tmp_path / "results").exists()
+    # the replicas of every point: independent jobs with distinct seeds, the profile's first
+    cases = study.study_cases(config)
+    assert sorted(cases) == sorted(names)
+    for point in study.study_points(config["study"]):
+        name = study.case_id(*point)
+        seeds = [cases[study.replica_name(name, k)][0]["seed"] for k in (1, 2, 3)]
+        assert seeds == [config["profile"]["seed"] + k for k in range(3)]
 
 
 @pytest.mark.parametrize("triggers", [[], ["--rerun-triggers", "mtime"]])
@@ -85,7 +95,7 @@ def test_a_new_axis_value_schedules_exactly_its_jobs(tmp_path, triggers):
     r = snakemake(tmp_path, config, "-n", "--cores", "2", *triggers)
     assert r.returncode == 0, r.stdout + r.stderr
     new = sorted(set(study.study_cases(config)) - set(old))
-    assert len(new) == 9 and sorted(scheduled(r.stdout)) == new
+    assert len(new) == 9 * config["replicas"] and sorted(scheduled(r.stdout)) == new
 
 
 def test_overrides_are_deep_merged_per_axis_value():
@@ -112,6 +122,10 @@ def _bad(tmp_path, edit):
     (lambda c: c["study"].update(agglomerate=["doublet", "pentuplet"]), ["agglomerate", "pentuplet"]),
     (lambda c: c["profile"].update(tme={"stats": 3}), ["tme"]),
     (lambda c: c.update(breakage={"tensile": [10, 100], "compresive": [1, 2]}), ["compresive"]),
+    (lambda c: c.update(replicas=0), ["replicas", "0"]),
+    (lambda c: c.update(replicas=-2), ["replicas", "-2"]),
+    (lambda c: c.update(replicas=2.5), ["replicas", "2.5"]),
+    (lambda c: c.update(overrides={"h_over_H": {0.3: {"seed": 7}}}), ["overrides.h_over_H.0.3.seed", "replicas = 3"]),
 ])
 def test_a_bad_config_stops_before_any_job_naming_the_key(tmp_path, edit, words):
     r = _bad(tmp_path, edit)

@@ -40,7 +40,8 @@ ALL = {**BREAKAGE_REFERENCE, **STUDY, **EXTRA, **RESOLUTION, **BREAKAGE}
 SPECS = study.validate_all(ALL, settings_mod.from_case)
 SINGLE_PHASE = [c for c in EXTRA if not SPECS[c].has_spheres]
 PARTICLE = list(STUDY) + [c for c in EXTRA if SPECS[c].has_spheres]
-CASE_TEXT = {name: study.case_text(raw) for name, (raw, _) in ALL.items()}
+# the resolved case (every key, the solver's defaults filled in): a changed default reruns the case
+CASE_TEXT = {name: study.case_text(SPECS[name].case) for name in ALL}
 THREADS = {name: threads for name, (_, threads) in ALL.items()}
 
 

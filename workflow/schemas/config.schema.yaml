@@ -57,6 +57,14 @@ properties:
       agglomerate: {$ref: "#/$defs/per_value"}
       phi: {$ref: "#/$defs/per_value"}
       h_over_H: {$ref: "#/$defs/per_value"}
+  replicas:
+    description: >
+      independent runs of every study point (R solver jobs, seeds profile.seed .. profile.seed + R - 1;
+      replica 1 named like the point, replica k > 1 `<point>_r<k>`); the tables take every statistic's
+      interval from the replicas (Student t, R - 1 degrees of freedom)
+    type: integer
+    minimum: 1
+    default: 1
   threads:
     description: numba threads (and SLURM cpus_per_task) of each solver job
     type: integer

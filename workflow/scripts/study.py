@@ -3,7 +3,12 @@
 Pure Python (no Snakemake), used by ``workflow/rules/common.smk`` when the DAG is built and by
 the tests; the cases are validated, and their cost estimated, by the solver in-process
 (``solver.case.settings``, ``solver.case.cost``). A case is the ``profile`` of the workflow config, deep-merged with the per-axis-value
-``overrides`` (in axis order), with the three axis keys set to the point's values.
+``overrides`` (in axis order), with the three axis keys set to the point's values. With
+``replicas: R`` every point runs R times as independent jobs with the seeds ``seed``, ``seed + 1``,
+…, ``seed + R - 1`` (``seed`` the profile's): replica 1 keeps the point's name, replica k > 1 is
+``<point>_r<k>`` (:func:`replica_name`). The case file of a job holds the *resolved* case (every key,
+the solver's defaults filled in: :func:`case_text` of ``Settings.case``), so a changed default
+changes the file and reruns the case.
 """
 import copy
 import itertools
@@ -12,6 +17,7 @@ import os
 
 import yaml
 
+from solver.case import schema as case_schema
 from solver.case.settings import deep_merge
 
 AXES = ("agglomerate", "phi", "h_over_H")
@@ -69,11 +75,47 @@ def _at_point(raw, point):
     return raw
 
 
+def replica_name(point_name, k):
+    """Name of replica ``k`` (1, 2, ...) of a study point: the point's own name for k = 1 (so a
+    study of one replica keeps its names and results), ``<point>_r<k>`` beyond."""
+    return point_name if k == 1 else f"{point_name}_r{k}"
+
+
+def replicas_of(config):
+    """The ``replicas`` key (an integer >= 1; default 1). A value of 0, a negative number or a
+    non-integer, and (with more than one replica) a ``seed`` set per axis value in ``overrides``
+    (which would give every replica of those points the same seed) raise ValueError naming the key."""
+    r = config.get("replicas", 1)
+    if isinstance(r, float) and r.is_integer():
+        r = int(r)
+    if isinstance(r, bool) or not isinstance(r, int) or r < 1:
+        raise ValueError(f"replicas = {r!r}: not allowed (allowed: an integer >= 1, the independent runs per point)")
+    if r > 1:
+        for axis, blocks in (config.get("overrides") or {}).items():
+            for value, block in (blocks or {}).items():
+                if "seed" in (block or {}):
+                    raise ValueError(
+                        f"overrides.{axis}.{value}.seed: with replicas = {r} the replicas of every point run the "
+                        f"seeds profile.seed .. profile.seed + {r - 1}; an explicit seed per axis value would be one seed "
+                        "repeated in every replica of those points: set the seed in the profile only")
+    return r
+
+
+def _base_seed(raw):
+    """The seed of a case (the schema's default where the profile does not set one)."""
+    return int(raw.get("seed", case_schema.schema()["properties"]["seed"]["default"]))
+
+
 def study_cases(config):
-    """{id: (raw case, threads)} of every study point, in axis order."""
+    """{id: (raw case, threads)} of every study point and replica (:func:`replicas_of`), in axis
+    order, replicas of a point together; replica k runs the profile's seed + k - 1."""
     out = {}
+    replicas = replicas_of(config)
     for point in study_points(config["study"]):
-        out[case_id(*point)] = point_case(config, point)
+        raw, threads = point_case(config, point)
+        seed = _base_seed(raw)
+        for k in range(1, replicas + 1):
+            out[replica_name(case_id(*point), k)] = ({**copy.deepcopy(raw), "seed": seed + k - 1}, threads)
     return out
 
 
@@ -104,9 +146,11 @@ def validate_all(cases, build):
     return done
 
 
-def case_text(raw):
-    """The YAML text of a case file (stable: sorted keys, so an unchanged case gives the same text)."""
-    return yaml.safe_dump(raw, sort_keys=True, default_flow_style=False)
+def case_text(case):
+    """The YAML text of a case file (stable: sorted keys, so an unchanged case gives the same text).
+    The workflow writes the resolved case (``Settings.case``: every key, defaults filled in by the
+    solver's schema), so that a changed default changes the text, and the job reruns."""
+    return yaml.safe_dump(case, sort_keys=True, default_flow_style=False)
 
 
 def resources(units, threads, margin=1.5):
