@@ -56,6 +56,51 @@ def test_pooled_statistics_of_known_series():
         np.testing.assert_array_equal(other.get_state()[k], v, err_msg=k)
 
 
+def test_exceedance_episodes_are_declustered_and_block_maxima_kept():
+    """Episodes of one agglomerate above x count once per run of steps above x, also across a dip
+    below x shorter than EPISODE_GAP (one collision) and over two contacts above x at once; a dip
+    longer than the gap starts a new episode. Steps every 0.02/gamma_w, blocks of 10 steps."""
+    dt, n = 0.02, 20
+    fn = np.zeros((n, 3))  # contacts 0, 1 of agglomerate 0; contact 2 of agglomerate 1
+    fn[0:3, 0] = 12.0      # episode 1 of agglomerate 0 above 10 (steps 0-2) ...
+    fn[1, 1] = 25.0        # ... with its second contact above 20 at the same time: one episode, not two
+    fn[6, 0] = 11.0        # back above 10 after 3 steps (0.06 < gap 0.1): the same episode
+    fn[17, 0] = 21.0       # after 10 steps below (0.2 > gap): a new episode above 10 and above 20
+    fn[4, 2] = -35.0       # agglomerate 1: one compressive episode above 10, 20 and 30
+    fn[5, 2] = -12.0       # the same episode above 10
+    fn[15, 2] = 150.0      # and one tensile spike far out
+    gap_steps = statistics.EPISODE_GAP / dt
+    assert 3 < gap_steps < 10
+    st = statistics.ContactStatistics(np.array([0, 0, 1]), 2, [5.0], block_steps=10, n_blocks=2)
+    for i, row in enumerate(fn):
+        st.add(row, dt * (i + 1))
+    x = list(statistics.EPISODE_X)
+    i10, i20, i30 = x.index(10.0), x.index(20.0), x.index(30.0)
+    ep = st.block_episodes  # (block, side, x)
+    assert ep[:, 0, i10].tolist() == [1, 2] and ep[:, 0, i20].tolist() == [1, 2]  # block 1: agglomerates 0 and 1
+    assert ep[:, 1, i10].tolist() == [1, 0] and ep[:, 1, i30].tolist() == [1, 0]
+    assert ep[:, 0, x.index(80.0)].tolist() == [0, 1] and ep.sum(axis=0)[1, x.index(40.0)] == 0
+    bm = st.block_agg_max  # (block, side, agglomerate)
+    np.testing.assert_array_equal(bm[:, 0, 0], [25.0, 21.0])
+    np.testing.assert_array_equal(bm[:, 0, 1], [0.0, 150.0])
+    np.testing.assert_array_equal(bm[:, 1, 1], [35.0, 0.0])
+    names = {v[0]: v for v in st.variables()}
+    np.testing.assert_array_equal(names["episodes_block_tensile"][2], ep[:, 0, :])
+    np.testing.assert_array_equal(names["Fn_star_block_agg_max_compressive"][2], bm[:, 1, :])
+    assert names["episodes_block_tensile"][1] == ("block", "episode_threshold")
+    np.testing.assert_array_equal(names["episode_threshold"][2], x)
+    # the declustering state survives a checkpoint: resumed half way, the same counts
+    half = statistics.ContactStatistics(np.array([0, 0, 1]), 2, [5.0], block_steps=10, n_blocks=2)
+    for i, row in enumerate(fn[:5]):
+        half.add(row, dt * (i + 1))
+    resumed = statistics.ContactStatistics(np.array([0, 0, 1]), 2, [5.0], block_steps=10, n_blocks=2)
+    resumed.set_state(half.get_state())
+    for i, row in enumerate(fn[5:], start=5):
+        resumed.add(row, dt * (i + 1))
+    np.testing.assert_array_equal(resumed.block_episodes, st.block_episodes)
+    np.testing.assert_array_equal(resumed.block_agg_max, st.block_agg_max)
+
+
 def test_values_outside_the_bins_are_counted_at_the_ends():
     st = statistics.ContactStatistics(np.array([0, 0]), 1, [1.0])
     st.add(np.array([-1e4, 1e4]), 0.0)

@@ -14,7 +14,14 @@ is updated at every step of the statistics window instead. It holds
 - per agglomerate and threshold θ, the time of the first step at which any of its contacts had
   F_n* >= θ (tensile) or F_n* <= -θ (compressive), and the number of upcrossings of θ (a contact
   going from below θ to at or above it between two steps): the breakage outlook of a bond of
-  strength θ, without extra runs.
+  strength θ, without extra runs;
+- the events of the tails: per time block, side and threshold x of :data:`EPISODE_X`, the
+  **exceedance episodes** of the agglomerates, declustered by runs (Coles 2001, ch. 5): an
+  agglomerate is above x in a step where any of its contacts is; an episode starts at a step
+  above x after more than :data:`EPISODE_GAP` (1/gamma_w) without one, so a run of consecutive
+  steps above x, and the few steps of one collision that dip below and back, count once;
+- the **block maxima**: per time block and agglomerate the largest F_n* (tensile) and the largest
+  -F_n* (compressive) of its contacts, the extremes per window of fixed length.
 
 F_n* = F_n / (μ γ̇_w a²), tensile positive (eqs 3-4 and the Appendix of the seed).
 
@@ -31,18 +38,28 @@ from . import uncertainty
 
 #: bins of the F_n* histogram (width 0.5)
 FN_EDGES = np.linspace(-200.0, 200.0, 801)
+#: |F_n*| thresholds of the exceedance episodes (the events of the tails)
+EPISODE_X = (10.0, 20.0, 30.0, 40.0, 60.0, 80.0)
+#: declustering of the episodes: a new one starts only after more than this time (1/gamma_w)
+#: below the threshold; a collision spike lasts a few steps (< 0.01/gamma_w at 500 steps per
+#: 1/gamma_w), the integral time of F_n* is 1-4/gamma_w
+EPISODE_GAP = 0.1
 
 
 @jit.kernel
 def _accumulate(fn, contact_agg, t_star, edges, counts, moments, bcounts, bmoments, prev, thresholds, first,
-                crossings):
+                crossings, agg_max, bmax, episode_x, last_above, bepisodes, gap):
     """One step of F_n* values ``fn`` (nc,) into the running statistics (in place).
 
     ``moments`` = [count, sum, sum of squares, min, max], pooled; ``bcounts`` (nb,) and
     ``bmoments`` (5,) the same of the current time block; ``prev`` (nc,) the previous step's
     values (NaN before the first); ``first`` (2, nθ, n_agg) first-passage times (NaN: not yet),
-    ``crossings`` (2, nθ, n_agg) upcrossing counts; index 0 tensile, 1 compressive. NaN values
-    (broken bonds) are left out."""
+    ``crossings`` (2, nθ, n_agg) upcrossing counts; index 0 tensile, 1 compressive. ``agg_max``
+    (2, n_agg) scratch: this step's largest F_n* and -F_n* per agglomerate; ``bmax`` (2, n_agg) the
+    block maxima of the current block; ``last_above`` (2, nx, n_agg) t* of the last step above
+    each ``episode_x`` (NaN: none), ``bepisodes`` (2, nx) the episodes started in the current
+    block (declustered with ``gap``). NaN values (broken bonds) are left out."""
+    agg_max[:] = -np.inf
     nb = counts.size
     lo = edges[0]
     inv_w = nb / (edges[nb] - edges[0])
@@ -67,6 +84,7 @@ def _accumulate(fn, contact_agg, t_star, edges, counts, moments, bcounts, bmomen
         for side in range(2):
             x = v if side == 0 else -v
             xp = p if side == 0 else -p
+            agg_max[side, a] = max(agg_max[side, a], x)
             for k in range(nthr):
                 th = thresholds[k]
                 if x < th:
@@ -76,6 +94,17 @@ def _accumulate(fn, contact_agg, t_star, edges, counts, moments, bcounts, bmomen
                 if not math.isnan(p) and xp < th:
                     crossings[side, k, a] += 1
         prev[c] = v
+    for side in range(2):
+        for a in range(agg_max.shape[1]):
+            m = agg_max[side, a]
+            bmax[side, a] = max(bmax[side, a], m)
+            for k in range(episode_x.size):
+                if m < episode_x[k]:
+                    break  # thresholds ascend
+                last = last_above[side, k, a]
+                if math.isnan(last) or t_star - last > gap:
+                    bepisodes[side, k] += 1
+                last_above[side, k, a] = t_star
 
 
 def histogram_percentiles(edges, counts, qs):
@@ -278,6 +307,7 @@ class ContactStatistics:
     whole window in one block."""
 
     def __init__(self, contact_agg, n_agglomerates, thresholds, edges=FN_EDGES, block_steps=None, n_blocks=1):
+        self.episode_x = np.asarray(EPISODE_X, dtype=np.float64)
         self.contact_agg = np.ascontiguousarray(contact_agg, dtype=np.int64)
         self.edges = np.asarray(edges, dtype=np.float64)
         self.thresholds = np.sort(np.asarray(thresholds, dtype=np.float64))
@@ -298,6 +328,10 @@ class ContactStatistics:
         self.block_n_steps = np.zeros(self.n_blocks, dtype=np.int64)
         self.block_collisions = np.zeros(self.n_blocks, dtype=np.int64)
         self.collisions = np.zeros(1, dtype=np.int64)  # window collisions at the last step added
+        self.agg_max = np.zeros((2, n_agglomerates))  # scratch of one step
+        self.block_agg_max = np.full((self.n_blocks, 2, n_agglomerates), -np.inf)
+        self.last_above = np.full((2, self.episode_x.size, n_agglomerates), np.nan)
+        self.block_episodes = np.zeros((self.n_blocks, 2, self.episode_x.size), dtype=np.int64)
 
     def add(self, fn_star, t_star, collisions=0):
         """Pool one step's F_n* of every contact (nc,); ``collisions``: contact events counted in the
@@ -308,14 +342,15 @@ class ContactStatistics:
                              f"of {self.block_steps} steps")
         _accumulate(np.ascontiguousarray(fn_star, dtype=np.float64), self.contact_agg, float(t_star), self.edges,
                     self.counts, self.moments, self.block_counts[b], self.block_moments[b], self.prev,
-                    self.thresholds, self.first, self.crossings)
+                    self.thresholds, self.first, self.crossings, self.agg_max, self.block_agg_max[b],
+                    self.episode_x, self.last_above, self.block_episodes[b], EPISODE_GAP)
         self.block_n_steps[b] += 1
         self.block_collisions[b] += int(collisions) - int(self.collisions[0])
         self.collisions[0] = int(collisions)
         self.steps += 1
 
     _STATE = ("counts", "moments", "prev", "first", "crossings", "block_counts", "block_moments", "block_n_steps",
-              "block_collisions", "collisions")
+              "block_collisions", "collisions", "block_agg_max", "last_above", "block_episodes")
 
     def get_state(self):
         st = {k: getattr(self, k).copy() for k in self._STATE}
@@ -362,5 +397,17 @@ class ContactStatistics:
              "largest F_n* of the time block (NaN: empty block)"),
             ("collisions_block", B, self.block_collisions, "1",
              "contact events (soft-sphere springs engaging) in the time block"),
+            ("episode_threshold", ("episode_threshold",), self.episode_x, "1",
+             "|F_n*| threshold of the exceedance episodes"),
         ]
+        no_step = self.block_n_steps == 0
+        for i, name in enumerate(side):
+            sign = "F_n*" if i == 0 else "-F_n*"
+            bmax = self.block_agg_max[:, i, :]
+            out.append((f"Fn_star_block_agg_max_{name}", B + ("agglomerate",),
+                        np.where(np.isfinite(bmax) & ~no_step[:, None], bmax, np.nan), "1",
+                        f"block maximum: largest {sign} of the agglomerate's contacts in the time block (NaN: none)"))
+            out.append((f"episodes_block_{name}", B + ("episode_threshold",), self.block_episodes[:, i, :], "1",
+                        f"exceedance episodes of {sign} >= threshold started in the time block, summed over the "
+                        f"agglomerates (declustered: a new one after more than {EPISODE_GAP:g}/gamma_w below)"))
         return out

@@ -206,9 +206,16 @@ def test_a_stopped_run_resumes_from_its_checkpoint(tmp_path):
         assert float(a.Fn_star_pooled_sum) == float(b.Fn_star_pooled_sum)
 
 
-def test_smoke_workflow_end_to_end(tmp_path):
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    """The smoke workflow run whole once in a scratch directory: (workdir, config, result)."""
+    workdir = tmp_path_factory.mktemp("smoke")
     config = copy.deepcopy(smoke_config())
-    r = snakemake(tmp_path, config, "--cores", "2", timeout=900)
+    return workdir, config, snakemake(workdir, config, "--cores", "2", timeout=900)
+
+
+def test_smoke_workflow_end_to_end(smoke_run):
+    tmp_path, config, r = smoke_run
     assert r.returncode == 0, r.stdout[-5000:] + r.stderr[-5000:]
     import pandas as pd
 
@@ -228,3 +235,49 @@ def test_smoke_workflow_end_to_end(tmp_path):
         assert (res / "figures" / f"fig{n}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     for name in study.study_cases(config):
         assert (res / "runs" / f"{name}.yaml").exists()
+    # the table says where an interval is not possible: one replica per point
+    assert (summary.replicas == 1).all() and (summary.interval_from.str.startswith("none")).all()
+
+
+def _clone(dest):
+    """A fresh copy of the checkout (no git data, results or tests): the workflow and its solver."""
+    shutil.copytree(ROOT, dest, ignore=shutil.ignore_patterns(".git", "results", "tests", "docs", ".snakemake",
+                                                               "__pycache__", "*.egg-info"))
+    return dest
+
+
+def test_a_changed_default_reruns_the_cases_and_an_unchanged_one_none(smoke_run, tmp_path):
+    """After the smoke workflow: its case files and each run's stored case are the resolved case
+    (every key with the solver's defaults); from a fresh copy of the checkout, ``snakemake -n``
+    schedules no solver job, and after one default of solver/data/case.schema.yaml changes
+    (``initial_agglomerate_motion``: flow -> rest), every solver job again."""
+    from solver.case import schema as case_schema
+
+    workdir, config, r = smoke_run
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    runs = workdir / "results" / "runs"
+    name = "doublet_phi0.062_h0"
+    written = yaml.safe_load((runs / f"{name}.yaml").read_text())
+    assert written == case_schema.validate(written) and written["initial_agglomerate_motion"] == "flow"
+    with xr.open_dataset(runs / f"{name}.nc") as ds:
+        assert yaml.safe_load(ds.attrs["case_yaml"]) == written
+        assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?|unknown", ds.attrs["code_commit"])
+    clone = _clone(tmp_path / "clone")
+    env = dict(os.environ, PYTHONPATH=str(clone))
+    cfg = workdir / "config.yaml"
+
+    def dry():
+        cmd = [sys.executable, "-m", "snakemake", "-n", "--cores", "2", "-s", str(clone / "Snakefile"),
+               "--directory", str(workdir), "--configfile", str(cfg)]
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
+        assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+        return scheduled(out.stdout)
+
+    assert dry() == []
+    schema_file = clone / "solver" / "data" / "case.schema.yaml"
+    text = schema_file.read_text()
+    block = text[text.index("  initial_agglomerate_motion:"):]
+    block = block[:block.index("default: flow") + len("default: flow")]
+    schema_file.write_text(text.replace(block, block.replace("default: flow", "default: rest")))
+    every = set(study.study_cases(config)) | set(config["cases"])
+    assert set(dry()) == every
