@@ -74,7 +74,7 @@ def test_jackknife_of_a_mean_is_the_batch_means_error():
     assert iv.se == pytest.approx(means.std(ddof=1) / np.sqrt(12))
     assert iv.hi - iv.value == pytest.approx(2.200985160082949 * iv.se)  # t_{11}, 97.5 %
     one = unc.jackknife(lambda t: t[0] / t[1], b[:1])
-    assert np.isnan(one.se) and unc.verdict(unc.difference(one, one)) == "unresolved"
+    assert np.isnan(one.se) and unc.verdict(unc.difference(one, one)) == "untestable"  # no interval at all
 
 
 def test_student_t_factors():

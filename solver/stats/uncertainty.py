@@ -12,7 +12,12 @@ are nearly independent, and
   percentile of the pooled histogram) gets its standard error from the **delete-one-batch
   jackknife** (Quenouille-Tukey on batches; for a mean of equal batches it is exactly the
   batch-means standard error s/sqrt(k)) and
-- a two-sided interval from Student's t with k - 1 degrees of freedom.
+- a two-sided interval from Student's t with k - 1 degrees of freedom (``scipy.stats.t``).
+
+Across **independent replicas** (runs with different seeds, :func:`replica_interval`) every
+statistic of a run gets the t interval of its replica values, R - 1 degrees of freedom, with no
+integral time to estimate: the intervals of the tables. :func:`detect_equilibration` checks the
+spin-up (Chodera 2016, the start that maximises the effective samples of the rest).
 
 The integral time comes from the series itself (:func:`integral_time`: the integrated
 autocorrelation with Sokal's automatic window). With a window of :data:`SOKAL_WINDOW` and batches
@@ -22,12 +27,11 @@ make it too narrow.
 
 Plain functions on arrays; the F_n* statistics built on them are in ``solver/stats/contact_statistics.py``.
 """
-import functools
 import math
-from statistics import NormalDist  # the standard library's (absolute import)
 from typing import NamedTuple
 
 import numpy as np
+from scipy import stats
 
 #: confidence level of every interval
 LEVEL = 0.95
@@ -49,51 +53,15 @@ class Interval(NamedTuple):
     hi: object
 
 
-def _t_central(t, nu):
-    """P(|T| <= t) of Student's t with integer ``nu`` >= 1 degrees of freedom: the finite series
-    in theta = atan(t / sqrt(nu)) (Abramowitz & Stegun 26.7.3-4)."""
-    th = math.atan(t / math.sqrt(nu))
-    s, c2 = math.sin(th), math.cos(th) ** 2
-    if nu % 2:
-        term, acc = 1.0, 1.0
-        for k in range(1, (nu - 1) // 2):
-            term *= c2 * (2 * k) / (2 * k + 1)
-            acc += term
-        return 2.0 / math.pi * (th + (s * math.cos(th) * acc if nu > 1 else 0.0))
-    term, acc = 1.0, 1.0
-    for k in range(1, nu // 2):
-        term *= c2 * (2 * k - 1) / (2 * k)
-        acc += term
-    return s * acc
-
-
-@functools.lru_cache(maxsize=4096)
-def _t_factor(level, nu):
-    """Two-sided t factor at integer ``nu``: bisection of :func:`_t_central` up to 200 degrees of
-    freedom, the Cornish-Fisher expansion in 1/nu about the normal quantile beyond (A&S 26.7.5;
-    error < 1e-7 there)."""
-    if nu > 200:
-        z = NormalDist().inv_cdf(0.5 + 0.5 * level)
-        g = [(z ** 3 + z) / 4, (5 * z ** 5 + 16 * z ** 3 + 3 * z) / 96,
-             (3 * z ** 7 + 19 * z ** 5 + 17 * z ** 3 - 15 * z) / 384]
-        return z + sum(gi / nu ** (i + 1) for i, gi in enumerate(g))
-    lo, hi = 0.0, 1.0
-    while _t_central(hi, nu) < level:
-        hi *= 2.0
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if _t_central(mid, nu) < level else (lo, mid)
-        if hi - lo < 1e-12 * hi:
-            break
-    return 0.5 * (lo + hi)
-
-
 def t_quantile(level, dof):
-    """Two-sided Student-t factor t: P(|T_dof| <= t) = level; a fractional ``dof`` (Welch) is
-    rounded down (the wider interval); NaN for dof < 1 or NaN. Works elementwise on arrays."""
+    """Two-sided Student-t factor t: P(|T_dof| <= t) = level (``scipy.stats.t``); a fractional
+    ``dof`` (Welch) is rounded down (the wider interval); NaN for dof < 1 or NaN. Works
+    elementwise on arrays."""
     dof = np.asarray(dof, dtype=float)
-    out = np.array([_t_factor(level, int(d)) if np.isfinite(d) and d >= 1 else np.nan for d in dof.ravel()])
-    return float(out[0]) if dof.ndim == 0 else out.reshape(dof.shape)
+    ok = np.isfinite(dof) & (dof >= 1)
+    with np.errstate(invalid="ignore"):
+        out = np.where(ok, stats.t.ppf(0.5 + 0.5 * level, np.floor(np.where(ok, dof, 1.0))), np.nan)
+    return float(out) if dof.ndim == 0 else out
 
 
 def autocorrelation(x):
@@ -125,6 +93,31 @@ def integral_time(x, dt=1.0, window=SOKAL_WINDOW):
     lags = np.arange(1, rho.size)
     ok = np.flatnonzero(lags >= window * tau)
     return float(dt * max(tau[ok[0]] if ok.size else tau[-1], 1e-12))
+
+
+def detect_equilibration(x, dt=1.0, n_starts=50, min_rest=0.25):
+    """The start of the equilibrated part of a series (a run's spin-up check; Chodera 2016, as
+    ``pymbar.timeseries.detect_equilibration``): among ``n_starts`` candidate starts t0 evenly
+    spaced over the first ``1 - min_rest`` of ``x`` (n,), the one that maximises the effective
+    sample count of the rest, N_eff(t0) = (n - t0) / g(t0), g the statistical inefficiency
+    (:func:`integral_time` of ``x[t0:]`` in samples, at least 1). Returns (t0 in units of ``dt``
+    from the start, g in samples, N_eff). A transient at the start inflates g of every rest that
+    holds it, so the best start lies past it; a stationary series gives t0 near 0. NaN for a
+    series shorter than 16 samples."""
+    x = np.asarray(x, dtype=float)
+    n = x.shape[0]
+    if n < 16:
+        return float("nan"), float("nan"), float("nan")
+    starts = np.unique(np.linspace(0, int(n * (1.0 - min_rest)), n_starts).astype(int))
+    best = (-1.0, 0, 1.0)
+    for t0 in starts:
+        g = integral_time(x[t0:])
+        g = max(g, 1.0) if np.isfinite(g) else float(n - t0)
+        neff = (n - t0) / g
+        if neff > best[0]:
+            best = (neff, int(t0), g)
+    neff, t0, g = best
+    return float(t0 * dt), float(g), float(neff)
 
 
 def blocks_per_batch(tau, block, factor=BATCH_FACTOR):
@@ -176,14 +169,39 @@ def difference(a, b, level=LEVEL):
     return Interval(_out(d), _out(se), _out(dof), _out(d - t * se), _out(d + t * se))
 
 
+#: the verdict kinds of a comparison (:func:`verdict`)
+VERDICTS = ("yes", "no", "unresolved", "untestable")
+
+
 def verdict(diff, direction=1):
     """Whether a difference confirms a finding that expects the sign ``direction`` (+1 or -1):
     "yes" when its interval excludes zero on that side, "no" when it excludes zero on the other,
-    "unresolved" otherwise (also without an interval)."""
+    "unresolved" when it holds zero, "untestable" when there is no interval (a side without one:
+    one replica, too few batches, no events)."""
     lo, hi = (diff.lo, diff.hi) if direction > 0 else (-diff.hi, -diff.lo)
     if not (np.isfinite(lo) and np.isfinite(hi)):
-        return "unresolved"
+        return "untestable"
     return "yes" if lo > 0 else ("no" if hi < 0 else "unresolved")
+
+
+def replica_interval(values, level=LEVEL):
+    """:class:`Interval` of the mean of independent replica values (one per run, e.g. one seed
+    each after its own spin-up): the mean, se = s / sqrt(R), Student t with R - 1 degrees of
+    freedom (``scipy.stats.t``); valid for any statistic of a run (a quantile, a maximum, a rate)
+    without an integral time. NaN values (runs that give none) are left out; with fewer than two
+    values the interval is NaN."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    r = v.size
+    nan = float("nan")
+    if r == 0:
+        return Interval(nan, nan, nan, nan, nan)
+    mean = float(v.mean())
+    if r < 2:
+        return Interval(mean, nan, nan, nan, nan)
+    se = float(v.std(ddof=1) / math.sqrt(r))
+    t = t_quantile(level, r - 1)
+    return Interval(mean, se, float(r - 1), mean - t * se, mean + t * se)
 
 
 def with_floor(iv, se_floor, level=LEVEL):
@@ -197,62 +215,12 @@ def with_floor(iv, se_floor, level=LEVEL):
     return Interval(iv.value, se, iv.dof, iv.value - t * se, iv.value + t * se)
 
 
-def _gamma_p(a, x):
-    """Regularised lower incomplete gamma function P(a, x) = gamma(a, x) / Gamma(a), a > 0, x >= 0:
-    its series for x < a + 1, else 1 - the continued fraction of Q(a, x) (modified Lentz; Numerical
-    Recipes 6.2), both to double precision."""
-    if x <= 0.0:
-        return 0.0
-    log_front = -x + a * math.log(x) - math.lgamma(a)
-    if x < a + 1.0:
-        term = total = 1.0 / a
-        ap = a
-        for _ in range(100_000):
-            ap += 1.0
-            term *= x / ap
-            total += term
-            if abs(term) < abs(total) * 1e-16:
-                break
-        return min(1.0, total * math.exp(log_front))
-    tiny = 1e-300
-    b = x + 1.0 - a
-    c, d = 1.0 / tiny, 1.0 / b
-    h = d
-    for i in range(1, 100_000):
-        an = -i * (i - a)
-        b += 2.0
-        d = an * d + b
-        d = tiny if abs(d) < tiny else d
-        c = b + an / c
-        c = tiny if abs(c) < tiny else c
-        d = 1.0 / d
-        delta = d * c
-        h *= delta
-        if abs(delta - 1.0) < 1e-16:
-            break
-    return max(0.0, 1.0 - math.exp(log_front) * h)
-
-
-def _gamma_quantile(a, p):
-    """x with P(a, x) = p (0 < p < 1), by bisection (P is increasing in x)."""
-    lo, hi = 0.0, max(1.0, 2.0 * a)
-    while _gamma_p(a, hi) < p:
-        lo, hi = hi, 2.0 * hi
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if _gamma_p(a, mid) < p else (lo, mid)
-        if hi - lo <= 1e-13 * hi:
-            break
-    return 0.5 * (lo + hi)
-
-
 def poisson_rate_interval(k, exposure, level=LEVEL):
     """:class:`Interval` of the rate k / exposure of a Poisson count ``k`` (events) seen over
     ``exposure`` (e.g. parents x time at risk): Garwood's exact two-sided interval (1936),
     mu_lo = 0 for k = 0, else P(N >= k; mu_lo) = alpha/2, and P(N <= k; mu_hi) = alpha/2, with
-    alpha = 1 - level, through P(N >= k; mu) = P(k, mu), the regularised lower incomplete gamma
-    function (:func:`_gamma_p`; no scipy), i.e. the chi^2 quantiles chi2(alpha/2; 2k)/2 and
-    chi2(1 - alpha/2; 2k + 2)/2. Both limits divided by ``exposure``; ``se`` is sqrt(k)/exposure
+    alpha = 1 - level: the chi^2 quantiles chi2(alpha/2; 2k)/2 and chi2(1 - alpha/2; 2k + 2)/2
+    (``scipy.stats.chi2``). Both limits divided by ``exposure``; ``se`` is sqrt(k)/exposure
     (``dof`` NaN). It covers the true rate in at least ``level`` of repeats (conservative: the count
     is discrete). All NaN for a non-positive or non-finite exposure."""
     if isinstance(k, float) and k.is_integer():
@@ -265,8 +233,8 @@ def poisson_rate_interval(k, exposure, level=LEVEL):
     if not (math.isfinite(exposure) and exposure > 0):
         return Interval(nan, nan, nan, nan, nan)
     alpha = 1.0 - float(level)
-    lo = 0.0 if k == 0 else _gamma_quantile(k, 0.5 * alpha)
-    hi = _gamma_quantile(k + 1, 1.0 - 0.5 * alpha)
+    lo = 0.0 if k == 0 else float(stats.chi2.ppf(0.5 * alpha, 2 * k)) / 2.0
+    hi = float(stats.chi2.ppf(1.0 - 0.5 * alpha, 2 * k + 2)) / 2.0
     return Interval(k / exposure, math.sqrt(k) / exposure, nan, lo / exposure, hi / exposure)
 
 

@@ -269,7 +269,8 @@ def test_a_changed_default_reruns_the_cases_and_an_unchanged_one_none(smoke_run,
     def dry():
         cmd = [sys.executable, "-m", "snakemake", "-n", "--cores", "2", "-s", str(clone / "Snakefile"),
                "--directory", str(workdir), "--configfile", str(cfg)]
-        out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
+        # cwd: not this checkout, whose solver `python -m` would put first on the path
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path)
         assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
         return scheduled(out.stdout)
 

@@ -91,6 +91,26 @@ def block_parts(ds):
     return parts[ds["block_steps"].values > 0]
 
 
+def episodes(ds):
+    """(n_blocks, 2, n_x) exceedance episodes per time block, side (tensile, compressive) and
+    threshold ``episode_threshold`` (the blocks that hold steps only); None for a file without them."""
+    if not has_blocks(ds) or "episodes_block_tensile" not in ds:
+        return None
+    ep = np.stack([ds[f"episodes_block_{s}"].transpose("block", "episode_threshold").values
+                   for s in ("tensile", "compressive")], axis=1)
+    return ep[ds["block_steps"].values > 0]
+
+
+def block_agg_max(ds):
+    """(n_blocks, 2, n_agg) block maxima of F_n* and -F_n* per time block and agglomerate (the
+    blocks that hold steps only); None for a file without them."""
+    if not has_blocks(ds) or "Fn_star_block_agg_max_tensile" not in ds:
+        return None
+    bm = np.stack([ds[f"Fn_star_block_agg_max_{s}"].transpose("block", "agglomerate").values
+                   for s in ("tensile", "compressive")], axis=1)
+    return bm[ds["block_steps"].values > 0]
+
+
 def block_length(ds):
     """Length of the time blocks, 1/gamma_w (NaN without blocks)."""
     if not has_blocks(ds):
