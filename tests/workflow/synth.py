@@ -4,18 +4,50 @@ import numpy as np
 import xarray as xr
 import yaml
 
+from solver.stats.contact_statistics import EPISODE_GAP, EPISODE_X
+
 EDGES = np.arange(-200.0, 200.0 + 0.25, 0.5)
 THRESHOLDS = 10.0 ** (np.arange(61) / 20.0)
 N_PER = {"doublet": 2, "triplet": 3, "quadruplet": 4}
 CONTACTS_PER = {"doublet": 1, "triplet": 3, "quadruplet": 6}
 
 
-def blocks(fn, block_steps, collisions, rng):
+def agg_max(fn, per):
+    """(steps, 2, n_agg): per step the largest F_n* and -F_n* of each agglomerate's ``per``
+    consecutive contacts."""
+    g = fn.reshape(fn.shape[0], -1, per)
+    return np.stack([g.max(axis=2), (-g).max(axis=2)], axis=1)
+
+
+def episode_starts(m, T, xs=EPISODE_X, gap=EPISODE_GAP):
+    """(steps, ..., n_x, n_agg) whether an exceedance episode starts at a step, from the per-step
+    agglomerate maxima ``m`` (steps, ..., n_agg), steps every 1/T: the step is at or above x and
+    the last step at or above x lies more than ``gap`` (1/gamma_w) back, or there is none (the
+    solver's declustering, ``ContactStatistics``, written with arrays)."""
+    xs = np.asarray(xs, dtype=float)
+    above = m[..., None, :] >= xs[:, None]
+    n = m.shape[0]
+    step = np.arange(n).reshape((n,) + (1,) * (above.ndim - 1))
+    last = np.maximum.accumulate(np.where(above, step, -(10 ** 9)), axis=0)
+    before = np.concatenate([np.full_like(last[:1], -(10 ** 9)), last[:-1]], axis=0)
+    return above & ((step - before) / T > gap)
+
+
+def blocks(fn, block_steps, collisions, rng, per=1):
     """The time-block variables of the per-step F_n* ``fn`` (steps, contacts): blocks of
     ``block_steps`` steps, ``collisions`` shared out at random."""
     n_blocks = -(-fn.shape[0] // block_steps)
+    m = agg_max(fn, per)
+    starts = episode_starts(m, block_steps).sum(axis=-1)  # (steps, 2, n_x); blocks of 1/gamma_w
+    ep = np.array([starts[i * block_steps:(i + 1) * block_steps].sum(axis=0) for i in range(n_blocks)])
+    bmax = np.array([m[i * block_steps:(i + 1) * block_steps].max(axis=0) for i in range(n_blocks)])
     per = [fn[i * block_steps:(i + 1) * block_steps] for i in range(n_blocks)]
     return dict(
+        episode_threshold=("episode_threshold", np.asarray(EPISODE_X)),
+        episodes_block_tensile=(("block", "episode_threshold"), ep[:, 0]),
+        episodes_block_compressive=(("block", "episode_threshold"), ep[:, 1]),
+        Fn_star_block_agg_max_tensile=(("block", "agglomerate"), bmax[:, 0]),
+        Fn_star_block_agg_max_compressive=(("block", "agglomerate"), bmax[:, 1]),
         block=("block", np.arange(n_blocks, dtype=float)),
         block_steps=("block", np.array([p.shape[0] for p in per])),
         Fn_star_block_counts=(("block", "Fn_star_bin"),
@@ -66,7 +98,7 @@ def dataset(agglomerate="quadruplet", phi=0.062, h_over_H=0.0, n_agg=10, width=5
     spheres = np.column_stack([rng.uniform(0, nx, ns), rng.uniform(0, H, ns), rng.uniform(2, H - 2, ns)])[None]
     trace_t = np.arange(int((spinup + stats) * T) + 1) / T
     case = dict(agglomerate=agglomerate, phi=phi, h_over_H=h_over_H, time=dict(spinup=spinup, stats=stats),
-                statistics=dict(block=1.0))
+                statistics=dict(block=1.0), seed=seed)
     ds = xr.Dataset(
         dict(
             t_star=("time", t_star),
@@ -90,7 +122,7 @@ def dataset(agglomerate="quadruplet", phi=0.062, h_over_H=0.0, n_agg=10, width=5
             snapshot_velocity=(("snapshot", "vec", "z", "x"), vel),
             snapshot_deformation_rate=(("snapshot", "z", "x"), rate),
             snapshot_sphere_position=(("snapshot", "sphere", "vec"), spheres),
-            **blocks(fn, T, 7, rng),
+            **blocks(fn, T, 7, rng, CONTACTS_PER[agglomerate]),
         ),
         coords=dict(x=("x", x), z=("z", z)),
         attrs=dict(Conventions="CF-1.8", scene="channel", status="complete", case_yaml=yaml.safe_dump(case),

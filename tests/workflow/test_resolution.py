@@ -39,12 +39,16 @@ def test_the_report_says_where_a_verdict_changes_between_radii(tmp_path):
     for a, widened in ((3, 9.0), (6, 5.0)):  # the contraction widens the PDFs at a = 3 only
         for k, (agg, phi) in enumerate((("quadruplet", 0.062), ("doublet", 0.031))):
             for h in (0.0, 0.3):
-                ds = synth.dataset(agglomerate=agg, phi=phi, h_over_H=h, width=5.0 if h == 0 else widened,
-                                   seed=100 * a + 10 * k, stats=20.0)  # the same draws at both h
-                ds.attrs["a"] = float(a)
-                p = tmp_path / f"res_a{a}_{study.case_id(agg, phi, h)}.nc"
-                ds.to_netcdf(p)
-                paths.append(str(p))
+                for r in (1, 2, 3):  # three replicas of each point at each radius
+                    ds = synth.dataset(agglomerate=agg, phi=phi, h_over_H=h, width=5.0 if h == 0 else widened,
+                                       seed=100 * a + 10 * k + r, stats=20.0)  # the same draws at both h
+                    ds.attrs["a"] = float(a)
+                    case = yaml.safe_load(ds.attrs["case_yaml"])
+                    case["resolution"] = {"a": a, "steps_per_shear_time": 500 * a // 3}
+                    ds.attrs["case_yaml"] = yaml.safe_dump(case)
+                    p = tmp_path / f"{study.replica_name(f'res_a{a}_{study.case_id(agg, phi, h)}', r)}.nc"
+                    ds.to_netcdf(p)
+                    paths.append(str(p))
     out = {"doc": str(tmp_path / "resolution.md"), "csv": str(tmp_path / "r.csv"),
            "verdicts_csv": str(tmp_path / "v.csv"), "pdfs": str(tmp_path / "f" / "pdfs.png"),
            "statistics": str(tmp_path / "f" / "statistics.png")}
@@ -54,7 +58,7 @@ def test_the_report_says_where_a_verdict_changes_between_radii(tmp_path):
         std = det[(det.measure == "std") & det.comparison.str.startswith(shape)].iloc[0]
         assert std.verdict_a3 == "yes" and std.verdict_a6 == "unresolved" and bool(std.changes)
     df = pd.read_csv(out["csv"])
-    assert sorted(df.a.unique()) == [3.0, 6.0] and len(df) == 8
+    assert sorted(df.a.unique()) == [3.0, 6.0] and len(df) == 8 and (df.replicas == 3).all()
     doc = open(out["doc"]).read()
     assert "change verdict between a = 3 and a = 6" in doc and "![PDFs at every radius]" in doc
     for f in ("pdfs", "statistics"):

@@ -28,14 +28,24 @@ def width_of(shape, phi, h):
     return 2.0 + 40 * phi + {"doublet": 0.0, "triplet": 1.0, "quadruplet": 1.2}[shape] + 6 * h
 
 
+R = 3  # replicas per point, as the default study
+
+
+def replica_files(d, shape, phi, h, replicas=R, seed0=0, **kw):
+    """The replicas of one synthetic point, named as the workflow names them, distinct seeds."""
+    name = study.case_id(shape, phi, h)
+    return [str(synth.write(d / f"{study.replica_name(name, k)}.nc", agglomerate=shape, phi=phi, h_over_H=h,
+                            seed=seed0 + k, **kw)) for k in range(1, replicas + 1)]
+
+
 @pytest.fixture(scope="module")
 def grid(tmp_path_factory):
+    """The 27 points of the study, three replicas each."""
     d = tmp_path_factory.mktemp("runs")
     paths = []
     for i, (shape, phi, h) in enumerate(study.study_points(AXES)):
         tail = "exponential" if (h == 0.3 and shape != "doublet") else "gaussian"
-        paths.append(str(synth.write(d / f"{study.case_id(shape, phi, h)}.nc", agglomerate=shape, phi=phi,
-                                     h_over_H=h, width=width_of(shape, phi, h), tail=tail, seed=i)))
+        paths += replica_files(d, shape, phi, h, seed0=10 * i, width=width_of(shape, phi, h), tail=tail)
     return paths
 
 
@@ -43,8 +53,8 @@ def grid(tmp_path_factory):
 def tables_out(grid, tmp_path_factory):
     """The files of ``tables.main`` on the synthetic study."""
     d = tmp_path_factory.mktemp("tables")
-    out = {k: str(d / f"{k}.{k.split('_')[-1]}") for k in ("summary_csv", "summary_md", "trends_csv", "trends_md",
-                                                            "trends_detail_csv")}
+    out = {k: str(d / f"{k}.{k.split('_')[-1]}") for k in ("summary_csv", "summary_md", "runs_csv", "trends_csv",
+                                                            "trends_md", "trends_detail_csv")}
     tables.main(grid, out)
     return out
 
@@ -68,8 +78,8 @@ def test_tail_fit_tells_gaussian_from_exponential():
 
 
 def test_summary_rows(grid):
-    df = tables.summary(grid)
-    assert len(df) == 27
+    df = tables.runs(grid)
+    assert len(df) == 27 * R
     row = df[df.case == "quadruplet_phi0.062_h0"].iloc[0]
     assert row.contacts == 60 and row.n_agglomerates == 10 and row.status == "complete"
     assert row.samples == row.contacts * row.stats_steps
@@ -89,10 +99,69 @@ def test_summary_rows(grid):
             assert row[f"{c}_lo"] <= row[c] <= row[f"{c}_hi"], c
     assert row.Fn_std_lo < width_of("quadruplet", 0.062, 0.0) < row.Fn_std_hi
     assert row.Fn_mean_lo < 1.0 < row.Fn_mean_hi
-    lap = df[df.case == "quadruplet_phi0.093_h0.3"].iloc[0]
-    assert lap.tail_shape_tensile_lo < 1.0 < lap.tail_shape_tensile_hi  # an exponential tail
+    lap = df[df.case.str.startswith("quadruplet_phi0.093_h0.3")]
+    # an exponential tail: at least two of the three replicas' 95 % intervals hold 1 (P = 0.993)
+    assert ((lap.tail_shape_tensile_lo < 1.0) & (1.0 < lap.tail_shape_tensile_hi)).sum() >= 2
     assert row.tail_shape_tensile_hi < 1.0  # a Gaussian one
     assert (df.stationary == "yes").mean() > 0.8  # stationary by construction (family-wise 5 % false alarms)
+    # counted events: episodes above 10 of Gaussian F_n* of width 5.5 (z = 1.6) at 50 steps per 1/gamma_w
+    assert 0 < row.rate_gt10 < 50 and row.rate_gt80 == 0
+    assert row.blockmax_abs_mean >= max(row.blockmax_tensile_mean, row.blockmax_compressive_mean)
+    assert row.blockmax_tensile_mean < row.Fn_max and row.blockmax_tensile_p90 >= row.blockmax_tensile_mean - 1e-9
+
+
+def test_point_summary_has_an_interval_for_every_statistic_from_the_replicas(grid):
+    """One row per point: the replica count, the seeds, and every statistic, event rate and block
+    maximum with its Student-t interval across the replicas (R - 1 degrees of freedom)."""
+    from solver.stats import replicas
+
+    runs = tables.runs(grid)
+    df = tables.summary(runs)
+    assert len(df) == 27 and (df.replicas == R).all() and (df.interval_dof == R - 1).all()
+    assert (df.interval_from == f"replicas (Student t, {R - 1} dof)").all()
+    row = df[df.case == "quadruplet_phi0.062_h0"].iloc[0]
+    assert row.seeds == ",".join(str(10 * 21 + k) for k in (1, 2, 3))  # point 21 of the axes, seeds 211-213
+    mine = runs[runs.case.str.startswith("quadruplet_phi0.062_h0") & (runs.h_over_H == 0)]
+    for name in replicas.POINT_NAMES:
+        c = tables.column(name)
+        if row[c] == 0:  # no such events at width 5.5 (beyond 30 or 60): the error of one event remains
+            assert name.startswith(("P_", "rate_")) and row[f"{c}_lo"] == 0 and row[f"{c}_hi"] > 0, c
+            continue
+        assert row[f"{c}_lo"] < row[c] < row[f"{c}_hi"], c
+        assert row[c] == pytest.approx(mine[c].mean(), rel=1e-9), c  # the replica mean
+    assert row.Fn_std_lo < width_of("quadruplet", 0.062, 0.0) < row.Fn_std_hi
+
+
+def test_one_replica_gives_no_interval_and_untestable_verdicts(tmp_path):
+    paths = [p for phi in (0.031, 0.062) for p in replica_files(tmp_path, "quadruplet", phi, 0.0, replicas=1,
+                                                                 width=width_of("quadruplet", phi, 0.0))]
+    df = tables.summary(paths)
+    assert (df.replicas == 1).all() and df.interval_from.str.startswith("none: one run").all()
+    assert df.Fn_std_lo.isna().all()
+    det = tables.trend_details(df)
+    assert len(det) and (det.verdict == "untestable").all()
+    assert "0 yes, 0 no, 0 unresolved, 1 untestable of 1" in tables.trends(df, det).all_cases.tolist()
+
+
+def test_runs_of_different_settings_are_not_compared(tmp_path):
+    """Replicas that differ in a setting, a seed used twice, and two points compared along phi that
+    differ in their window are refused, naming both files."""
+    a = replica_files(tmp_path, "quadruplet", 0.031, 0.0, replicas=2)
+    other = tmp_path / "other"
+    other.mkdir()
+    b = replica_files(other, "quadruplet", 0.031, 0.0, replicas=1, seed0=5, stats=10.0)  # seed 6, a shorter window
+    with pytest.raises(ValueError, match=r"replicas of one point.*time\.stats: 20\.0 against 10\.0") as err:
+        tables.summary(a + b)
+    assert a[0] in str(err.value) and b[0] in str(err.value)
+    twice = replica_files(other, "quadruplet", 0.031, 0.0, replicas=1, seed0=0)  # seed 1 again
+    with pytest.raises(ValueError, match="same seed 1") as err:
+        tables.summary(a + twice)
+    assert a[0] in str(err.value) and twice[0] in str(err.value)
+    c = replica_files(other, "quadruplet", 0.062, 0.0, replicas=2, stats=10.0)
+    df = tables.summary(a + c)
+    with pytest.raises(ValueError, match=r"compared along phi.*time\.stats") as err:
+        tables.trend_details(df)
+    assert a[0] in str(err.value) and c[0] in str(err.value)
 
 
 def test_drifting_case_is_named(tmp_path):
@@ -117,19 +186,25 @@ def test_trends_find_the_seed_in_a_world_built_to_hold_it(grid, tables_out):
     assert det.in_seed[det.comparison.str.contains("phi=0.062: h/H")].all()
     shape = det[det.kind == "shape"]
     assert len(shape) == 12 and (shape.verdict == "yes").mean() >= 0.5  # Laplace at h/H = 0.3
-    assert set(det.verdict) <= {"yes", "no", "unresolved"}
-    assert (det.note != "").sum() == 5  # the seed's exception: doublets at h/H = 0.3, compressive tails
+    assert set(det.verdict) <= {"yes", "no", "unresolved"}  # every point has its interval
+    # the seed's exception: doublets at h/H = 0.3, compressive tails (4 rates, block maxima, p0.1)
+    assert (det.note != "").sum() == 6
     tr = tables.trends(df, det)
     assert tr[tr.kind == "body"].verdict.tolist() == ["yes"] * 6
+    # the peak level: the mean block maximum of |F_n*| with its interval against 20
     peaks = df.copy()
-    peaks["Fn_max"], peaks["Fn_min"] = 48.0, -30.0
-    assert tables.trend_peak_level(peaks)[1] == "yes"
-    peaks["Fn_max"], peaks["Fn_min"] = 12.0, -9.0
-    assert tables.trend_peak_level(peaks)[1] == "no"
+    for value, se, word in ((48.0, 2.0, "yes"), (12.0, 1.0, "no"), (21.0, 2.0, "unresolved"),
+                            (48.0, np.nan, "untestable")):
+        t = 4.302652729911275  # Student t, 2 degrees of freedom, 97.5 %
+        peaks["blockmax_abs_mean"], peaks["blockmax_abs_mean_se"] = value, se
+        peaks["blockmax_abs_mean_lo"], peaks["blockmax_abs_mean_hi"] = value - t * se, value + t * se
+        verdict, numbers = tables.trend_peak_level(peaks)[1:]
+        assert verdict == word and f"27 {word}" in numbers
     out = tables_out
-    assert pd.read_csv(out["trends_csv"]).shape[0] == len(tr) == 1 + sum(len(m) for _, _, m in tables.FINDINGS)
+    assert pd.read_csv(out["trends_csv"]).shape[0] == len(tr) == 1 + sum(len(m) for *_, m in tables.FINDINGS)
     assert pd.read_csv(out["trends_detail_csv"]).shape[0] == len(det)
     assert open(out["summary_md"]).read().count("\n") >= 29
+    assert len(pd.read_csv(out["runs_csv"])) == 27 * R and len(pd.read_csv(out["summary_csv"])) == 27
 
 
 def test_trends_turn_unresolved_when_the_noise_grows(tmp_path):
@@ -137,9 +212,11 @@ def test_trends_turn_unresolved_when_the_noise_grows(tmp_path):
     block modulated at random: the body verdicts go from yes to mostly unresolved."""
     verdicts = {}
     for noise in (0.0, 1.0):
-        paths = [str(synth.write(tmp_path / f"{study.case_id('quadruplet', phi, 0.0)}_{noise}.nc", agglomerate="quadruplet",
-                                 phi=phi, width=width_of("quadruplet", phi, 0.0), seed=i, block_noise=noise))
-                 for i, phi in enumerate(PHIS)]
+        d = tmp_path / f"noise{noise}"
+        d.mkdir()
+        paths = [p for i, phi in enumerate(PHIS) for p in replica_files(d, "quadruplet", phi, 0.0, seed0=10 * i,
+                                                                        width=width_of("quadruplet", phi, 0.0),
+                                                                        block_noise=noise)]
         det = tables.trend_details(tables.summary(paths))
         verdicts[noise] = det[det.kind == "body"].verdict.tolist()
     assert verdicts[0.0] == ["yes"] * 4
@@ -170,7 +247,7 @@ def test_breakage_table_and_figure(grid, tmp_path):
     breakage.main(grid, ranges, AXES, out)
     df = pd.read_csv(out["csv"])
     assert df.threshold.between(10, 100).all() and set(df["mode"]) == {"tensile", "compressive"}
-    assert len(df) == 27 * 2 * 21  # 10**(k/20) for k = 20..40
+    assert len(df) == 27 * R * 2 * 21  # 10**(k/20) for k = 20..40
     assert df.fraction_crossed.between(0, 1).all()
     # a larger threshold is crossed by no more agglomerates
     for _, g in df.groupby(["case", "mode"]):
@@ -207,14 +284,22 @@ def test_results_doc_restates_the_tables(grid, tables_out, tmp_path):
                breakage=brk, figures=[str(fig)])
     out = dict(doc=str(tmp_path / "docs" / "results.md"), figures=[str(tmp_path / "fig6_copy.png")],
                **{f"{k}_csv": str(tmp_path / f"copy_{k}.csv") for k in ("summary", "trends", "trends_detail", "breakage")})
-    profile = {"resolution": {"a": 3, "steps_per_shear_time": 500}, "time": {"spinup": 10, "stats": 40}, "mach_cap": 0.15}
-    results_doc.main(inp, out, {"profile": profile, "root": str(tmp_path)})
+    results_doc.main(inp, out, {"root": str(tmp_path)})
     doc = open(out["doc"]).read()
     facts = results_doc.run_facts(grid)
-    assert f"{facts.wall_time_s.sum():.0f} s of one-thread solver jobs for 27 cases" in doc
+    assert f"{facts.wall_time_s.sum():.0f} s of one-thread solver jobs for {27 * R} runs" in doc
+    # the profile of the runs read, from their own resolved cases, with their seeds and commits
+    assert "1.0/γ̇w of spin-up and 20.0/γ̇w of statistics per run" in doc
+    assert "(3 replica(s) per point)" in doc and "3 replicas per point (Student t" in doc
+    assert "Runs made by commit(s) " in doc
     tr = pd.read_csv(tab["trends_csv"])
     for r in tr.itertuples():
         assert r.all_cases in doc
     assert sum(line.startswith("| ") for line in doc.splitlines()) == 1 + 27
     assert pd.read_csv(out["summary_csv"]).shape == pd.read_csv(tab["summary_csv"]).shape
     assert open(out["figures"][0], "rb").read() == fig.read_bytes()
+    # runs of different resolved settings are not reported as one study
+    odd = str(synth.write(tmp_path / "odd.nc", agglomerate="doublet", spinup=2.0, seed=99))
+    with pytest.raises(ValueError, match=r"runs of one study.*time\.spinup: 1\.0 against 2\.0") as err:
+        results_doc.run_facts(grid[:2] + [odd])
+    assert grid[0] in str(err.value) and odd in str(err.value)

@@ -17,6 +17,7 @@ rule tables:
     output:
         summary_csv=report("results/tables/summary.csv", caption="../report/summary.rst", category="Tables"),
         summary_md="results/tables/summary.md",
+        runs_csv="results/tables/summary_runs.csv",
         trends_csv=report("results/tables/trends.csv", caption="../report/trends.rst", category="Tables"),
         trends_md="results/tables/trends.md",
         trends_detail_csv="results/tables/trends_detail.csv",
@@ -90,7 +91,6 @@ rule results_doc:
         breakage_csv="docs/data/default-study/breakage.csv",
         figures=[f"docs/figures/{f}" for f in REPORT_FIGURES],
     params:
-        profile=config["profile"],
         root=workflow.basedir,
     log:
         "results/logs/results_doc.log",

@@ -37,6 +37,12 @@ def _under(key, prefixes):
     return any(key == p or key.startswith(p + ".") for p in prefixes)
 
 
+def under(case, axis):
+    """The values of a case under the key ``axis`` (``phi``, or a block such as ``resolution``), as
+    a sorted tuple of (dotted key, value): what identifies a point along that axis."""
+    return tuple(sorted((k, v) for k, v in flat(case).items() if _under(k, (axis,))))
+
+
 def differing(a, b, allowed=(), ignore=OPERATIONAL):
     """Dotted keys whose values differ between the cases ``a`` and ``b`` (missing on one side
     counts), leaving out keys under ``allowed`` (the compared axes) and ``ignore``."""
