@@ -170,3 +170,22 @@ def test_integral_time_of_white_noise_and_of_a_constant():
     assert np.isnan(unc.integral_time(np.ones(100)))
     assert unc.blocks_per_batch(float("nan"), 1.0) == 1
     assert unc.blocks_per_batch(0.3, 1.0) == 3  # 8 x 0.3 = 2.4 -> 3 blocks
+
+
+def test_equilibration_is_detected_past_a_transient_and_near_the_start_of_a_stationary_series():
+    """``detect_equilibration``: an AR(1) series (integral time 19 steps, sd 2.29) that starts 10 sd
+    off and relaxes over 200 steps: the detected start leaves a bias of the rest's mean below the
+    rest's own standard error (sd sqrt(tau / n)); the same series without the transient: a start
+    in the first quarter (the rest keeps most of the samples)."""
+    rng = np.random.default_rng(21)
+    n, sd = 4000, 1 / np.sqrt(1 - PHI ** 2)
+    for x in ar1(rng, n, 5):
+        drift = 10 * sd * np.exp(-np.arange(n) / 200.0)
+        t0, g, neff = unc.detect_equilibration(x + drift)
+        t0 = int(t0)
+        bias = drift[t0:].mean()
+        assert bias < sd * np.sqrt(TAU / (n - t0)), (t0, bias)
+        assert neff == pytest.approx((n - t0) / g)
+        s0, _, _ = unc.detect_equilibration(x)
+        assert s0 < n / 4, s0
+    assert np.isnan(unc.detect_equilibration(np.zeros(8))[0])

@@ -18,10 +18,9 @@ Per run (:func:`run_values`), besides the pooled statistics of
   the largest value of the whole run (which grows with its length and its number of contacts).
 
 :func:`point_intervals` turns the replica values of one point into one :class:`Interval` per
-statistic; counts of rare events keep at least the Poisson error of the pooled count.
+statistic; a count whose replicas agree exactly (rare events: often all zero) gets Garwood's
+Poisson interval on the pooled count instead of the empty t interval.
 """
-import math
-
 import numpy as np
 
 from . import contact_statistics as cs
@@ -85,19 +84,23 @@ def point_intervals(runs, level=uncertainty.LEVEL):
     """{name: Interval} of one study point from its replicas ``runs`` [(values, counts) of
     :func:`run_values`]: the replica mean with the Student-t interval of R - 1 degrees of freedom
     (:func:`solver.stats.uncertainty.replica_interval`); NaN intervals with one replica. An event
-    rate, a tail mass and the collision rate keep at least the Poisson error of their pooled count
-    (sqrt(max(count, 1)) over the pooled exposure; events cluster, so their variance is at least
-    Poisson's), and their intervals are cut at zero."""
+    rate, a tail mass or the collision rate whose replica values agree exactly (se = 0: no events,
+    or the same count in every replica) gets Garwood's exact Poisson interval of the pooled count
+    over the pooled exposure (values x contacts for a tail mass) instead; their intervals are cut
+    at zero. (Garwood's interval alone under-covers where the events cluster, the t interval alone
+    is empty where the replicas agree: ``tests/test_coverage.py``.)"""
     out = {}
     n_tot = sum(c["_n"] for _, c in runs)
     e_tot = sum(c["_exposure"] for _, c in runs if np.isfinite(c["_exposure"]))
     for name in POINT_NAMES:
         iv = uncertainty.replica_interval([v[name] for v, _ in runs], level)
-        if name in runs[0][1] and np.isfinite(iv.se):
-            count = sum(c[name] for _, c in runs)
+        if name in runs[0][1] and iv.se == 0:
+            count = int(round(sum(c[name] for _, c in runs)))
             scale = n_tot if name.startswith("P_") else e_tot
-            if scale > 0:
-                iv = uncertainty.with_floor(iv, math.sqrt(max(count, 1.0)) / scale, level)
+            g = uncertainty.poisson_rate_interval(count, scale, level)
+            # its half-width as a t standard error, so that a difference of two points carries it
+            iv = iv._replace(se=(g.hi - g.lo) / (2.0 * uncertainty.t_quantile(level, iv.dof)), lo=g.lo, hi=g.hi)
+        if name in runs[0][1] and np.isfinite(iv.lo):
             iv = iv._replace(lo=max(iv.lo, 0.0))
         out[name] = iv
     return out
