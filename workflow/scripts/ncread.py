@@ -91,24 +91,25 @@ def block_parts(ds):
     return parts[ds["block_steps"].values > 0]
 
 
+def _sides_per_block(ds, stem, dim):
+    """(n_blocks, 2, n) of the variables ``<stem>_tensile`` and ``<stem>_compressive`` (block, dim),
+    the blocks that hold steps only; None for a file without them."""
+    if not has_blocks(ds) or f"{stem}_tensile" not in ds:
+        return None
+    v = np.stack([ds[f"{stem}_{s}"].transpose("block", dim).values for s in ("tensile", "compressive")], axis=1)
+    return v[ds["block_steps"].values > 0]
+
+
 def episodes(ds):
     """(n_blocks, 2, n_x) exceedance episodes per time block, side (tensile, compressive) and
-    threshold ``episode_threshold`` (the blocks that hold steps only); None for a file without them."""
-    if not has_blocks(ds) or "episodes_block_tensile" not in ds:
-        return None
-    ep = np.stack([ds[f"episodes_block_{s}"].transpose("block", "episode_threshold").values
-                   for s in ("tensile", "compressive")], axis=1)
-    return ep[ds["block_steps"].values > 0]
+    threshold ``episode_threshold``; None for a file without them."""
+    return _sides_per_block(ds, "episodes_block", "episode_threshold")
 
 
 def block_agg_max(ds):
-    """(n_blocks, 2, n_agg) block maxima of F_n* and -F_n* per time block and agglomerate (the
-    blocks that hold steps only); None for a file without them."""
-    if not has_blocks(ds) or "Fn_star_block_agg_max_tensile" not in ds:
-        return None
-    bm = np.stack([ds[f"Fn_star_block_agg_max_{s}"].transpose("block", "agglomerate").values
-                   for s in ("tensile", "compressive")], axis=1)
-    return bm[ds["block_steps"].values > 0]
+    """(n_blocks, 2, n_agg) block maxima of F_n* and -F_n* per time block and agglomerate; None for
+    a file without them."""
+    return _sides_per_block(ds, "Fn_star_block_agg_max", "agglomerate")
 
 
 def block_length(ds):
