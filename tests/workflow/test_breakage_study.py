@@ -175,6 +175,9 @@ def breakable(strength=22.39, h_over_H=0.3, n_agg=5, failures=FAILURES, shift=0.
                     x=("x", np.arange(120) + 0.5), z=("z", np.arange(60) + 0.5), vec=("vec", [0, 1, 2]),
                     sphere=("sphere", np.arange(ns))),
         attrs=dict(status="complete", case_agglomerate="quadruplet", case_phi=0.062, case_h_over_H=h_over_H,
+                   case_yaml=yaml.safe_dump(dict(agglomerate="quadruplet", phi=0.062, h_over_H=h_over_H, seed=0,
+                                                 time=dict(spinup=START, stats=LENGTH), statistics=dict(block=1.0),
+                                                 bonds=dict(tensile=strength))),
                    case_bonds_tensile=strength, spinup_end_t_star=START, stats_t_star=LENGTH, L=120.0, H=60.0,
                    n_agglomerates=n_agg),
     )
@@ -256,6 +259,21 @@ def test_the_report_on_synthetic_runs(tmp_path):
     assert "![positions of the bond failures]" in doc
     for k in ("intact", "fragments", "positions"):
         assert open(out[k], "rb").read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_reference_of_other_settings_is_refused_naming_both_files(tmp_path):
+    """The breakable run and the unbreakable reference must share every resolved setting but the
+    bonds and the window: a reference of another seed is refused."""
+    r = tmp_path / f"{study.case_id('quadruplet', 0.062, 0.3)}.nc"
+    other = unbreakable(0.3)
+    case = yaml.safe_load(other.attrs["case_yaml"])
+    other.attrs["case_yaml"] = yaml.safe_dump({**case, "seed": 5})
+    other.to_netcdf(r)
+    p = tmp_path / "brk_quadruplet_phi0.062_h0.3_t22.39.nc"
+    breakable().to_netcdf(p)
+    with pytest.raises(ValueError, match=r"unbreakable reference.*seed: 0 against 5") as err:
+        breakage_study.table([str(p)], "tensile", {r.name[:-3]: str(r)})
+    assert str(p) in str(err.value) and str(r) in str(err.value)
 
 
 def test_a_run_without_bonds_is_refused_naming_the_file(tmp_path):

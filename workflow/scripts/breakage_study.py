@@ -9,6 +9,8 @@ point. Per case:
   (``solver.stats.uncertainty.poisson_rate_interval``);
 - beside it the first-passage outlook at the same threshold (= the strength) from the unbreakable
   run (``breakage.rates`` on ``first_passage_<mode>``), with its own Poisson interval;
+- the resolved settings of the two runs (``case_yaml``) checked alike but for the bonds and the
+  window (:data:`REFERENCE_AXES`), else refused naming both files;
 - the fraction of intact parents at the end, the fragment-size counts at the end
   (``fragment_count``) and the failures by mode (``bond_failure_mode``).
 
@@ -26,6 +28,7 @@ import pandas as pd  # noqa: E402
 
 import breakage  # noqa: E402  (the outlook's rates)
 import ncread  # noqa: E402
+import provenance  # noqa: E402
 import study  # noqa: E402
 from solver.stats import uncertainty  # noqa: E402
 
@@ -34,6 +37,9 @@ FAILURE_MODES = {1: "tensile", 2: "compressive", 3: "tangential", 4: "moment"}
 FRAGMENT_SIZES = (1, 2, 3, 4)
 #: the strength and the outlook's threshold are the same when within this relative distance
 THRESHOLD_RTOL = 5e-3
+#: where a breakable run and its unbreakable reference may differ: the bonds, and the window
+#: (the reference's is the study's; the rates are per time at risk)
+REFERENCE_AXES = ("bonds", "time.stats", "sampling.snapshots")
 #: the default w/L of the ridge (solver/data/case.schema.yaml), used if the file does not say
 W_OVER_L = 0.1
 
@@ -141,6 +147,7 @@ def case_row(path, mode, references):
         if missing:
             raise ValueError(f"{path}: no {', '.join(missing)}: not a run with finite bond strengths")
         agg, phi, h = ncread.point_of(ds)
+        case = provenance.resolved_case(ds, path)
         start, length = ncread.window(ds)
         n = n_parents(ds)
         first = parent_failure_times(ds["bond_failure_t_star"].values, ds["contact_agglomerate"].values, n)
@@ -153,6 +160,10 @@ def case_row(path, mode, references):
                parents=n, window_start=start, window_length=length, failed_parents=k, exposure=exposure,
                rate=iv.value, rate_lo=iv.lo, rate_hi=iv.hi)
     ref = references.get(study.case_id(agg, phi, h))
+    if ref:  # the two runs must start alike: the same resolved settings but the bonds and the window
+        with ncread.open_case(ref) as rds:
+            provenance.check_same(case, path, provenance.resolved_case(rds, ref), ref, allowed=REFERENCE_AXES,
+                                  what="a breakable run and its unbreakable reference")
     row.update(outlook(ref, mode, strength) if ref else
                {c: np.nan for c in COLUMNS if c.startswith("outlook_")})
     out_rate = row["outlook_rate"]
