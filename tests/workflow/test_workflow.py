@@ -100,6 +100,7 @@ def test_a_new_axis_value_schedules_exactly_its_jobs(tmp_path, triggers):
 
 def test_overrides_are_deep_merged_per_axis_value():
     config = default_config()
+    config["replicas"] = 1  # a seed per axis value: one replica only
     config["overrides"] = {"phi": {0.031: {"time": {"stats": 60}, "threads": 4}}, "h_over_H": {"0.3": {"seed": 7}}}
     cases = study.study_cases(config)
     low = cases["doublet_phi0.031_h0"]
