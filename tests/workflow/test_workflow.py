@@ -226,8 +226,12 @@ def test_smoke_workflow_end_to_end(smoke_run):
     assert (summary.n_agglomerates >= 1).all() and (summary.samples > 0).all()
     assert (summary.Fn_min <= summary.Fn_p01).all() and (summary.Fn_p99 <= summary.Fn_max).all()
     trends = pd.read_csv(res / "tables" / "trends.csv")
-    assert trends.finding.nunique() == 5 and set(trends.verdict) <= {"yes", "no", "unresolved", "mixed", "partly"}
-    assert len(pd.read_csv(res / "tables" / "trends_detail.csv")) > 0
+    # one replica per point: no interval anywhere, every comparison untestable
+    assert trends.finding.nunique() == 5 and set(trends.verdict) == {"untestable"}
+    detail = pd.read_csv(res / "tables" / "trends_detail.csv")
+    assert len(detail) > 0 and (detail.verdict == "untestable").all()
+    runs = pd.read_csv(res / "tables" / "summary_runs.csv")
+    assert len(runs) == 27 and {"rate_gt10", "blockmax_abs_mean", "equilibrated_t_star", "code_commit"} <= set(runs.columns)
     assert {"Fn_std_lo", "Fn_std_hi", "P_gt10_lo", "tau_int", "n_batches", "stationary"} <= set(summary.columns)
     assert (res / "tables" / "breakage.csv").exists()
     single = pd.read_csv(res / "tables" / "summary_single_phase.csv")

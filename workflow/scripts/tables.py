@@ -78,8 +78,12 @@ def _run_values(ds, row):
     bm = ncread.block_agg_max(ds)
     ep = np.full((n_blocks, 2, len(statistics.EPISODE_X)), np.nan) if ep is None else ep
     bm = np.full((n_blocks, 2, 1), np.nan) if bm is None else bm
-    return replicas.run_values(ds["Fn_star_bin_edges"].values, parts, ep, bm, max(row["n_agglomerates"], 1),
-                               float(ds.attrs.get("steps_per_shear_time", np.nan)))
+    values, counts = replicas.run_values(ds["Fn_star_bin_edges"].values, parts, ep, bm, max(row["n_agglomerates"], 1),
+                                         float(ds.attrs.get("steps_per_shear_time", np.nan)))
+    for name in statistics.STAT_NAMES:  # within-bin interpolation may overshoot the run's true extremes
+        if name.startswith("p"):
+            values[name] = float(np.clip(values[name], row["Fn_min"], row["Fn_max"]))
+    return values, counts
 
 
 def _equilibrated(ds):
