@@ -64,13 +64,23 @@ def fake_results(workdir, names):
             os.utime(p, (stamp + 100 * i, stamp + 100 * i))
 
 
-def test_default_study_is_27_solver_jobs(tmp_path):
-    r = snakemake(tmp_path, default_config(), "-n", "--cores", "2")
+def test_default_study_is_3_replicas_of_27_points(tmp_path):
+    config = default_config()
+    assert config["replicas"] == 3
+    r = snakemake(tmp_path, config, "-n", "--cores", "2")
     assert r.returncode == 0, r.stdout + r.stderr
     names = scheduled(r.stdout)
-    assert len(names) == 27 and "quadruplet_phi0.062_h0.2" in names
+    assert len(names) == 3 * 27 and len(set(names)) == 81
+    assert {"quadruplet_phi0.062_h0.2", "quadruplet_phi0.062_h0.2_r2", "quadruplet_phi0.062_h0.2_r3"} <= set(names)
     assert len(scheduled(r.stdout, "warmup")) == 1
     assert not (tmp_path / "results").exists()
+    # the replicas of every point: independent jobs with distinct seeds, the profile's first
+    cases = study.study_cases(config)
+    assert sorted(cases) == sorted(names)
+    for point in study.study_points(config["study"]):
+        name = study.case_id(*point)
+        seeds = [cases[study.replica_name(name, k)][0]["seed"] for k in (1, 2, 3)]
+        assert seeds == [config["profile"]["seed"] + k for k in range(3)]
 
 
 @pytest.mark.parametrize("triggers", [[], ["--rerun-triggers", "mtime"]])
@@ -85,11 +95,12 @@ def test_a_new_axis_value_schedules_exactly_its_jobs(tmp_path, triggers):
     r = snakemake(tmp_path, config, "-n", "--cores", "2", *triggers)
     assert r.returncode == 0, r.stdout + r.stderr
     new = sorted(set(study.study_cases(config)) - set(old))
-    assert len(new) == 9 and sorted(scheduled(r.stdout)) == new
+    assert len(new) == 9 * config["replicas"] and sorted(scheduled(r.stdout)) == new
 
 
 def test_overrides_are_deep_merged_per_axis_value():
     config = default_config()
+    config["replicas"] = 1  # a seed per axis value: one replica only
     config["overrides"] = {"phi": {0.031: {"time": {"stats": 60}, "threads": 4}}, "h_over_H": {"0.3": {"seed": 7}}}
     cases = study.study_cases(config)
     low = cases["doublet_phi0.031_h0"]
@@ -112,6 +123,10 @@ def _bad(tmp_path, edit):
     (lambda c: c["study"].update(agglomerate=["doublet", "pentuplet"]), ["agglomerate", "pentuplet"]),
     (lambda c: c["profile"].update(tme={"stats": 3}), ["tme"]),
     (lambda c: c.update(breakage={"tensile": [10, 100], "compresive": [1, 2]}), ["compresive"]),
+    (lambda c: c.update(replicas=0), ["replicas", "0"]),
+    (lambda c: c.update(replicas=-2), ["replicas", "-2"]),
+    (lambda c: c.update(replicas=2.5), ["replicas", "2.5"]),
+    (lambda c: c.update(overrides={"h_over_H": {0.3: {"seed": 7}}}), ["overrides.h_over_H.0.3.seed", "replicas = 3"]),
 ])
 def test_a_bad_config_stops_before_any_job_naming_the_key(tmp_path, edit, words):
     r = _bad(tmp_path, edit)
@@ -192,9 +207,16 @@ def test_a_stopped_run_resumes_from_its_checkpoint(tmp_path):
         assert float(a.Fn_star_pooled_sum) == float(b.Fn_star_pooled_sum)
 
 
-def test_smoke_workflow_end_to_end(tmp_path):
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    """The smoke workflow run whole once in a scratch directory: (workdir, config, result)."""
+    workdir = tmp_path_factory.mktemp("smoke")
     config = copy.deepcopy(smoke_config())
-    r = snakemake(tmp_path, config, "--cores", "2", timeout=900)
+    return workdir, config, snakemake(workdir, config, "--cores", "2", timeout=900)
+
+
+def test_smoke_workflow_end_to_end(smoke_run):
+    tmp_path, config, r = smoke_run
     assert r.returncode == 0, r.stdout[-5000:] + r.stderr[-5000:]
     import pandas as pd
 
@@ -204,8 +226,12 @@ def test_smoke_workflow_end_to_end(tmp_path):
     assert (summary.n_agglomerates >= 1).all() and (summary.samples > 0).all()
     assert (summary.Fn_min <= summary.Fn_p01).all() and (summary.Fn_p99 <= summary.Fn_max).all()
     trends = pd.read_csv(res / "tables" / "trends.csv")
-    assert trends.finding.nunique() == 5 and set(trends.verdict) <= {"yes", "no", "unresolved", "mixed", "partly"}
-    assert len(pd.read_csv(res / "tables" / "trends_detail.csv")) > 0
+    # one replica per point: no interval anywhere, every comparison untestable
+    assert trends.finding.nunique() == 5 and set(trends.verdict) == {"untestable"}
+    detail = pd.read_csv(res / "tables" / "trends_detail.csv")
+    assert len(detail) > 0 and (detail.verdict == "untestable").all()
+    runs = pd.read_csv(res / "tables" / "summary_runs.csv")
+    assert len(runs) == 27 and {"rate_gt10", "blockmax_abs_mean", "equilibrated_t_star", "code_commit"} <= set(runs.columns)
     assert {"Fn_std_lo", "Fn_std_hi", "P_gt10_lo", "tau_int", "n_batches", "stationary"} <= set(summary.columns)
     assert (res / "tables" / "breakage.csv").exists()
     single = pd.read_csv(res / "tables" / "summary_single_phase.csv")
@@ -214,3 +240,50 @@ def test_smoke_workflow_end_to_end(tmp_path):
         assert (res / "figures" / f"fig{n}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     for name in study.study_cases(config):
         assert (res / "runs" / f"{name}.yaml").exists()
+    # the table says where an interval is not possible: one replica per point
+    assert (summary.replicas == 1).all() and (summary.interval_from.str.startswith("none")).all()
+
+
+def _clone(dest):
+    """A fresh copy of the checkout (no git data, results or tests): the workflow and its solver."""
+    shutil.copytree(ROOT, dest, ignore=shutil.ignore_patterns(".git", "results", "tests", "docs", ".snakemake",
+                                                               "__pycache__", "*.egg-info"))
+    return dest
+
+
+def test_a_changed_default_reruns_the_cases_and_an_unchanged_one_none(smoke_run, tmp_path):
+    """After the smoke workflow: its case files and each run's stored case are the resolved case
+    (every key with the solver's defaults); from a fresh copy of the checkout, ``snakemake -n``
+    schedules no solver job, and after one default of solver/data/case.schema.yaml changes
+    (``initial_agglomerate_motion``: flow -> rest), every solver job again."""
+    from solver.case import schema as case_schema
+
+    workdir, config, r = smoke_run
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    runs = workdir / "results" / "runs"
+    name = "doublet_phi0.062_h0"
+    written = yaml.safe_load((runs / f"{name}.yaml").read_text())
+    assert written == case_schema.validate(written) and written["initial_agglomerate_motion"] == "flow"
+    with xr.open_dataset(runs / f"{name}.nc") as ds:
+        assert yaml.safe_load(ds.attrs["case_yaml"]) == written
+        assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?|unknown", ds.attrs["code_commit"])
+    clone = _clone(tmp_path / "clone")
+    env = dict(os.environ, PYTHONPATH=str(clone))
+    cfg = workdir / "config.yaml"
+
+    def dry():
+        cmd = [sys.executable, "-m", "snakemake", "-n", "--cores", "2", "-s", str(clone / "Snakefile"),
+               "--directory", str(workdir), "--configfile", str(cfg)]
+        # cwd: not this checkout, whose solver `python -m` would put first on the path
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path)
+        assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+        return scheduled(out.stdout)
+
+    assert dry() == []
+    schema_file = clone / "solver" / "data" / "case.schema.yaml"
+    text = schema_file.read_text()
+    block = text[text.index("  initial_agglomerate_motion:"):]
+    block = block[:block.index("default: flow") + len("default: flow")]
+    schema_file.write_text(text.replace(block, block.replace("default: flow", "default: rest")))
+    every = set(study.study_cases(config)) | set(config["cases"])
+    assert set(dry()) == every

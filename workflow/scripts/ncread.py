@@ -91,6 +91,27 @@ def block_parts(ds):
     return parts[ds["block_steps"].values > 0]
 
 
+def _sides_per_block(ds, stem, dim):
+    """(n_blocks, 2, n) of the variables ``<stem>_tensile`` and ``<stem>_compressive`` (block, dim),
+    the blocks that hold steps only; None for a file without them."""
+    if not has_blocks(ds) or f"{stem}_tensile" not in ds:
+        return None
+    v = np.stack([ds[f"{stem}_{s}"].transpose("block", dim).values for s in ("tensile", "compressive")], axis=1)
+    return v[ds["block_steps"].values > 0]
+
+
+def episodes(ds):
+    """(n_blocks, 2, n_x) exceedance episodes per time block, side (tensile, compressive) and
+    threshold ``episode_threshold``; None for a file without them."""
+    return _sides_per_block(ds, "episodes_block", "episode_threshold")
+
+
+def block_agg_max(ds):
+    """(n_blocks, 2, n_agg) block maxima of F_n* and -F_n* per time block and agglomerate; None for
+    a file without them."""
+    return _sides_per_block(ds, "Fn_star_block_agg_max", "agglomerate")
+
+
 def block_length(ds):
     """Length of the time blocks, 1/gamma_w (NaN without blocks)."""
     if not has_blocks(ds):
