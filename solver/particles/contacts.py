@@ -75,12 +75,12 @@ Ranks found: trees ``6n - 6`` in ``6n - 6`` unknowns; triangle 12/12 (the triple
 pendant sphere 18/18; K4 minus one bond 18 in 21; K4 18/18 (the quadruplet); C4 18 in 24.
 
 Solution: on a tree (every bond a bridge) the solution operator ``S`` is the cut statics, each
-bridge read from sphere i's side (for the doublet exactly the left inverse of ContactSplitter);
-otherwise ``S`` is the pseudo-inverse of ``A``: the minimum-norm least-squares solution, exact when
-the loads are in equilibrium, as in :class:`solver.particles.contacts.ContactSplitter`. On the
-intact doublet, triplet and quadruplet the unknowns, and hence the per-contact loads, are exactly
-those of ContactSplitter. Both ``A`` and ``S`` are constant in the body frame and computed once per
-graph (:func:`graph_splitter` caches them); loads are rotated into the body frame and back.
+bridge read from sphere i's side (for the doublet the Appendix's ``f_01 = F_c,0``,
+``t_01 = T_c,0 - a n_01 x F_c,0``, exactly); otherwise ``S`` is the pseudo-inverse of ``A``: the
+minimum-norm least-squares solution, exact when the loads are in equilibrium. Both ``A`` and
+``S`` are constant in the body frame and computed once per graph (:func:`splitter` for the intact
+shapes, :func:`graph_splitter` for fragments, keyed by their exact geometry); loads are rotated
+into the body frame and back.
 """
 from typing import NamedTuple
 

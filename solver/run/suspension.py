@@ -266,7 +266,7 @@ def gather_contacts(per_kind, contact_agg, n_agglomerates):
     """Per-contact normal force (nc,), force and torque vectors (nc, 3) in the order of
     :func:`contact_table` (``contact_agg``: its agglomerate column) from the per-kind results
     of ``contacts.agglomerate_contacts``; the intact agglomerates of a kind are bodies
-    ``0..n_agglomerates - 1`` (the parts of broken ones are split by ``bond_split``)."""
+    ``0..n_agglomerates - 1`` (the parts of broken ones are split by ``Bonds.split_fragments``)."""
     n_contacts = contact_agg.size
     Fn = np.zeros(n_contacts)
     Fv = np.zeros((n_contacts, 3))
