@@ -103,7 +103,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .forces import pair_forces, wall_forces
-from .neighbours import minimum_image
 from .lubrication import (IMPLICIT_SCHEMES, LubLaw, RigidBodies, implicit_lubrication,  # noqa: F401
                           lubrication_increment, lubrication_potential)
 from .params import PREFACTORS, WALL_PREFACTOR, InteractionParams  # noqa: F401
@@ -174,16 +173,6 @@ class Interactions:
         self.wall_list = np.empty(0, np.int64)
         self._pos_ref = None
         self._agg_ref = None
-        #: sphere pairs (i < j) of failed bonds (``particles.bonds``): they start at contact,
-        #: where the spring of eq. A4 would push with its full k delta0 at once. They interact by
-        #: lubrication only (no spring) until they have once opened past delta0; then the
-        #: ordinary law applies (:meth:`release`). A spring that acts on a pair pressed together
-        #: for many steps is unstable with the lagged spring load of the immersed-boundary
-        #: coupling: a spring reaching to contact (k |s| in overlap) and one whose reach was
-        #: ramped up to delta0 both drove the forces up without bound within 1-2/gamma_w
-        #: (docs/notes/2026-12-16-bonds.md).
-        self.held = np.empty((0, 2), np.int64)
-        self._held_for = None
         self.n_builds = 0
         self.n_kernel_calls = 0
         self._alloc_contacts(0, 0)
@@ -208,38 +197,17 @@ class Interactions:
         n = self._nc_sw
         return self._wi[:n], self._wq[:n], self._ws[:n]
 
-    def hold(self, pairs):
-        """Add sphere pairs (k, 2) born at contact (see ``held``)."""
-        pairs = np.sort(np.asarray(pairs, dtype=np.int64).reshape(-1, 2), axis=1)
-        self.held = np.unique(np.vstack([self.held, pairs]), axis=0)
-        self._held_for = None
+    def list_state(self):
+        """The lists, their reference positions and the kernel counters, for :meth:`set_list_state`
+        (a trial motion that must leave no trace: ``suspension.Suspension._predict``)."""
+        return (self.pairs, self.wall_list, self._pos_ref, self._agg_ref, self.n_builds, self.n_kernel_calls,
+                self._nc_ss, self._nc_sw, self._ci.copy(), self._cj.copy(), self._cs.copy(), self._wi.copy(),
+                self._wq.copy(), self._ws.copy())
 
-    def held_gaps(self, pos):
-        """Gaps (k,) of the held pairs at ``pos``."""
-        d = _f64(pos)[self.held[:, 0]] - _f64(pos)[self.held[:, 1]]
-        g = self.geometry
-        for ax, L in enumerate((g.Lx, g.Ly, g.Lz)):
-            d[:, ax] = minimum_image(d[:, ax], L, g.periodic[ax])
-        return np.sqrt((d * d).sum(axis=1)) - 2.0 * self.params.a
-
-    def release(self, pos):
-        """Return the held pairs that have opened past delta0 to the ordinary spring law."""
-        if self.held.shape[0]:
-            keep = self.held_gaps(pos) <= self.params.delta0_ss
-            if not keep.all():
-                self.held = np.ascontiguousarray(self.held[keep])
-                self._held_for = None
-
-    def held_mask(self):
-        """Which rows of ``pairs`` are held pairs (cached per pair list)."""
-        if self._held_for is not self.pairs:
-            lo = np.minimum(self.pairs[:, 0], self.pairs[:, 1])
-            hi = np.maximum(self.pairs[:, 0], self.pairs[:, 1])
-            key = lo * (1 << 31) + hi
-            hkey = self.held[:, 0] * (1 << 31) + self.held[:, 1]
-            self._held_mask = np.isin(key, hkey)
-            self._held_for = self.pairs
-        return self._held_mask
+    def set_list_state(self, state):
+        """Back to a :meth:`list_state`."""
+        (self.pairs, self.wall_list, self._pos_ref, self._agg_ref, self.n_builds, self.n_kernel_calls,
+         self._nc_ss, self._nc_sw, self._ci, self._cj, self._cs, self._wi, self._wq, self._ws) = state
 
     def build(self, pos, agg):
         """Rebuild the pair and wall lists now."""
@@ -293,20 +261,8 @@ class Interactions:
         if self.pairs.shape[0] and (p.soft_sphere or lub_ss):
             self.n_kernel_calls += 1
             law = SpringLaw(bool(p.soft_sphere), p.k, p.delta0_ss)
-            if self.held.shape[0] == 0:
-                res = pair_forces(pos, velf, self.pairs, *kernel_args, law, p.pair_lub_law(lub_ss), f_soft, flub,
-                                  ContactList(self._ci, self._cj, self._cs))
-            else:  # the held pairs without the spring
-                m = self.held_mask()
-                res = (0, 0.0, 0, 0.0)
-                for rows, lw in ((~m, law), (m, SpringLaw(False, law.k, 0.0))):
-                    if not rows.any():
-                        continue
-                    n0 = res[0]
-                    r = pair_forces(pos, velf, np.ascontiguousarray(self.pairs[rows]), *kernel_args, lw,
-                                    p.pair_lub_law(lub_ss), f_soft, flub,
-                                    ContactList(self._ci[n0:], self._cj[n0:], self._cs[n0:]))
-                    res = (n0 + r[0], max(res[1], r[1]), res[2] + r[2], res[3] + r[3])
+            res = pair_forces(pos, velf, self.pairs, *kernel_args, law, p.pair_lub_law(lub_ss), f_soft, flub,
+                              ContactList(self._ci, self._cj, self._cs))
             self._nc_ss = res[0]
             st.n_contacts_ss, st.max_overlap_ss, st.n_lub_ss, st.energy_ss = res
         if self.wall_list.shape[0] and (p.soft_sphere_wall or lub_sw):

@@ -40,6 +40,9 @@ IMPLICIT_SCHEMES = {"frozen-gap": 0, "gap-integral": 1}
 NEGATIVE_RATE_LIMIT = 1.0
 #: no table: eq. A3
 NO_TABLE = np.zeros(0)
+#: relative change of a link impulse below which a Gauss-Seidel sweep leaves the link as it is
+#: (see :func:`_gauss_seidel`)
+SWEEP_TOLERANCE = 1e-12
 #: 3-point Gauss-Legendre abscissa
 _GL3 = math.sqrt(0.6)
 
@@ -341,8 +344,11 @@ def link_impulse(b, s, dt, W, law, scheme):
 
 @jit.kernel
 def _gauss_seidel(dt, agg, arm, links, nl, pair, wall, bodies, n_sweeps, scheme, impulse):
-    """``n_sweeps`` Gauss-Seidel sweeps over the links: each link's impulse replaces its previous
-    one (accumulated impulses), applied to both bodies and added into ``impulse``."""
+    """At most ``n_sweeps`` Gauss-Seidel sweeps over the links: each link's impulse replaces its
+    previous one (accumulated impulses), applied to both bodies and added into ``impulse``. From
+    the second sweep on, a link whose impulse changes by no more than ``SWEEP_TOLERANCE`` of itself
+    is left as it is, and the sweeps stop when none changes: links that share no body converge in
+    the first sweep, and further sweeps leave them bitwise as they are. Returns the sweeps done."""
     li, lj, ln, ls = links
     n = np.empty(3)
     di = np.empty(3)
@@ -351,6 +357,7 @@ def _gauss_seidel(dt, agg, arm, links, nl, pair, wall, bodies, n_sweeps, scheme,
     cj = np.empty(3)
     acc = np.zeros(nl)
     for sweep in range(n_sweeps):
+        changed = False
         for k in range(nl):
             i = li[k]
             j = lj[k]
@@ -370,6 +377,9 @@ def _gauss_seidel(dt, agg, arm, links, nl, pair, wall, bodies, n_sweeps, scheme,
             b = g - W * acc[k]
             J = link_impulse(b, ls[k], dt, W, pair if j >= 0 else wall, scheme)
             dJ = J - acc[k]
+            if sweep > 0 and abs(dJ) <= SWEEP_TOLERANCE * abs(J):
+                continue  # converged link (an isolated link after its first sweep: round-off)
+            changed = True
             acc[k] = J
             for r in range(3):
                 bodies.v[A, r] += dJ * n[r] * bodies.inv_mass[A]
@@ -380,6 +390,9 @@ def _gauss_seidel(dt, agg, arm, links, nl, pair, wall, bodies, n_sweeps, scheme,
                     bodies.v[B, r] -= dJ * n[r] * bodies.inv_mass[B]
                     bodies.w[B, r] -= dJ * cj[r]
                     impulse[j, r] -= dJ * n[r]
+        if not changed:
+            return sweep + 1
+    return n_sweeps
 
 
 @jit.kernel
@@ -401,8 +414,9 @@ def implicit_lubrication(dt, spheres, lists, geom, a, pair, wall, bodies, n_swee
       exact for an isolated pair whose gap moves by g_new dt, for any dt.
 
     with g_new = g* + W J. Both keep the sign of g (no reversal, no overshoot). Links are visited
-    in order on the updated velocities (Gauss-Seidel); further sweeps correct the accumulated
-    impulses towards the coupled solution. The impulse on each sphere is added into ``impulse``
+    in order on the updated velocities (Gauss-Seidel); further sweeps, up to ``n_sweeps``, correct
+    the accumulated impulses towards the coupled solution and stop once no link changes by more
+    than ``SWEEP_TOLERANCE`` (:func:`_gauss_seidel`). The impulse on each sphere is added into ``impulse``
     (nsph, 3) (force = impulse/dt). Call it right before the position update over the same dt.
     Returns the number of links."""
     pairs, wall_list = lists

@@ -426,8 +426,6 @@ class CaseRun:
             pos[:, 0] %= nx
         bd.fail(idx, modes, loads, self.fluid.time, pos)
         bd.regroup(b, idx)
-        if self.susp.inter is not None:
-            self.susp.inter.hold(bd.pairs[idx])
         log.info("step %d (t* = %.3f): %d bond(s) failed (%s); %d rigid bodies", self.fluid.time,
                  self.fluid.time / self.T, idx.size, ", ".join(bonds_mod.MODES[m - 1] for m in modes), b.n)
 

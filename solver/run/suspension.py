@@ -3,17 +3,34 @@
 Per lattice step (dt = 1):
 
 1. ``fluid.prepare()``; the immersed boundaries (``solver/ibm/ibm.py``) compute the hydrodynamic load
-   of every sphere, implicitly coupled to the rigid-body motion over the step, with the spring
-   forces at the start of the step as the other loads; ``fluid.step(ibm.node_force, ibm.slot_runs)``.
+   of every sphere, implicitly coupled to the rigid-body motion over the step, with the
+   interaction loads of the step as the other loads: where a soft-sphere spring (eq. A4) acts or
+   can engage within the step, the net contact load of a trial step (springs and implicit
+   lubrication together, with the previous step's hydrodynamic load; :meth:`Suspension._predict`),
+   otherwise none; ``fluid.step(ibm.node_force, ibm.slot_runs)``.
 2. The agglomerates move (eq. 2 of the seed, ``solver/particles/rigid.py``) with the hydrodynamic load held
    over the step. When no spring can engage within the step, that is one step; otherwise the step
    is split into sub-steps (velocity Verlet for the soft-sphere springs of eq. A4, implicit
-   lubrication of eq. A3 before each drift; ``solver/particles/interactions.py``). The number of sub-steps
-   resolves a sphere-sphere contact by ``steps_per_contact`` sub-steps.
+   lubrication of eq. A3 before each drift, its Gauss-Seidel sweeps converged; ``solver/particles/interactions.py``).
+   The number of sub-steps resolves a sphere-sphere contact by ``steps_per_contact`` sub-steps.
 3. The interaction forces of the step (the spring force at its end, the lubrication impulse over
-   it, which is the mean lubrication force) are kept for eqs 3-4; the spring force also enters
-   the next step's coupling. Lubrication is an implicit velocity correction after the
-   hydrodynamic update, so the immersed boundaries see it one step late.
+   it, which is the mean lubrication force) are kept for eqs 3-4. Lubrication without a spring
+   is an implicit velocity correction after the hydrodynamic update, which the immersed
+   boundaries do not see.
+
+Why the trial step (a contact the coupling treats implicitly). The markers are driven to the
+velocity each body will have at the end of the step, given its other loads. With the spring
+force of the start of the step as that load (the scheme before), a pair pressed together is
+forced apart in the fluid by the whole spring, while the implicit lubrication of the sub-steps
+cancels most of it: the fluid is driven to a separation the bodies do not make, and the
+hydrodynamic load that comes back presses them into overlap (Mach 0.07 to 0.44 within 3 steps on
+the four spheres of a broken tetrahedron; docs/notes/2026-12-24-contacts.md). The trial step
+hands the coupling the contact load the bodies will feel, including the lubrication. What is
+still lagged is the hydrodynamic load inside the trial; on a contact held by its spring the
+contact takes up any change of it, so the error of one step is the change of the hydrodynamic
+load, which the next coupling reduces by the fluid's share ``m_f / (m + m_f) < 1`` of the added
+mass: a contracting iteration, whatever the stiffness. Steps without a spring in reach are
+computed as before, bitwise.
 
 Model only what the scene needs: with interactions switched off, or with nothing within their
 range, no sub-step is taken and no force kernel runs.
@@ -25,6 +42,13 @@ import numpy as np
 from ..particles import contacts
 from ..particles import rigid
 from ..particles.neighbours import minimum_image
+
+
+#: most Gauss-Seidel sweeps of the implicit lubrication per (sub-)step: enough to converge the
+#: links of spheres pressed together in a cluster (the four single spheres of a broken
+#: tetrahedron: 30 sweeps), which one sweep leaves far from the coupled solution, so that they
+#: creep into overlap; isolated links stop after their first sweep (``lubrication._gauss_seidel``)
+LUB_SWEEPS = 50
 
 
 class LostParticle(RuntimeError):
@@ -65,9 +89,7 @@ class Suspension:
         if self.fixed:
             Fh, Th = self.ibm.forces(b.r, np.zeros_like(b.r), np.zeros_like(b.r))
         else:
-            # the spring forces at the start of the step stand for this step's (they are
-            # re-evaluated in the sub-steps); lubrication acts after, as an implicit correction
-            F_o, T_o = b.loads(self.f_soft, self._zeros) if self.f_soft.any() else (None, None)
+            F_o, T_o = self._contact_loads()
             if self.F_ext is not None:
                 F_o = self.F_ext if F_o is None else F_o + self.F_ext
                 T_o = self.T_ext if T_o is None else T_o + self.T_ext
@@ -77,9 +99,16 @@ class Suspension:
         self.ibm.clear()
         if self.fixed:
             return
+        self._move()
+        self._check()
+
+    def _move(self):
+        """The agglomerates over one lattice step with the hydrodynamic load ``Fh``, ``Th`` held:
+        one step, or sub-steps when a spring may engage (module docstring, point 2)."""
+        b = self.bodies
         n = self._substeps_needed()
         if n == 1 and not self.f_soft.any():
-            F, T = b.loads(Fh, Th)
+            F, T = b.loads(self.Fh, self.Th)
             if self.F_ext is not None:
                 F, T = F + self.F_ext, T + self.T_ext
             b.advance(F, T, 1.0)
@@ -87,10 +116,41 @@ class Suspension:
             self._lubricate_only()
         else:
             self._substep(n)
-        self._check()
-        if self.inter is not None and self.inter.held.shape[0]:  # pairs of failed bonds (no spring yet)
-            self.max_overlap = max(self.max_overlap, float(-self.inter.held_gaps(b.r).min()) / b.a)
-            self.inter.release(b.r)
+
+    def _contact_loads(self):
+        """The interaction loads (N, 3) on the agglomerates that the immersed boundaries take as
+        the other loads of this step, or (None, None) when no spring acts or can engage within
+        the step (then lubrication alone, an implicit correction after it, as before).
+
+        Where a spring acts, the loads are those of a trial step (:meth:`_predict`): the motion of
+        the step with the hydrodynamic load of the previous step, springs and implicit
+        lubrication together, its net momentum change less the hydrodynamic and external
+        impulses. Taking the spring force of the start of the step instead lets the markers be
+        driven to a motion the contact does not make: on a pair pressed together the implicit
+        lubrication cancels most of the spring, and the fluid is forced to the separation the
+        spring alone would give (docs/notes/2026-12-24-contacts.md)."""
+        if self.inter is None or not (self.f_soft.any() or self._substeps_needed() > 1):
+            return None, None
+        return self._predict()
+
+    def _predict(self):
+        """Net contact loads (force, torque about the centre of mass; (N, 3)) of a trial step with
+        the previous step's hydrodynamic load; every state the trial touches is restored."""
+        b, inter = self.bodies, self.inter
+        saved = (b.x.copy(), b.v.copy(), b.q.copy(), b.L.copy(), self.f_soft.copy(), self.f_lub.copy(),
+                 self.max_overlap, self.collisions, self._engaged, self.sub_steps_taken, inter.list_state())
+        FhA, ThA = b.loads(self.Fh, self.Th)
+        self._move()
+        F = b.m[:, None] * (b.v - saved[1]) - FhA
+        T = b.L - saved[3] - ThA
+        if self.F_ext is not None:
+            F, T = F - self.F_ext, T - self.T_ext
+        for arr, old in zip((b.x, b.v, b.q, b.L, self.f_soft, self.f_lub), saved):
+            arr[:] = old
+        b.update_spheres()
+        self.max_overlap, self.collisions, self._engaged, self.sub_steps_taken = saved[6:10]
+        inter.set_list_state(saved[10])
+        return F, T
 
     def _substeps_needed(self):
         """1 when no spring can engage within this step, else the contact-resolving count."""
@@ -111,10 +171,7 @@ class Suspension:
             for ax, L in enumerate((g.Lx, g.Ly, g.Lz)):
                 d[:, ax] = minimum_image(d[:, ax], L, g.periodic[ax])
             gap = np.sqrt((d * d).sum(axis=1)) - 2.0 * p.a
-            if inter.held.shape[0]:  # pairs of failed bonds: no spring until they have opened
-                if np.any((gap - reach < p.delta0_ss) & ~inter.held_mask()):
-                    return self.n_sub_contact
-            elif gap.min() - reach < p.delta0_ss:
+            if gap.min() - reach < p.delta0_ss:
                 return self.n_sub_contact
         if inter.wall_list.shape[0] and p.soft_sphere_wall:
             gap = inter.wall_gaps(b.r[inter.wall_list]).min()
@@ -131,7 +188,7 @@ class Suspension:
         J = np.zeros_like(self.f_lub)
         v, w = b.v.copy(), b.omega.copy()
         n_links = inter.implicit_lubrication(1.0, b.r, b.agg, b.arm, v, w, 1.0 / b.m,
-                                             np.linalg.inv(b.inertia_world()), J)
+                                             np.linalg.inv(b.inertia_world()), J, n_sweeps=LUB_SWEEPS)
         if n_links:
             FJ, TJ = b.loads(J, self._zeros)
             b.v += FJ / b.m[:, None]
@@ -156,7 +213,7 @@ class Suspension:
                 imp = np.zeros_like(J)
                 v, w = b.v.copy(), b.omega.copy()
                 if inter.implicit_lubrication(h, b.r, b.agg, b.arm, v, w, 1.0 / b.m,
-                                              np.linalg.inv(b.inertia_world()), imp):
+                                              np.linalg.inv(b.inertia_world()), imp, n_sweeps=LUB_SWEEPS):
                     FJ, TJ = b.loads(imp, self._zeros)
                     b.v += FJ / b.m[:, None]
                     b.L += TJ
@@ -224,8 +281,6 @@ class Suspension:
         if self.inter is not None and self.inter._pos_ref is not None:
             st.update(inter_pairs=self.inter.pairs, inter_wall=self.inter.wall_list,
                       inter_pos_ref=self.inter._pos_ref, inter_agg_ref=self.inter._agg_ref)
-        if self.inter is not None and self.inter.held.shape[0]:
-            st["inter_held"] = self.inter.held
         return {k: np.array(v) for k, v in st.items()}
 
     def set_state(self, st):
@@ -246,8 +301,6 @@ class Suspension:
             self.inter.pairs = np.ascontiguousarray(st["inter_pairs"], dtype=np.int64)
             self.inter.wall_list = np.ascontiguousarray(st["inter_wall"], dtype=np.int64)
             self.inter._alloc_contacts(self.inter.pairs.shape[0], self.inter.wall_list.shape[0])
-        if self.inter is not None and "inter_held" in st:
-            self.inter.hold(st["inter_held"])
 
 
 def contact_table(bodies):

@@ -693,27 +693,61 @@ def test_verlet_list_gives_same_forces_as_fresh_lists(channel):
 
 
 @pytest.mark.parametrize("gap_over_a", [0.0, -0.004, 0.01])
-def test_a_pair_born_at_contact_has_no_spring_until_it_has_opened(channel, P, gap_over_a):
-    """The spheres of a failed bond (``Interactions.hold``) start at gap 0: no eq. A4 force on them
-    (an ordinary pair there gets k delta0), in overlap neither; beside them an ordinary pair keeps
-    the ordinary law; opened past delta0 the pair is released to it."""
+def test_a_pair_born_at_contact_gets_the_ordinary_spring(channel, P, gap_over_a):
+    """The spheres of a failed bond start at gap 0: they meet like any other pair, eq. A4 from the
+    first step (k delta0 at s = 0), no special case."""
     s = gap_over_a * A
     n = unit([0.3, -0.5, 0.8])
     r2 = np.array([60.0, 30, 30])
-    r4 = np.array([30.0, 30, 30])
-    pos = np.array([r2 + (2 * A + s) * n, r2, r4 + (2 * A + s) * n, r4])
-    params = lattice_params(lubrication=False)
-    inter = Interactions(params, channel)
-    inter.hold([[1, 0]])
-    fs, fl = np.empty((4, 3)), np.empty((4, 3))
-    st = inter.forces(pos, np.zeros((4, 3)), np.arange(4), fs, fl)
-    assert np.all(fs[:2] == 0)
-    np.testing.assert_allclose(fs[2], P.k * (P.delta0_ss - s) * n, rtol=1e-10)  # the ordinary pair
-    assert st.n_contacts_ss == 1
-    inter.release(pos)
-    assert inter.held.shape[0] == 1  # still within delta0
-    pos[0] = r2 + (2 * A + 1.01 * P.delta0_ss) * n
-    inter.release(pos)
-    assert inter.held.shape[0] == 0
-    st = inter.forces(pos, np.zeros((4, 3)), np.arange(4), fs, fl)
-    assert st.n_contacts_ss == 1 and np.all(fs[:2] == 0)  # beyond delta0: no spring either way
+    pos = np.array([r2 + (2 * A + s) * n, r2])
+    fs, _, st, _ = evaluate(lattice_params(lubrication=False), channel, pos)
+    np.testing.assert_allclose(fs[0], P.k * (P.delta0_ss - s) * n, rtol=1e-10)
+    np.testing.assert_allclose(fs[1], -fs[0], rtol=1e-14)
+    assert st.n_contacts_ss == 1 and st.max_overlap_ss == pytest.approx(max(0.0, -s) / A, abs=1e-15)
+
+
+def _broken_tetrahedron():
+    """Four single spheres at the corners of a tetrahedron of edge 2a + gap (the four fragments
+    of a quadruplet whose six bonds failed), pressed together: each approaches the centroid."""
+    c = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], dtype=np.float64) / math.sqrt(8.0)
+    gap = 0.002 * A
+    pos = np.array([60.0, 30.0, 30.0]) + (2 * A + gap) * c
+    v = -0.1 * UTAU * c * math.sqrt(8.0 / 3.0)
+    return pos, v
+
+
+def test_gauss_seidel_sweeps_stop_when_converged(channel):
+    """Links that share bodies (the four spheres of a broken tetrahedron) need many sweeps to reach
+    the coupled backward-Euler solution (M + dt sum zeta n n^T) v = M v* of the implicit step; a
+    single sweep leaves the velocities more than ten times the solution's own size away from it,
+    some pairs approaching, others flying apart (in a run: the creep into overlap of
+    docs/notes/2026-12-24-contacts.md). An isolated link is exact after one sweep, and further
+    sweeps leave it bitwise as it is."""
+    P = lattice_params(**LUB_ONLY)
+    inter = Interactions(P, channel)
+    inv_mass, inv_inertia, arm = single_sphere_bodies(4, P)
+    pos, v0 = _broken_tetrahedron()
+    pairs = [(i, j) for i in range(4) for j in range(i + 1, 4)]
+    K = np.zeros((12, 12))
+    for i, j in pairs:
+        n = unit(pos[i] - pos[j])
+        e = np.zeros((12, 3))
+        e[3 * i:3 * i + 3], e[3 * j:3 * j + 3] = np.eye(3), -np.eye(3)
+        zeta = P.c_lub * (1.0 / (np.linalg.norm(pos[i] - pos[j]) - 2 * A) - 1.0 / P.s0)
+        K += zeta * (e @ np.outer(n, n) @ e.T)
+    v_ref = np.linalg.solve(P.m0 * np.eye(12) + K, P.m0 * v0.ravel()).reshape(4, 3)
+
+    v1, v50 = v0.copy(), v0.copy()
+    implicit_step(inter, pos, np.arange(4), arm, v1, np.zeros((4, 3)), inv_mass, inv_inertia, n_sweeps=1)
+    implicit_step(inter, pos, np.arange(4), arm, v50, np.zeros((4, 3)), inv_mass, inv_inertia, n_sweeps=50)
+    np.testing.assert_allclose(v50, v_ref, rtol=0, atol=1e-9 * np.abs(v0).max())
+    assert np.abs(v1 - v_ref).max() > 10 * np.abs(v_ref).max() > 0
+    np.testing.assert_allclose(v50.sum(axis=0), v0.sum(axis=0), atol=1e-15)  # momentum
+    # an isolated pair: one sweep or fifty, bitwise the same
+    out = []
+    for ns in (1, 50):
+        v = v0[:2].copy()
+        J = implicit_step(inter, pos[:2], np.arange(2), arm[:2], v, np.zeros((2, 3)), inv_mass[:2], inv_inertia[:2],
+                          n_sweeps=ns, scheme="gap-integral")[1]
+        out.append((v, J))
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
