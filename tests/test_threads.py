@@ -41,7 +41,8 @@ def _coupled_run(broken=False):
     """Suspension.step (IBM coupled to the rigid bodies, interactions and sub-steps) over 3 steps
     on the golden-regression scene stretched along x, with the IBM's parallel marker path forced;
     ``broken``: the quadruplet and the triplet broken into parts whose spheres are not consecutive
-    (bodies ``order[first[a]:first[a + 1]]``), every cluster on the owner-computes path."""
+    (bodies ``order[first[a]:first[a + 1]]``), every cluster on the owner-computes path; the parts
+    meet at gap 0 with the ordinary spring (eq. A4), so the step takes its trial step."""
     (fl,) = _scene_fluids((True, False, False), None, n=1, nx=78)
     bodies = _scene_bodies(2.5, stretch=3.0)
     ib = IBM(fl, 2.5)
@@ -52,7 +53,6 @@ def _coupled_run(broken=False):
         bodies.split(0, [[0, 2], [1, 3]])
         bodies.split(3, [[7, 9], [8]])
         ib.SPLIT_SHARE = 0.0
-        inter.hold([[0, 1], [0, 3], [1, 2], [2, 3], [7, 8], [8, 9]])
     sp = suspension.Suspension(fl, bodies, ib, inter, steps_per_contact=20)
     out = []
     for _ in range(3):
