@@ -74,7 +74,7 @@ def test_doublet_in_shear_breaks_in_the_step_its_load_crosses_the_strength(unbre
     assert ds.fragment_count.values[-1].tolist() == [2, 0, 0, 0]
     assert ds.body_of_sphere.values[-1].tolist() == [0, 1]
     assert int(ds.bond_intact.values[-1, 0]) == 0 and np.isnan(ds.Fn_star.values[-1, 0])
-    # they started at contact: no spring spike (no eq. A4 spring until they have opened)
+    # they started at contact (the couette scene has no short-range interactions): no overlap
     assert float(ds.max_overlap_over_a.max()) < 0.01
     x = ds.bond_failure_position.values[0]
     assert np.all(np.isfinite(x))
