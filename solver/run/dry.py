@@ -134,7 +134,7 @@ class GranularRun(TimeLoop):
                   ev_partners=np.array(ev.partners, dtype=np.int64).reshape(-1, 2),
                   ev_active=np.array(keys, dtype=np.int64).reshape(-1, 3),
                   ev_active_index=np.array([ev.active[k] for k in keys], dtype=np.int64))
-        st.update({f"inter_{k}": v for k, v in b.inter.list_state().items()})
+        st.update({f"inter_{k}": v for k, v in b.inter.checkpoint_lists().items()})
         return {k: np.array(v) for k, v in st.items()}
 
     def set_state(self, st):

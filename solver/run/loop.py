@@ -315,8 +315,6 @@ class CaseRun(TimeLoop):
                             float(geo.nx) if geo.periodic[0] else 0.0)
         if f.rows.size == 0:
             return
-        if self.susp.inter is not None:
-            self.susp.inter.hold(f.pairs)
         log.info("step %d (t* = %.3f): %d bond(s) failed (%s); %d rigid bodies", self.fluid.time,
                  self.fluid.time / self.T, f.rows.size, f.describe(), self.susp.bodies.n)
 
