@@ -77,7 +77,11 @@ pendant sphere 18/18; K4 minus one bond 18 in 21; K4 18/18 (the quadruplet); C4 
 Solution: on a tree (every bond a bridge) the solution operator ``S`` is the cut statics, each
 bridge read from sphere i's side (for the doublet the Appendix's ``f_01 = F_c,0``,
 ``t_01 = T_c,0 - a n_01 x F_c,0``, exactly); otherwise ``S`` is the pseudo-inverse of ``A``: the
-minimum-norm least-squares solution, exact when the loads are in equilibrium. Both ``A`` and
+minimum-norm least-squares solution, exact when the loads are in equilibrium, except where the
+graph has more unknowns than rank (K4 minus one bond, C4): there the couples carry only what the
+bond forces cannot ("couples last"), so that a failure of an unloaded bond changes no other
+bond's load (the minimum-norm split moves them by a median 26 % of the largest:
+docs/notes/2026-12-24-closure.md). Both ``A`` and
 ``S`` are constant in the body frame and computed once per graph (:func:`splitter` for the intact
 shapes, :func:`graph_splitter` for fragments, keyed by their exact geometry); loads are rotated
 into the body frame and back.
@@ -296,6 +300,8 @@ class GraphSplitter:
             S = np.zeros((0, 6 * n))
         elif self.bridge.all():
             S = self._cut_operator()
+        elif self.A.shape[1] > self.rank:
+            S = self._couples_last()
         else:
             S = np.linalg.pinv(self.A)
         self.S = S
@@ -321,6 +327,20 @@ class GraphSplitter:
         self.A = A
         self._B = B
         self.rank = int(np.linalg.matrix_rank(A)) if A.size else 0
+
+    def _couples_last(self):
+        """The solution operator of a graph with more unknowns than rank (K4 minus one bond, C4):
+        the bond forces carry what they can, the couples only what the forces cannot,
+        ``t = pinv(P A_t) P b``, ``f = pinv(A_f) (b - A_t t)``, ``P = 1 - A_f pinv(A_f)`` (the limit
+        of a weighted minimum norm as the couples' weight grows). Unlike the minimum-norm
+        pseudo-inverse it is continuous at a failure: a bond that carried no load fails without
+        moving the others' loads (docs/notes/2026-12-24-closure.md)."""
+        nf = 3 * self.nc
+        Af, At = self.A[:, :nf], self.A[:, nf:]
+        Pf = np.linalg.pinv(Af)
+        P = np.eye(Af.shape[0]) - Af @ Pf
+        T = np.linalg.pinv(P @ At, rcond=1e-10) @ P
+        return np.vstack([Pf @ (np.eye(Af.shape[0]) - At @ T), T])
 
     def _cut_operator(self):
         """Statics of i's side of every bridge (a tree: every bond a bridge, full couples)."""

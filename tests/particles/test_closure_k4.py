@@ -1,9 +1,9 @@
 """The closure after a failure (issue 29): a tetrahedron one bond short (K4 minus one bond).
 
 The intact tetrahedron carries forces only (the quadruplet's closure of the Appendix of the seed,
-determinate: 18 unknowns, rank 18). One bond short, ``bond_split.GraphSplitter`` gives its five
+determinate: 18 unknowns, rank 18). One bond short, ``contacts.GraphSplitter`` gives its five
 bonds a force and in-plane bending couples (21 unknowns, rank 18) and solves by the
-minimum-norm pseudo-inverse, which spreads the load over forces and couples alike. The
+minimum-norm pseudo-inverse (the closure before), which spreads the load over forces and couples alike. The
 continuous alternative ("couples last") gives the couples only what the five bond forces cannot
 carry: the limit of a weighted minimum norm as the weight of the couples grows,
 
@@ -21,7 +21,8 @@ docs/notes/2026-12-24-closure.md records the numbers and the choice."""
 import numpy as np
 import pytest
 
-from solver.particles import bond_split, rigid
+from solver.particles import rigid
+from solver.particles.contacts import GraphSplitter
 
 FAILED = 5  # bond (2, 3) of the tetrahedron's six
 
@@ -30,12 +31,13 @@ def _graphs():
     d, pairs = rigid.shape("quadruplet", 1.0)
     pairs = np.asarray(pairs)
     keep = [k for k in range(len(pairs)) if k != FAILED]
-    return (bond_split.GraphSplitter(d, pairs, 1.0), bond_split.GraphSplitter(d, pairs[keep], 1.0), keep)
+    return (GraphSplitter(d, pairs, 1.0), GraphSplitter(d, pairs[keep], 1.0), keep)
 
 
 def couples_last(sp, b):
-    """The continuous closure of a bond graph ``sp`` for the scaled loads ``b`` (6n,): forces by
-    the pseudo-inverse of their columns, couples only for the part of b outside their range."""
+    """The continuous closure of a bond graph ``sp`` for the scaled loads ``b`` (6n,), written out
+    here independently of ``GraphSplitter``: forces by the pseudo-inverse of their columns,
+    couples only for the part of b outside their range."""
     nf = 3 * sp.nc
     Af, At = sp.A[:, :nf], sp.A[:, nf:]
     P = np.eye(Af.shape[0]) - Af @ np.linalg.pinv(Af)
@@ -58,7 +60,9 @@ def _jumps(unloaded, n=1000, seed=1):
         u4 = (k4.S @ b).reshape(6, 3)
         np.testing.assert_allclose(u4, f, atol=1e-12)  # the intact tetrahedron is determinate
         fn4 = np.einsum("ci,ci->c", u4[keep], k4.nhat[keep])
-        for name, u in (("min-norm", k3.S @ b), ("couples-last", couples_last(k3, b))):
+        # the splitter's own operator is the couples-last closure; the minimum-norm split for comparison
+        np.testing.assert_allclose(k3.S @ b, couples_last(k3, b), atol=1e-11)
+        for name, u in (("min-norm", np.linalg.pinv(k3.A) @ b), ("couples-last", k3.S @ b)):
             np.testing.assert_allclose(k3.A @ u, b, atol=1e-12)  # both balance the loads
             fn = np.einsum("ci,ci->c", u[:15].reshape(5, 3), k3.nhat)
             out[name].append(np.abs(fn - fn4).max() / np.abs(fn4).max())
