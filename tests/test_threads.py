@@ -9,6 +9,7 @@ from solver.ibm.ibm import IBM
 from solver.lbm import geometry
 from solver.lbm import lattice
 from solver.particles import interactions
+from solver.particles.lubrication import RigidBodies
 
 from tests.lbm.test_fluid import _random_runs, make
 from tests.ibm.test_ibm import _scene_bodies, _scene_fluids
@@ -92,8 +93,7 @@ def test_interactions(same_at_1_and_2_threads, channel):  # noqa: F811
         nagg = n // 2
         v, w, J = vel[0::2].copy(), 1e-3 * vel[1::2], np.zeros((n, 3))
         arm = pos - np.repeat(0.5 * (pos[0::2] + pos[1::2]), 2, axis=0)
-        links = inter.implicit_lubrication(1.0, pos, agg, arm, v, w, np.ones(nagg),
-                                           np.tile(np.eye(3), (nagg, 1, 1)), J)
+        links = inter.implicit_lubrication(1.0, pos, agg, arm, RigidBodies(v, w, np.ones(nagg), np.tile(np.eye(3), (nagg, 1, 1))), J)
         return fs, fl, v, w, J, links, (st.n_contacts_ss, st.n_contacts_sw, st.n_lub_ss, st.n_lub_sw)
     fs, fl, v, w, J, links, counts = same_at_1_and_2_threads(run)
     assert links > 0 and counts[0] > 0 and counts[2] > 0 and np.abs(J).max() > 0

@@ -292,12 +292,12 @@ class Interactions:
             st.n_contacts_sw, st.max_overlap_sw, st.n_lub_sw, st.energy_sw = res
         return st
 
-    def implicit_lubrication(self, dt, pos, agg, arm, v_agg, w_agg, inv_mass, inv_inertia, impulse,
-                             n_sweeps=1, scheme="gap-integral"):
-        """Implicit lubrication over dt (see :func:`implicit_lubrication`): updates ``v_agg``,
-        ``w_agg`` (nagg, 3) in place and adds the sphere impulses into ``impulse`` (nsph, 3).
-        ``arm`` (nsph, 3) lever arms r_i - r_a; ``inv_mass`` (nagg,); ``inv_inertia`` (nagg, 3, 3).
-        ``scheme``: ``"gap-integral"`` (default) or ``"frozen-gap"``. Returns the number of links."""
+    def implicit_lubrication(self, dt, pos, agg, arm, bodies, impulse, n_sweeps=1, scheme="gap-integral"):
+        """Implicit lubrication over dt (see :func:`implicit_lubrication`): updates the velocities
+        ``bodies.v``, ``bodies.w`` (nagg, 3) of the ``RigidBodies`` ``bodies`` in place and adds the
+        sphere impulses into ``impulse`` (nsph, 3). ``arm`` (nsph, 3) lever arms r_i - r_a;
+        ``bodies.inv_mass`` (nagg,), ``bodies.inv_inertia`` (nagg, 3, 3). ``scheme``:
+        ``"gap-integral"`` (default) or ``"frozen-gap"``. Returns the number of links."""
         p = self.params
         if scheme not in IMPLICIT_SCHEMES:
             raise ValueError(f"scheme = {scheme!r} is outside the allowed set {tuple(IMPLICIT_SCHEMES)}")
@@ -312,7 +312,7 @@ class Interactions:
             float(dt), (pos, np.ascontiguousarray(agg, dtype=np.int64), _f64(arm)), (self.pairs, self.wall_list),
             self.geom, p.a, p.pair_lub_law(p.lubrication),
             p.wall_lub_law(p.lubrication_wall),
-            RigidBodies(v_agg, w_agg, _f64(inv_mass), _f64(inv_inertia)), int(n_sweeps),
+            RigidBodies(bodies[0], bodies[1], _f64(bodies[2]), _f64(bodies[3])), int(n_sweeps),
             IMPLICIT_SCHEMES[scheme], impulse)
 
     def wall_gaps(self, pos):

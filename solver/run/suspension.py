@@ -40,6 +40,7 @@ import math
 import numpy as np
 
 from ..particles import contacts
+from ..particles.lubrication import RigidBodies
 from ..particles import rigid
 from ..particles.neighbours import minimum_image
 
@@ -187,8 +188,8 @@ class Suspension:
         b = self.bodies
         J = np.zeros_like(self.f_lub)
         v, w = b.v.copy(), b.omega.copy()
-        n_links = inter.implicit_lubrication(1.0, b.r, b.agg, b.arm, v, w, 1.0 / b.m,
-                                             np.linalg.inv(b.inertia_world()), J, n_sweeps=LUB_SWEEPS)
+        n_links = inter.implicit_lubrication(1.0, b.r, b.agg, b.arm, RigidBodies(v, w, 1.0 / b.m, np.linalg.inv(b.inertia_world())),
+                                             J, n_sweeps=LUB_SWEEPS)
         if n_links:
             FJ, TJ = b.loads(J, self._zeros)
             b.v += FJ / b.m[:, None]
@@ -212,8 +213,8 @@ class Suspension:
             if lub:
                 imp = np.zeros_like(J)
                 v, w = b.v.copy(), b.omega.copy()
-                if inter.implicit_lubrication(h, b.r, b.agg, b.arm, v, w, 1.0 / b.m,
-                                              np.linalg.inv(b.inertia_world()), imp, n_sweeps=LUB_SWEEPS):
+                if inter.implicit_lubrication(h, b.r, b.agg, b.arm, RigidBodies(v, w, 1.0 / b.m, np.linalg.inv(b.inertia_world())),
+                                              imp, n_sweeps=LUB_SWEEPS):
                     FJ, TJ = b.loads(imp, self._zeros)
                     b.v += FJ / b.m[:, None]
                     b.L += TJ

@@ -6,6 +6,7 @@ import pytest
 
 from solver.particles import interactions as it
 from solver.particles.interactions import ContactGeometry, InteractionParams, Interactions
+from solver.particles.lubrication import RigidBodies
 
 A = 6.0
 NU = 1.61377
@@ -175,10 +176,10 @@ def single_sphere_bodies(n, P):
     return inv_mass, inv_inertia, np.zeros((n, 3))
 
 
-def implicit_step(inter, pos, agg, arm, v, w, inv_mass, inv_inertia, dt=1.0, n_sweeps=1,
-                  scheme="frozen-gap"):
+def implicit_step(inter, pos, agg, arm, bodies, dt=1.0, n_sweeps=1, scheme="frozen-gap"):
+    """``bodies``: (v, w, inv_mass, inv_inertia) of the agglomerates (velocities updated in place)."""
     J = np.zeros((len(pos), 3))
-    nl = inter.implicit_lubrication(dt, pos, agg, arm, v, w, inv_mass, inv_inertia, J, n_sweeps, scheme)
+    nl = inter.implicit_lubrication(dt, pos, agg, arm, RigidBodies(*bodies), J, n_sweeps, scheme)
     return nl, J
 
 
@@ -207,7 +208,7 @@ def test_implicit_lubrication_stable_where_explicit_is_not(channel):
         w = np.zeros((2, 3))
         g_hist = [g0]
         for _ in range(5):
-            nl, J = implicit_step(inter, pos, agg, arm, v, w, inv_mass, inv_inertia, scheme=scheme)
+            nl, J = implicit_step(inter, pos, agg, arm, (v, w, inv_mass, inv_inertia), scheme=scheme)
             assert nl == 1
             g_hist.append((v[0] - v[1]) @ np.array([-1.0, 0, 0]))
         g_hist = np.array(g_hist)
@@ -230,7 +231,7 @@ def test_implicit_matches_explicit_when_soft(channel):
         inter = Interactions(P, channel)
         inv_mass, inv_inertia, arm = single_sphere_bodies(2, P)
         v = v0.copy()
-        _, J = implicit_step(inter, pos, np.arange(2), arm, v, np.zeros((2, 3)), inv_mass, inv_inertia, dt,
+        _, J = implicit_step(inter, pos, np.arange(2), arm, (v, np.zeros((2, 3)), inv_mass, inv_inertia), dt,
                              scheme=scheme)
         np.testing.assert_allclose(J / dt, fl, rtol=rtol)
         np.testing.assert_allclose(v, v0 + J / P.m0, rtol=1e-14)
@@ -281,7 +282,7 @@ def test_implicit_lubrication_rigid_bodies(channel):
         Lang = sum(m[b] * np.cross(xc[b], v[b]) + Iw[b] @ w[b] for b in (0, 1))
         return p, Lang
 
-    nl, J = implicit_step(inter, pos, agg, arm, v, w, inv_mass, inv_inertia)
+    nl, J = implicit_step(inter, pos, agg, arm, (v, w, inv_mass, inv_inertia))
     assert nl == 1
     W = sum(inv_mass[b] + np.cross(d, n) @ inv_inertia[b] @ np.cross(d, n) for b, d in ((0, arm[1]), (1, arm[2])))
     assert W > inv_mass.sum() * 1.05                     # rotation matters here
@@ -299,7 +300,7 @@ def test_implicit_lubrication_rigid_bodies(channel):
     # gap-integral scheme at a larger gap: sign kept, momenta conserved
     pos, arm, agg, xc, v, w, Iw, inv_mass, inv_inertia, n = doublets_state(P, 0.02 * A)
     v0, w0 = v.copy(), w.copy()
-    nl, J = implicit_step(inter, pos, agg, arm, v, w, inv_mass, inv_inertia, scheme="gap-integral")
+    nl, J = implicit_step(inter, pos, agg, arm, (v, w, inv_mass, inv_inertia), scheme="gap-integral")
     assert nl == 1
     assert g_of(v0, w0) < 0 and g_of(v0, w0) < g_of(v, w) < 0
     p0, L0 = momenta(v0, w0)
@@ -329,12 +330,12 @@ def test_implicit_gauss_seidel_converges_to_coupled_solution(channel):
         K += zeta[l] * np.outer(e, e)
     vx_ref = np.linalg.solve(M + dt * K, M @ v0[:, 0])
     v = v0.copy()
-    implicit_step(inter, pos, np.arange(3), arm, v, np.zeros((3, 3)), inv_mass, inv_inertia, dt, n_sweeps=200)
+    implicit_step(inter, pos, np.arange(3), arm, (v, np.zeros((3, 3)), inv_mass, inv_inertia), dt, n_sweeps=200)
     np.testing.assert_allclose(v[:, 0], vx_ref, rtol=1e-8, atol=1e-12)
     np.testing.assert_allclose(v[:, 1:], v0[:, 1:], atol=1e-15)
     # a single sweep is already stable: relative velocities keep their signs
     v1 = v0.copy()
-    implicit_step(inter, pos, np.arange(3), arm, v1, np.zeros((3, 3)), inv_mass, inv_inertia, dt, n_sweeps=1)
+    implicit_step(inter, pos, np.arange(3), arm, (v1, np.zeros((3, 3)), inv_mass, inv_inertia), dt, n_sweeps=1)
     assert np.all(np.sign(np.diff(v1[:, 0])) == np.sign(np.diff(v0[:, 0])))
 
 
@@ -369,7 +370,7 @@ def lubricated_approach(P, geometry, g0, dt, mode, n_steps=400):
             inter.forces(pos, vel, np.arange(2), fs, fl)
             vel += dt * fl / P.m0
         else:
-            implicit_step(inter, pos, np.arange(2), arm, vel, np.zeros((2, 3)), inv_mass, inv_inertia, dt,
+            implicit_step(inter, pos, np.arange(2), arm, (vel, np.zeros((2, 3)), inv_mass, inv_inertia), dt,
                           scheme=mode)
         pos += dt * vel
         gaps.append(pos[1, 0] - pos[0, 0] - 2 * A)
@@ -428,8 +429,8 @@ def test_implicit_wall_lubrication(channel, scheme):
     inv_mass, inv_inertia, arm = single_sphere_bodies(1, P)
     gaps = []
     for _ in range(300):
-        nl, J = implicit_step(inter, pos, np.zeros(1, np.int64), arm, vel, np.zeros((1, 3)), inv_mass,
-                              inv_inertia, 1.0, scheme=scheme)
+        nl, J = implicit_step(inter, pos, np.zeros(1, np.int64), arm, (vel, np.zeros((1, 3)), inv_mass,
+                              inv_inertia), 1.0, scheme=scheme)
         pos += vel
         gaps.append(pos[0, 2] - A)
         assert vel[0, 2] <= 1e-12 * u0 and nl <= 1
@@ -639,8 +640,9 @@ def test_no_work_when_nothing_is_close(channel):
     vel = np.full((n, 3), UTAU)
     for _ in range(3):
         st = inter.forces(pos, vel, np.arange(n), fs, fl)
-        nl = inter.implicit_lubrication(1.0, pos, np.arange(n), np.zeros((n, 3)), vel.copy(),
-                                        np.zeros((n, 3)), np.ones(n), np.zeros((n, 3, 3)), np.zeros((n, 3)))
+        nl = inter.implicit_lubrication(1.0, pos, np.arange(n), np.zeros((n, 3)),
+                                        RigidBodies(vel.copy(), np.zeros((n, 3)), np.ones(n), np.zeros((n, 3, 3))),
+                                        np.zeros((n, 3)))
     assert inter.pairs.shape[0] == 0 and inter.wall_list.shape[0] == 0
     assert inter.n_kernel_calls == 0 and inter.n_builds == 1 and nl == 0
     assert np.all(fs == 0) and np.all(fl == 0) and st.n_contacts == 0 and st.max_overlap == 0
@@ -738,8 +740,8 @@ def test_gauss_seidel_sweeps_stop_when_converged(channel):
     v_ref = np.linalg.solve(P.m0 * np.eye(12) + K, P.m0 * v0.ravel()).reshape(4, 3)
 
     v1, v50 = v0.copy(), v0.copy()
-    implicit_step(inter, pos, np.arange(4), arm, v1, np.zeros((4, 3)), inv_mass, inv_inertia, n_sweeps=1)
-    implicit_step(inter, pos, np.arange(4), arm, v50, np.zeros((4, 3)), inv_mass, inv_inertia, n_sweeps=50)
+    implicit_step(inter, pos, np.arange(4), arm, (v1, np.zeros((4, 3)), inv_mass, inv_inertia), n_sweeps=1)
+    implicit_step(inter, pos, np.arange(4), arm, (v50, np.zeros((4, 3)), inv_mass, inv_inertia), n_sweeps=50)
     np.testing.assert_allclose(v50, v_ref, rtol=0, atol=1e-9 * np.abs(v0).max())
     assert np.abs(v1 - v_ref).max() > 10 * np.abs(v_ref).max() > 0
     np.testing.assert_allclose(v50.sum(axis=0), v0.sum(axis=0), atol=1e-15)  # momentum
@@ -747,7 +749,7 @@ def test_gauss_seidel_sweeps_stop_when_converged(channel):
     out = []
     for ns in (1, 50):
         v = v0[:2].copy()
-        J = implicit_step(inter, pos[:2], np.arange(2), arm[:2], v, np.zeros((2, 3)), inv_mass[:2], inv_inertia[:2],
+        J = implicit_step(inter, pos[:2], np.arange(2), arm[:2], (v, np.zeros((2, 3)), inv_mass[:2], inv_inertia[:2]),
                           n_sweeps=ns, scheme="gap-integral")[1]
         out.append((v, J))
     assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
