@@ -20,6 +20,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 sys.path.insert(0, os.path.join(ROOT, "workflow", "scripts"))
 import breakage_study  # noqa: E402
 import study  # noqa: E402
+import survival  # noqa: E402
 
 with open(os.path.join(ROOT, "config", "breakage.yaml")) as fh:
     CONFIG = yaml.safe_load(fh)
@@ -198,7 +199,7 @@ def test_the_measured_rate_counts_first_failures_over_intact_time():
     n = breakage_study.n_parents(ds)
     first = breakage_study.parent_failure_times(ds.bond_failure_t_star.values, ds.contact_agglomerate.values, n)
     np.testing.assert_array_equal(first, [12.0, 25.0, np.nan, 30.0, np.nan])
-    k, exposure, iv = breakage_study.measured_rate(first, START, LENGTH)
+    k, exposure, iv = breakage_study.first_event_rate(*survival.cut(first, START, LENGTH))
     assert (k, exposure) == (K, EXPOSURE) and iv.value == pytest.approx(3 / 77)
     ref = uncertainty.poisson_rate_interval(3, 77.0)
     assert (iv.lo, iv.hi) == (ref.lo, ref.hi) and iv.lo * 77 == pytest.approx(0.6187, rel=1e-3)
@@ -219,6 +220,134 @@ def test_the_outlook_at_the_strength_from_the_unbreakable_run(tmp_path):
     ref = uncertainty.poisson_rate_interval(2, 194.0)
     assert (out["outlook_lo"], out["outlook_hi"]) == pytest.approx((ref.lo, ref.hi))
     assert math.isnan(breakage_study.outlook(str(p), "tensile", 23.0)["outlook_rate"])  # not a recorded threshold
+    # cut to the breakable run's 20/gamma_w: the passage at 40 (30 after the start) is censored at 20
+    cut = breakage_study.outlook(str(p), "tensile", 22.39, window=LENGTH)
+    assert (cut["outlook_crossed"], cut["outlook_exposure"], cut["outlook_window_length"]) == (1, 104.0, 40.0)
+    assert cut["outlook_rate"] == pytest.approx(1 / 104) and cut["outlook_early"] == 0
+
+
+def test_the_equal_window_censors_a_passage_after_the_breakable_window():
+    """Both runs' times from the end of their spin-up, cut at the shorter window: a first passage
+    30/gamma_w after the start of the reference's 40/gamma_w is censored at the breakable run's 20."""
+    first = np.array([12.0, np.nan, 31.0])  # a failure after the window cannot be, but is censored too
+    passages = (22.387, 10.0, 40.0, np.array([14.0, 40.0, np.nan, 30.0]))
+    w, (d, ev), (od, oev) = breakage_study.equal_window(first, START, LENGTH, passages)
+    assert w == 20.0
+    np.testing.assert_array_equal(d, [2.0, 20.0, 20.0]) and np.testing.assert_array_equal(ev, [True, False, False])
+    np.testing.assert_array_equal(od, [4.0, 20.0, 20.0, 20.0])
+    np.testing.assert_array_equal(oev, [True, False, False, True])  # 30 - 10 = 20: on the window's end, seen
+    # a reference shorter than the breakable run cuts both at its length
+    w, (d, ev), (od, oev) = breakage_study.equal_window(first, START, LENGTH, (22.387, 10.0, 15.0, passages[3]))
+    assert w == 15.0 and list(d) == [2.0, 15.0, 15.0] and list(od) == [4.0, 15.0, 15.0, 15.0] and oev.sum() == 1
+    w, _, none = breakage_study.equal_window(first, START, LENGTH, None)
+    assert w == LENGTH and none is None
+
+
+def test_the_early_failures_are_split_from_the_rest():
+    d, ev = survival.cut([10.5, 11.0, 13.0, np.nan, 25.0], START, LENGTH)
+    np.testing.assert_array_equal(d, [0.5, 1.0, 3.0, 20.0, 15.0])
+    early, late, exposure = survival.split(d, ev)
+    assert (early, late) == (2, 2) and exposure == pytest.approx(0 + 0 + 2 + 19 + 14)
+    row = breakage_study.comparison((d, ev), None, LENGTH)
+    assert row["failed_early"] == 2 and row["rates_differ"] == "untestable" and math.isnan(row["p_rate"])
+
+
+Z95 = 1.959963984540054
+
+
+def test_kaplan_meier_against_a_hand_computed_example():
+    """Six parents: events at 1, 2, 3; censored at 2 (tied with an event: still at risk at 2), 4, 5.
+    S = 5/6, 5/6 x 4/5, x 2/3; Greenwood's sum d / (n (n - d)) = 1/30, + 1/20, + 1/6 and the band
+    S^exp(+-z sqrt(sum) / |log S|)."""
+    d = np.array([1.0, 2.0, 2.0, 3.0, 4.0, 5.0])
+    ev = np.array([True, True, False, True, False, False])
+    km = survival.kaplan_meier(d, ev)
+    for t, s, g in ((1.0, 5 / 6, 1 / 30), (2.5, 4 / 6, 1 / 30 + 1 / 20), (3.0, 4 / 9, 0.25), (5.0, 4 / 9, 0.25)):
+        sigma = math.sqrt(g) / abs(math.log(s))
+        got = km.at(t)
+        assert got == pytest.approx((s, s ** math.exp(Z95 * sigma), s ** math.exp(-Z95 * sigma)), rel=1e-9), t
+    assert km.at(0.5)[0] == 1.0 and math.isnan(km.at(0.5)[1])  # S = 1: the log-log band undefined
+    assert km.at(3.0)[1] == pytest.approx(0.06619, rel=1e-3) and km.at(3.0)[2] == pytest.approx(0.78491, rel=1e-3)
+    # no event at all: S = 1 throughout
+    km = survival.kaplan_meier(np.full(4, 20.0), np.zeros(4, dtype=bool))
+    assert km.at(20.0)[0] == 1.0 and list(km.t) == [0.0, 20.0]
+
+
+def test_the_log_rank_test_against_a_hand_computed_example():
+    """A: events at 1 and 3; B: an event at 2, censored at 4. Observed in A 2, expected
+    2/4 + 1/3 + 1/2, variance 1/4 + 2/9 + 1/4: z = 0.7845, p = 0.4327."""
+    o, e, v = 2.0, 0.5 + 1 / 3 + 0.5, 0.25 + 2 / 9 + 0.25
+    p = math.erfc(abs(o - e) / math.sqrt(v) / math.sqrt(2))
+    got = survival.logrank_p((np.array([1.0, 3.0]), np.array([True, True])), (np.array([2.0, 4.0]), np.array([True, False])))
+    assert got == pytest.approx(p, rel=1e-9) and p == pytest.approx(0.4327, rel=1e-3)
+    assert math.isnan(survival.logrank_p((np.ones(2), np.zeros(2, bool)), (np.ones(2), np.zeros(2, bool))))
+
+
+def exact_rejection(mu1, mu2, e1, e2, alpha=0.05):
+    """P(the conditional binomial test at ``alpha`` rejects) for counts Poisson(mu1), Poisson(mu2)
+    over exposures e1, e2, by enumeration: given n = n1 + n2 (Poisson(mu1 + mu2)), n1 ~
+    Binomial(n, mu1 / (mu1 + mu2)); the test rejects n1 where the Binomial(n, e1 / (e1 + e2))
+    outcomes no likelier than n1 hold less than alpha."""
+    from scipy import stats
+
+    total, p0, p1 = mu1 + mu2, e1 / (e1 + e2), mu1 / (mu1 + mu2)
+    out = 0.0
+    for n in range(1, int(total + 12 * math.sqrt(total) + 20)):
+        k = np.arange(n + 1)
+        null = stats.binom.pmf(k, n, p0)
+        pval = np.array([null[null <= q * (1 + 1e-7)].sum() for q in null])
+        out += stats.poisson.pmf(n, total) * stats.binom.pmf(k, n, p1)[pval < alpha].sum()
+    return out
+
+
+def _band(p, n, tail=1e-4):
+    from scipy import stats
+
+    lo, hi = stats.binom.interval(1 - tail, n, p)
+    return lo / n, hi / n
+
+
+def test_the_rate_test_holds_its_size_and_has_power():
+    """2000 pairs of Poisson counts at equal rates (59 parents x 10/gamma_w each, rate 0.02 per parent
+    per 1/gamma_w: 11.8 events expected each): the test rejects in a fraction within the binomial
+    band (two-sided 1e-4) around its exact size, which the enumeration puts at or under 5 % (an exact
+    test of discrete counts is conservative: 3.0 % here, 4.1 % at 1 : 4) and not far under; the rate ratio's interval covers 1 at least as often as
+    its level. With exposures 1 : 4 (the old unequal windows) the same. At a rate 3 times the other,
+    it rejects as often as its exact power says (92.6 %; at twice the other, 45 %)."""
+    rng = np.random.default_rng(28)
+    e = 590.0
+    for e2, n in ((e, 2000), (4 * e, 1000)):
+        mu1, mu2 = 0.02 * e, 0.02 * e2
+        size = exact_rejection(mu1, mu2, e, e2)
+        assert 0.025 < size <= 0.05, size
+        draws = rng.poisson((mu1, mu2), size=(n, 2))
+        tests = [survival.rate_test(a, e, b, e2) for a, b in draws]
+        rejected = np.mean([t.p_value < 0.05 for t in tests])
+        lo, hi = _band(size, n)
+        assert lo <= rejected <= hi, (e2, rejected, size)
+        covered = np.mean([t.lo <= 1.0 <= t.hi for t in tests])
+        assert covered >= _band(0.95, n)[0], covered
+    power = exact_rejection(3 * 0.02 * e, 0.02 * e, e, e)
+    assert power > 0.9, power
+    draws = rng.poisson((3 * 0.02 * e, 0.02 * e), size=(400, 2))
+    rejected = np.mean([survival.rate_test(a, e, b, e).p_value < 0.05 for a, b in draws])
+    lo, hi = _band(power, 400)
+    assert lo <= rejected <= hi, (rejected, power)
+    # no event: untestable, not "no difference"
+    assert math.isnan(survival.rate_test(0, e, 0, e).p_value) and survival.differ(float("nan")) == "untestable"
+    assert survival.rate_test(4, e, 0, e).hi == math.inf
+
+
+def test_the_log_rank_test_holds_its_size_on_exponential_survival():
+    """1000 pairs of 59 parents with the same constant rate 0.05 per 1/gamma_w, censored at 10: the
+    log-rank test (asymptotic, about 25 events per pair) rejects at 5 % within the binomial band."""
+    rng = np.random.default_rng(5)
+    rejected = []
+    for _ in range(1000):
+        a, b = (survival.cut(START + rng.exponential(20.0, 59), START, 10.0) for _ in range(2))
+        rejected.append(survival.logrank_p(a, b) < 0.05)
+    lo, hi = _band(0.05, 1000)
+    assert lo <= np.mean(rejected) <= hi, np.mean(rejected)
 
 
 def test_the_ridge_outline_as_the_solver_places_it():
@@ -240,24 +369,39 @@ def test_the_report_on_synthetic_runs(tmp_path):
             breakable(strength, h, shift=shift).to_netcdf(p)
             runs.append(str(p))
     out = {"doc": str(tmp_path / "docs" / "breakage.md"), "csv": str(tmp_path / "docs" / "data" / "breakage.csv"),
-           **{k: str(tmp_path / "docs" / "figures" / "breakage" / f"{k}.png") for k in ("intact", "fragments", "positions")}}
+           **{k: str(tmp_path / "docs" / "figures" / "breakage" / f"{k}.png")
+              for k in ("intact", "survival", "fragments", "positions")}}
     breakage_study.main(runs, refs, out, CONFIG)
     df = pd.read_csv(out["csv"])
     assert len(df) == 4 and list(df.columns) == breakage_study.COLUMNS
     row = df[df.case == "brk_quadruplet_phi0.062_h0.3_t22.39"].iloc[0]
     assert row.failed_parents == 3 and row.exposure == 77.0 and row.rate == pytest.approx(3 / 77, rel=1e-5)
     assert row.rate_lo == pytest.approx(0.6187 / 77, rel=1e-3) and row.rate_hi == pytest.approx(8.767 / 77, rel=1e-3)
-    assert row.outlook_case == "quadruplet_phi0.062_h0.3" and row.outlook_rate == pytest.approx(2 / 194, rel=1e-5)
-    assert row.rate_over_outlook == pytest.approx((3 / 77) / (2 / 194), rel=1e-5)
+    # the outlook on the common window of 20/gamma_w: 1 passage (at 14) over 4 + 5 x 20
+    assert row.common_window == 20.0 and row.outlook_window_length == 40.0 and row.outlook_parents == 6
+    assert row.outlook_case == "quadruplet_phi0.062_h0.3" and row.outlook_rate == pytest.approx(1 / 104, rel=1e-5)
+    assert row.rate_over_outlook == pytest.approx((3 / 77) / (1 / 104), rel=1e-5)
+    # 3 of 4 events in the breakable run, p0 = 77 / 181: two-sided, the outcomes no likelier than 3
+    pmf = [math.comb(4, j) * (77 / 181) ** j * (104 / 181) ** (4 - j) for j in range(5)]
+    assert row.p_rate == pytest.approx(sum(q for q in pmf if q <= pmf[3] * (1 + 1e-9)), rel=1e-5)
+    assert 0.31 < row.p_rate < 0.33 and row.rates_differ == "unresolved" and row.failed_early == 0
+    # Kaplan-Meier at W = 20: 5 parents, events at 2, 15, 20 -> 4/5 x 3/4 x 2/3
+    assert row.survival_end == pytest.approx(0.4, rel=1e-5) and row.outlook_survival_end == pytest.approx(5 / 6, rel=1e-5)
     assert row.intact_fraction_end == pytest.approx(0.4) and row.failures == 10 and row.failures_tensile == 7
     assert [row[f"fragments_{s}"] for s in (1, 2, 3, 4)] == [3, 1, 1, 3]
     # failures one unit earlier: exposure 77 - 3; at strength 10 the outlook has every parent at once
     early = df[df.case == "brk_quadruplet_phi0.062_h0_t10"].iloc[0]
     assert early.exposure == 74.0 and early.outlook_crossed == 6 and early.outlook_exposure == pytest.approx(6.0)
+    # the first failure at 11 (1/gamma_w after the bonds became active) and every passage at 11 are early
+    assert early.failed_early == 1 and early.outlook_early == 6
+    assert early.rates_differ == "yes" and math.isnan(early.p_rate_after_early)  # nothing at risk after: untestable
+    assert early.rates_differ_after_early == "untestable"
     doc = open(out["doc"]).read()
     assert "## What is compared" in doc and "brk_quadruplet_phi0.062_h0.3_t22.39" in doc and "cascades" in doc
-    assert "![positions of the bond failures]" in doc
-    for k in ("intact", "fragments", "positions"):
+    assert "![positions of the bond failures]" in doc and "![survival of the parents" in doc
+    assert "censored at W" in doc and "2 of 4 testable cases" in doc
+    assert "In the first 1/gamma_w after the bonds became active 2 of the 12 first failures" in doc
+    for k in ("intact", "survival", "fragments", "positions"):
         assert open(out[k], "rb").read(8) == b"\x89PNG\r\n\x1a\n"
 
 

@@ -8,7 +8,7 @@ dependencies:
   - netcdf4>=1.6
   - matplotlib>=3.7
   - pandas>=2
-  - scipy>=1.10
+  - scipy>=1.12
   - pyyaml>=6
   - jsonschema>=4
   - tqdm>=4.60

@@ -12,6 +12,7 @@ rule breakage:
         doc="docs/breakage.md",
         csv="docs/data/breakage.csv",
         intact="docs/figures/breakage/intact_fraction.png",
+        survival="docs/figures/breakage/survival.png",
         fragments="docs/figures/breakage/fragments.png",
         positions="docs/figures/breakage/failure_positions.png",
     params:
