@@ -10,7 +10,7 @@ failures, the largest overlap and the peak Mach number; per variant against the 
 case, the rate ratio and the two-sided p-value of the conditional binomial test of equal rates
 (given k1 + k2 failures, k1 ~ Binomial(k1 + k2, E1 / (E1 + E2)) under equal rates).
 
-    python scripts/breakage_sensitivity.py run --out /work/sensitivity      # the runs (hours of one thread each... resumable)
+    python scripts/breakage_sensitivity.py run --out /work/sensitivity      # 14 runs, two at a time (resumable)
     python scripts/breakage_sensitivity.py report --out /work/sensitivity   # docs/breakage-sensitivity.md, docs/data/breakage-sensitivity.csv
 
 ``run`` starts the missing runs two at a time (one thread each) through the CLI with
@@ -27,11 +27,11 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 import yaml
-from scipy import stats
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "workflow", "scripts"))
 import breakage_study  # noqa: E402  (the measured rate, as the study computes it)
+import survival  # noqa: E402  (the window cut and the two-rate test of the study)
 
 #: (case name, point, tensile strength): the cases of the breakage study varied here
 CASES = [("quadruplet_t10", ("quadruplet", 0.062, 0.0), 10.0), ("doublet_t6.31", ("doublet", 0.062, 0.0), 6.31)]
@@ -94,19 +94,11 @@ def measure(path):
     start = float(ds.attrs["spinup_end_t_star"])
     length = float(ds.attrs["stats_t_star"])
     first = breakage_study.parent_failure_times(ds["bond_failure_t_star"].values, ds["contact_agglomerate"].values, n)
-    k, exposure, iv = breakage_study.measured_rate(first, start, length)
+    k, exposure, iv = breakage_study.first_event_rate(*survival.cut(first, start, length))
     return dict(parents=n, failed_parents=k, exposure=exposure, rate=iv.value, rate_lo=iv.lo, rate_hi=iv.hi,
                 bond_failures=int(np.isfinite(ds["bond_failure_t_star"].values).sum()),
                 max_overlap_over_a=float(ds["max_overlap_over_a"].max()), peak_mach=float(ds["mach_max"].max()),
                 status=ds.attrs["status"], wall_time_s=float(ds.attrs["wall_time_s"]), code_commit=ds.attrs.get("code_commit", ""))
-
-
-def rate_test(k1, e1, k2, e2):
-    """Two-sided p-value of equal Poisson rates (conditional binomial test) and the rate ratio."""
-    if k1 + k2 == 0:
-        return 1.0, float("nan")
-    p = stats.binomtest(int(k1), int(k1 + k2), e1 / (e1 + e2)).pvalue
-    return float(p), (k1 / e1) / (k2 / e2) if k2 else float("inf")
 
 
 def report(out_dir, doc, csv):
@@ -115,8 +107,9 @@ def report(out_dir, doc, csv):
         base = measure(os.path.join(out_dir, f"{cname}__base.nc"))
         for vname in VARIANTS:
             m = measure(os.path.join(out_dir, f"{cname}__{_slug(vname)}.nc"))
-            p, ratio = rate_test(m["failed_parents"], m["exposure"], base["failed_parents"], base["exposure"])
-            rows.append(dict(case=cname, strength=strength, variant=vname, **m, ratio_to_base=ratio, p_equal_rate=p))
+            c = survival.rate_test(m["failed_parents"], m["exposure"], base["failed_parents"], base["exposure"])
+            rows.append(dict(case=cname, strength=strength, variant=vname, **m, ratio_to_base=c[0], ratio_lo=c[1],
+                             ratio_hi=c[2], p_equal_rate=c[3]))
     df = pd.DataFrame(rows)
     df.to_csv(csv, index=False)
     lines = ["# Breakage: sensitivity to the contact model's free parameters (generated)", "",
@@ -124,11 +117,12 @@ def report(out_dir, doc, csv):
              "`python scripts/breakage_sensitivity.py run` (its docstring says what is varied and how the "
              "rates are compared); CSV: `docs/data/breakage-sensitivity.csv`. Commit(s) of the runs: "
              + ", ".join(sorted(set(df.code_commit))) + ".", "",
-             "| case | variant | failed parents | rate per parent per 1/γ̇w (95 %) | ratio to base | p (equal rate) "
+             "| case | variant | failed parents | rate per parent per 1/γ̇w (95 %) | ratio to base (95 %) | p (equal rate) "
              "| bond failures | largest overlap / a | peak Mach |", "|---|---|---|---|---|---|---|---|---|"]
     for r in df.itertuples():
         lines.append(f"| {r.case} | {r.variant} | {r.failed_parents} of {r.parents} | {r.rate:.3g} "
-                     f"[{r.rate_lo:.3g}, {r.rate_hi:.3g}] | {r.ratio_to_base:.2f} | {r.p_equal_rate:.2f} | "
+                     f"[{r.rate_lo:.3g}, {r.rate_hi:.3g}] | {r.ratio_to_base:.2f} [{r.ratio_lo:.2f}, {r.ratio_hi:.2f}] | "
+                     f"{r.p_equal_rate:.2f} | "
                      f"{r.bond_failures} | {r.max_overlap_over_a:.4f} | {r.peak_mach:.3f} |")
     lines.append("")
     with open(doc, "w") as fh:

@@ -170,6 +170,7 @@ def breakable(strength=22.39, h_over_H=0.3, n_agg=5, failures=FAILURES, shift=0.
             bond_failure_position=(("contact", "vec"), pos),
             body_of_sphere=(("time", "sphere"), np.tile(np.repeat(np.arange(n_agg), 4), (t.size, 1))),
             fragment_count=(("time", "fragment_size"), frag),
+            max_overlap_over_a=("time", np.linspace(0.0, 0.004 + 0.001 * strength / 40.0, t.size)),
             first_passage_tensile=(("threshold", "agglomerate"), np.full((synth.THRESHOLDS.size, n_agg), np.nan)),
         ),
         coords=dict(fragment_size=("fragment_size", [1, 2, 3, 4]), threshold=("threshold", synth.THRESHOLDS),
@@ -396,7 +397,10 @@ def test_the_report_on_synthetic_runs(tmp_path):
     assert early.failed_early == 1 and early.outlook_early == 6
     assert early.rates_differ == "yes" and math.isnan(early.p_rate_after_early)  # nothing at risk after: untestable
     assert early.rates_differ_after_early == "untestable"
+    # the largest overlap of each run (synthetic: 0.004 a + 0.001 a strength / 40 at the end)
+    assert row.max_overlap_over_a == pytest.approx(0.004 + 0.001 * 22.39 / 40.0)
     doc = open(out["doc"]).read()
+    assert f"Largest sphere overlap of any case: {0.004 + 0.001 * 22.39 / 40:.4f} a (within" in doc
     assert "## What is compared" in doc and "brk_quadruplet_phi0.062_h0.3_t22.39" in doc and "cascades" in doc
     assert "![positions of the bond failures]" in doc and "![survival of the parents" in doc
     assert "censored at W" in doc and "2 of 4 testable cases" in doc

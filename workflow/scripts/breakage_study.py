@@ -58,7 +58,9 @@ COLUMNS = (["case", "agglomerate", "phi", "h_over_H", "mode", "strength", "paren
             "p_rate_after_early", "rates_differ_after_early", "survival_end", "survival_end_lo", "survival_end_hi",
             "outlook_survival_end", "outlook_survival_end_lo", "outlook_survival_end_hi", "intact_fraction_end"]
            + [f"fragments_{s}" for s in FRAGMENT_SIZES]
-           + [f"failures_{m}" for m in FAILURE_MODES.values()] + ["failures"])
+           + [f"failures_{m}" for m in FAILURE_MODES.values()] + ["failures", "max_overlap_over_a"])
+#: the largest sphere overlap a contact may reach (the seed's bound for collisions, units of a)
+OVERLAP_BOUND = 0.01
 #: the columns of the comparison of the two runs, NaN without a reference
 COMPARED = ("rate_over_outlook", "ratio_lo", "ratio_hi", "p_rate", "p_logrank", "p_rate_after_early",
             "outlook_survival_end", "outlook_survival_end_lo", "outlook_survival_end_hi")
@@ -236,6 +238,7 @@ def case_row(path, mode, references):
         fails = failures_by_mode(ds)
         strength = strength_of(ds, mode)
         n = n_parents(ds)
+        overlap = float(ds["max_overlap_over_a"].max()) if "max_overlap_over_a" in ds else np.nan
     ref = references.get(study.case_id(agg, phi, h))
     if ref:  # the two runs must start alike: the same resolved settings but the bonds and the window
         with ncread.open_case(ref) as rds:
@@ -253,6 +256,7 @@ def case_row(path, mode, references):
     row.update({f"fragments_{s}": c for s, c in frag.items()})
     row.update({f"failures_{m}": c for m, c in fails.items()})
     row["failures"] = sum(fails.values())
+    row["max_overlap_over_a"] = overlap
     return row
 
 
@@ -478,6 +482,15 @@ def method_lines(early):
         ""]
 
 
+def _overlap_line(overlap):
+    """The largest overlap of all cases against the seed's bound (or that the runs do not record it)."""
+    if not np.isfinite(overlap).any():
+        return "The runs do not record the sphere overlap."
+    worst = float(np.nanmax(overlap))
+    return (f"Largest sphere overlap of any case: {worst:.4f} a ({'within' if worst < OVERLAP_BOUND else 'above'} "
+            f"the seed's bound of {OVERLAP_BOUND:g} a for collisions).")
+
+
 def markdown(df, config, figures, doc_dir="docs"):
     mode = config.get("mode", "tensile")
     early = survival.EARLY
@@ -499,13 +512,14 @@ def markdown(df, config, figures, doc_dir="docs"):
         "intact at end": df.intact_fraction_end,
         **{f"bodies of {s}": df[f"fragments_{s}"] for s in FRAGMENT_SIZES},
         **{f"fail {m}": df[f"failures_{m}"] for m in FAILURE_MODES.values()},
+        "overlap / a": df.max_overlap_over_a,
     })
     lines += ["## Every case", "", ncread.markdown(show), "",
               "Rates per parent per 1/gamma_w over the common window W; `failed`, `passed`: parents with their "
               f"first failure, first passage in W; `early`: of those, in the first {early:g}/gamma_w; `p`: the "
               "conditional binomial test of equal rates, `p after`: the same after the first "
               f"{early:g}/gamma_w; `bodies of s`: rigid bodies of s spheres at the end; `fail`: failed bonds by "
-              "mode. Every column, the exposures, the survival at W and the outlook's threshold and own window: "
+              "mode; `overlap / a`: the largest sphere overlap of the run (the pairs of failed bonds included). Every column, the exposures, the survival at W and the outlook's threshold and own window: "
               "`docs/data/breakage.csv`.", ""]
     if len(df):
         lines += [f"The measured rate differs from the outlook (p < 0.05) in {_verdicts(df, 'rates_differ', 'p_rate')}"
@@ -514,7 +528,8 @@ def markdown(df, config, figures, doc_dir="docs"):
                   f"In the first {early:g}/gamma_w after the bonds became active {int(df.failed_early.sum())} of the "
                   f"{int(df.failed_parents.sum())} first failures of all cases happened, and "
                   f"{int(np.nansum(df.outlook_early))} of the outlook's {int(np.nansum(df.outlook_crossed))} "
-                  "first passages, loaded by the start-up transient rather than the steady flow.", ""]
+                  "first passages, loaded by the start-up transient rather than the steady flow.", "",
+                  _overlap_line(df.max_overlap_over_a), ""]
     lines += ["## Figures", ""] + [f"![{t}]({os.path.relpath(p, doc_dir)})" for t, p in figures] + [""]
     return "\n".join(lines)
 
