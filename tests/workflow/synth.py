@@ -1,5 +1,7 @@
 """Synthetic result files following the netCDF contract of a particle-laden case (docs), so the
 table, breakage and figure scripts are tested without running the solver."""
+from dataclasses import dataclass, replace
+
 import numpy as np
 import xarray as xr
 import yaml
@@ -61,11 +63,36 @@ def blocks(fn, block_steps, collisions, rng, per=1):
     )
 
 
-def dataset(agglomerate="quadruplet", phi=0.062, h_over_H=0.0, n_agg=10, width=5.0, tail="gaussian",
-            spinup=1.0, stats=20.0, T=50, H=12, seed=0, block_noise=0.0, every=0.05):
-    """One case: F_n* drawn from a Gaussian or Laplace law of scale ``width`` (mean 1) at every step,
-    the scale of each time block of 1/gamma_w multiplied by exp(``block_noise`` N(0, 1)) (a slow
-    modulation: noise between blocks); samples every ``every``."""
+@dataclass(frozen=True)
+class Synthetic:
+    """The settings of one synthetic case: its point, agglomerate count, the law of F_n* (``tail``
+    gaussian | laplace, scale ``width``, mean 1), spin-up and window (1/gamma_w), steps per
+    1/gamma_w ``T``, channel height ``H``, seed, the log-normal modulation of each time block's
+    scale (``block_noise``) and the sampling interval ``every``."""
+
+    agglomerate: str = "quadruplet"
+    phi: float = 0.062
+    h_over_H: float = 0.0
+    n_agg: int = 10
+    width: float = 5.0
+    tail: str = "gaussian"
+    spinup: float = 1.0
+    stats: float = 20.0
+    T: int = 50
+    H: int = 12
+    seed: int = 0
+    block_noise: float = 0.0
+    every: float = 0.05
+
+
+def dataset(**over):
+    """One case of the ``Synthetic`` settings with the fields ``over`` changed: F_n* drawn from a
+    Gaussian or Laplace law of scale ``width`` (mean 1) at every step, the scale of each time block
+    of 1/gamma_w multiplied by exp(``block_noise`` N(0, 1)) (a slow modulation: noise between
+    blocks); samples every ``every``."""
+    s = replace(Synthetic(), **over)
+    agglomerate, phi, h_over_H, n_agg, width, tail = s.agglomerate, s.phi, s.h_over_H, s.n_agg, s.width, s.tail
+    spinup, stats, T, H, seed, block_noise, every = s.spinup, s.stats, s.T, s.H, s.seed, s.block_noise, s.every
     rng = np.random.default_rng(seed)
     nc = CONTACTS_PER[agglomerate] * n_agg
     ns = N_PER[agglomerate] * n_agg
