@@ -153,7 +153,7 @@ def dataset(**over):
         ),
         coords=dict(x=("x", x), z=("z", z)),
         attrs=dict(Conventions="CF-1.8", scene="channel", status="complete", case_yaml=yaml.safe_dump(case),
-                   case_agglomerate=agglomerate, case_phi=phi, case_h_over_H=h_over_H, case_time_spinup=spinup,
+                   case_agglomerate=agglomerate, case_phi=phi, case_h_over_H=h_over_H, case_seed=seed, case_time_spinup=spinup,
                    case_statistics_block=1.0,
                    a=2.0, H=float(H), L=float(nx), steps_per_shear_time=float(T), spinup_end_t_star=spinup,
                    n_agglomerates=n_agg, phi_achieved=phi * 0.97, wall_time_s=12.5, mlups=3.2,

@@ -17,6 +17,8 @@ rule breakage:
         positions="docs/figures/breakage/failure_positions.png",
     params:
         config=BRK,
+        # the sensitivity table of scripts/breakage_sensitivity.py (rendered when present)
+        sensitivity=os.path.join(workflow.basedir, "docs", "data", "breakage-sensitivity.csv"),
     log:
         "results/logs/breakage.log",
     conda:

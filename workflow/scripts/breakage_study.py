@@ -37,10 +37,11 @@ import ncread  # noqa: E402
 import provenance  # noqa: E402
 import study  # noqa: E402
 import survival  # noqa: E402
+from solver.particles.bonds import MODES  # noqa: E402
 from solver.stats import uncertainty  # noqa: E402
 
-#: ``bond_failure_mode`` values (0: intact)
-FAILURE_MODES = {1: "tensile", 2: "compressive", 3: "tangential", 4: "moment"}
+#: ``bond_failure_mode`` values (0: intact): 1 + the index of the mode in ``particles.bonds.MODES``
+FAILURE_MODES = {k + 1: name for k, name in enumerate(MODES)}
 FRAGMENT_SIZES = (1, 2, 3, 4)
 #: the strength and the outlook's threshold are the same when within this relative distance
 THRESHOLD_RTOL = 5e-3
@@ -534,7 +535,28 @@ def markdown(df, config, figures, doc_dir="docs"):
     return "\n".join(lines)
 
 
-def main(runs, references, out, config):
+def sensitivity_lines(csv):
+    """The sensitivity table of ``scripts/breakage_sensitivity.py`` (its CSV), if it exists."""
+    if not csv or not os.path.exists(csv):
+        return []
+    s = pd.read_csv(csv)
+    show = pd.DataFrame({
+        "case": s.case, "variant": s.variant, "failed": [f"{r.failed_parents} of {r.parents}" for r in s.itertuples()],
+        "rate [95 %]": [_ci(r.rate, r.rate_lo, r.rate_hi) for r in s.itertuples()],
+        "ratio to base [95 %]": [_ci(r.ratio_to_base, r.ratio_lo, r.ratio_hi) for r in s.itertuples()],
+        "p (equal rate)": [_p(v) for v in s.p_equal_rate], "bond failures": s.bond_failures,
+        "overlap / a": s.max_overlap_over_a, "peak Mach": s.peak_mach})
+    return ["## Sensitivity to the contact model", "",
+            "Two cases of this study rerun with each free parameter of the contact model varied "
+            "(`scripts/breakage_sensitivity.py`, which says what and how; `docs/data/breakage-sensitivity.csv`; "
+            f"runs at commit {', '.join(sorted(set(map(str, s.code_commit))))}): the soft-sphere stiffness "
+            "and its switch-on distances halved and doubled, the lubrication's saturation gap x0.1 and x10. "
+            "Rates per parent per 1/gamma_w over the case's window; the ratio to the base run of the case and "
+            "the conditional binomial test of equal rates (the same test as above).", "",
+            ncread.markdown(show), ""]
+
+
+def main(runs, references, out, config, sensitivity=None):
     mode = config.get("mode", "tensile")
     refs = {ncread.name_of(p): p for p in references}
     df = table(runs, mode, refs)
@@ -552,10 +574,12 @@ def main(runs, references, out, config):
                                        ("fragment sizes at the end", out["fragments"]),
                                        ("positions of the bond failures", out["positions"])],
                           os.path.dirname(out["doc"]) or "."))
+        fh.write("\n".join(sensitivity_lines(sensitivity)))
     return df
 
 
 smk = globals().get("snakemake")  # set when Snakemake runs this as a script
 if smk is not None:
     sys.stderr = open(smk.log[0], "w")
-    main(list(smk.input.runs), list(smk.input.references), dict(smk.output.items()), smk.params.config)
+    main(list(smk.input.runs), list(smk.input.references), dict(smk.output.items()), smk.params.config,
+         smk.params.sensitivity)

@@ -158,6 +158,12 @@ def point_of(ds):
     return str(a.get("case_agglomerate")), float(a.get("case_phi", float("nan"))), float(a.get("case_h_over_H", float("nan")))
 
 
+def seed_of(ds):
+    """The seed of a run, from its flattened case attributes (None if the file has none)."""
+    s = ds.attrs.get("case_seed")
+    return None if s is None else int(s)
+
+
 def markdown(df, floatfmt="{:.4g}"):
     """A pandas table as GitHub Markdown (no extra dependency)."""
     def cell(v):

@@ -34,7 +34,7 @@ def run_facts(paths):
             rows.append(dict(case=ncread.name_of(p), wall_time_s=float(ds.attrs.get("wall_time_s", np.nan)),
                              mach_max=float(ds.mach_max.max()) if "mach_max" in ds else np.nan,
                              status=str(ds.attrs.get("status")), code_version=str(ds.attrs.get("code_version", "")),
-                             code_commit=str(ds.attrs.get("code_commit", "unknown")), seed=case.get("seed"),
+                             code_commit=str(ds.attrs.get("code_commit", "unknown")), seed=ncread.seed_of(ds),
                              phi=ncread.point_of(ds)[1], _case=case, _path=str(p)))
     for r in rows[1:]:
         provenance.check_same(rows[0]["_case"], rows[0]["_path"], r["_case"], r["_path"], allowed=STUDY_AXES,

@@ -174,10 +174,6 @@ def resolution_cases(res):
     return out
 
 
-#: the bond strength keys of a case (``bonds:``), in units mu gamma_w a^2 (forces) and mu gamma_w a^3 (moment)
-BOND_MODES = ("tensile", "compressive", "tangential", "moment")
-
-
 def breakage_name(point, mode, strength):
     """Name of one breakage case, e.g. ``brk_quadruplet_phi0.062_h0.3_t22.39`` (``t`` tensile,
     ``c`` compressive: the finite strength's mode, then its value)."""

@@ -106,7 +106,7 @@ def case_row(path):
             return None
         agg, phi, h = ncread.point_of(ds)
         case = provenance.resolved_case(ds, path)
-        row = dict(case=ncread.name_of(path), agglomerate=agg, phi=phi, h_over_H=h, seed=case.get("seed"),
+        row = dict(case=ncread.name_of(path), agglomerate=agg, phi=phi, h_over_H=h, seed=ncread.seed_of(ds),
                    code_commit=str(ds.attrs.get("code_commit", "unknown")), _case=case, _path=str(path),
                    n_agglomerates=int(ds.attrs.get("n_agglomerates", ds.sizes.get("agglomerate", 0))),
                    phi_achieved=float(ds.attrs.get("phi_achieved", np.nan)),
