@@ -400,7 +400,7 @@ def test_the_report_on_synthetic_runs(tmp_path):
     # the largest overlap of each run (synthetic: 0.004 a + 0.001 a strength / 40 at the end)
     assert row.max_overlap_over_a == pytest.approx(0.004 + 0.001 * 22.39 / 40.0)
     doc = open(out["doc"]).read()
-    assert f"Largest sphere overlap of any case: {0.004 + 0.001 * 22.39 / 40:.4f} a (within" in doc
+    assert f"Largest sphere overlap of any case: {0.004 + 0.001 * 22.39 / 40:.2g} a (within" in doc
     assert "## What is compared" in doc and "brk_quadruplet_phi0.062_h0.3_t22.39" in doc and "cascades" in doc
     assert "![positions of the bond failures]" in doc and "![survival of the parents" in doc
     assert "censored at W" in doc and "2 of 4 testable cases" in doc

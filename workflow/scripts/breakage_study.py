@@ -488,7 +488,7 @@ def _overlap_line(overlap):
     if not np.isfinite(overlap).any():
         return "The runs do not record the sphere overlap."
     worst = float(np.nanmax(overlap))
-    return (f"Largest sphere overlap of any case: {worst:.4f} a ({'within' if worst < OVERLAP_BOUND else 'above'} "
+    return (f"Largest sphere overlap of any case: {worst:.2g} a ({'within' if worst < OVERLAP_BOUND else 'above'} "
             f"the seed's bound of {OVERLAP_BOUND:g} a for collisions).")
 
 
@@ -574,7 +574,9 @@ def main(runs, references, out, config, sensitivity=None):
                                        ("fragment sizes at the end", out["fragments"]),
                                        ("positions of the bond failures", out["positions"])],
                           os.path.dirname(out["doc"]) or "."))
-        fh.write("\n".join(sensitivity_lines(sensitivity)))
+        extra = sensitivity_lines(sensitivity)
+        if extra:
+            fh.write("\n" + "\n".join(extra))
     return df
 
 
