@@ -127,16 +127,20 @@ class Bonds:
         return self._pos
 
     def fragment_graphs(self, bodies):
-        """``[(body, spheres, edges, rows)]`` of the bodies of kind FRAGMENT with an intact bond
-        (kept until the next failure)."""
+        """The bodies of kind FRAGMENT with an intact bond, grouped by their splitter
+        (``contacts.graph_splitter`` of each body's own bond graph): ``[(splitter, bodies (k,),
+        spheres (k, n), [bond rows of each])]``, built once per failure (a body's offsets in its
+        own frame do not change between failures)."""
         if self._graphs is None:
-            out = []
+            groups = {}
             for b in np.flatnonzero(bodies.kind_id < 0):
                 spheres = bodies.spheres_of_body(b).copy()
                 edges, rows = self.graph_of(spheres)
                 if rows.size:
-                    out.append((int(b), spheres, edges, rows))
-            self._graphs = out
+                    sp = graph_splitter(bodies.body[spheres] / bodies.a, edges, bodies.a)
+                    groups.setdefault(id(sp), (sp, []))[1].append((int(b), spheres, rows))
+            self._graphs = [(sp, np.array([m[0] for m in members]), np.stack([m[1] for m in members]),
+                             [m[2] for m in members]) for sp, members in groups.values()]
         return self._graphs
 
     def regroup(self, bodies, failed):
@@ -187,15 +191,9 @@ class Bonds:
         Fv[broken] = np.nan
         Tv[broken] = np.nan
         resid = 0.0
-        groups = {}
-        for b, spheres, edges, rows in self.fragment_graphs(bodies):
-            sp = graph_splitter(bodies.body[spheres] / bodies.a, edges, bodies.a)
-            groups.setdefault(id(sp), (sp, []))[1].append((b, spheres, rows))
-        for sp, members in groups.values():
-            bs = np.array([m[0] for m in members])
-            sph = np.stack([m[1] for m in members])
+        for sp, bs, sph, rows_of in self.fragment_graphs(bodies):
             cl = sp.split(bodies.q[bs], Fc[sph], Tc[sph])
-            for k, (_, _, rows) in enumerate(members):
+            for k, rows in enumerate(rows_of):
                 Fn[rows] = cl.normal[k]
                 Fv[rows] = cl.force[k]
                 Tv[rows] = cl.torque[k]

@@ -90,7 +90,8 @@ class Suspension:
         if self.fixed:
             Fh, Th = self.ibm.forces(b.r, np.zeros_like(b.r), np.zeros_like(b.r))
         else:
-            F_o, T_o = self._contact_loads()
+            n = self._substeps_needed()  # the bodies do not move before _move: one decision per step
+            F_o, T_o = self._contact_loads(n)
             if self.F_ext is not None:
                 F_o = self.F_ext if F_o is None else F_o + self.F_ext
                 T_o = self.T_ext if T_o is None else T_o + self.T_ext
@@ -100,14 +101,14 @@ class Suspension:
         self.ibm.clear()
         if self.fixed:
             return
-        self._move()
+        self._move(n)
         self._check()
 
-    def _move(self):
+    def _move(self, n):
         """The agglomerates over one lattice step with the hydrodynamic load ``Fh``, ``Th`` held:
-        one step, or sub-steps when a spring may engage (module docstring, point 2)."""
+        one step, or ``n`` sub-steps when a spring may engage (:meth:`_substeps_needed`; module
+        docstring, point 2)."""
         b = self.bodies
-        n = self._substeps_needed()
         if n == 1 and not self.f_soft.any():
             F, T = b.loads(self.Fh, self.Th)
             if self.F_ext is not None:
@@ -118,10 +119,11 @@ class Suspension:
         else:
             self._substep(n)
 
-    def _contact_loads(self):
+    def _contact_loads(self, n):
         """The interaction loads (N, 3) on the agglomerates that the immersed boundaries take as
-        the other loads of this step, or (None, None) when no spring acts or can engage within
-        the step (then lubrication alone, an implicit correction after it, as before).
+        the other loads of this step (``n``: its sub-steps), or (None, None) when no spring acts or
+        can engage within the step (then lubrication alone, an implicit correction after it, as
+        before).
 
         Where a spring acts, the loads are those of a trial step (:meth:`_predict`): the motion of
         the step with the hydrodynamic load of the previous step, springs and implicit
@@ -130,18 +132,19 @@ class Suspension:
         driven to a motion the contact does not make: on a pair pressed together the implicit
         lubrication cancels most of the spring, and the fluid is forced to the separation the
         spring alone would give (docs/notes/2026-12-24-contacts.md)."""
-        if self.inter is None or not (self.f_soft.any() or self._substeps_needed() > 1):
+        if self.inter is None or not (self.f_soft.any() or n > 1):
             return None, None
-        return self._predict()
+        return self._predict(n)
 
-    def _predict(self):
-        """Net contact loads (force, torque about the centre of mass; (N, 3)) of a trial step with
-        the previous step's hydrodynamic load; every state the trial touches is restored."""
+    def _predict(self, n):
+        """Net contact loads (force, torque about the centre of mass; (N, 3)) of a trial step of
+        ``n`` sub-steps with the previous step's hydrodynamic load; every state the trial touches
+        is restored."""
         b, inter = self.bodies, self.inter
         saved = (b.x.copy(), b.v.copy(), b.q.copy(), b.L.copy(), self.f_soft.copy(), self.f_lub.copy(),
                  self.max_overlap, self.collisions, self._engaged, self.sub_steps_taken, inter.list_state())
         FhA, ThA = b.loads(self.Fh, self.Th)
-        self._move()
+        self._move(n)
         F = b.m[:, None] * (b.v - saved[1]) - FhA
         T = b.L - saved[3] - ThA
         if self.F_ext is not None:

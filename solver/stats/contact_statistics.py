@@ -186,6 +186,12 @@ def block_parts(block_counts, block_count, block_sum, block_sum_sq, block_collis
                                                                   block_collisions, block_steps)])
 
 
+def exposure(n_agglomerates, steps, steps_per_shear_time):
+    """Agglomerate time of a window of ``steps`` steps, n_agg steps / T (units 1/gamma_w): what a
+    rate per agglomerate per 1/gamma_w divides by; NaN without steps or agglomerates."""
+    return n_agglomerates * steps / steps_per_shear_time if steps > 0 and n_agglomerates else np.nan
+
+
 def _statistics(edges, total, n_agglomerates, steps_per_shear_time, u_high, u_low):
     """All of :data:`STAT_NAMES` from summed sufficient sums (see :func:`block_parts`)."""
     nb = edges.size - 1
@@ -197,7 +203,7 @@ def _statistics(edges, total, n_agglomerates, steps_per_shear_time, u_high, u_lo
     std = math.sqrt(max(s2 / n - mean * mean, 0.0))
     pct = histogram_percentiles(edges, counts, PERCENTILES)
     masses = [tail_mass(edges, counts, x) for x in TAIL_X]
-    rate = coll / (n_agglomerates * steps / steps_per_shear_time) if steps > 0 and n_agglomerates else np.nan
+    rate = coll / exposure(n_agglomerates, steps, steps_per_shear_time)
     return np.array([mean, std, *pct, *(m[0] for m in masses), *(m[1] for m in masses), pct[2] - pct[1],
                      pct[3] - pct[0], rate,
                      tail_shape(edges, counts, u_high, "high"), tail_shape(edges, counts, u_low, "low")])
@@ -226,7 +232,7 @@ def _named(iv, batched, nb, n_agglomerates, steps_per_shear_time, level):
     so their variance is at least Poisson's; a rare or absent event keeps an error of one event)."""
     n_min = float(batched[:, nb].min()) if batched.shape[0] else 0.0
     n_tot, coll, steps = batched[:, nb].sum(), batched[:, nb + 3].sum(), batched[:, nb + 4].sum()
-    exposure = n_agglomerates * steps / steps_per_shear_time if steps > 0 else np.nan
+    agg_time = exposure(n_agglomerates, steps, steps_per_shear_time)
     out = {}
     for i, k in enumerate(STAT_NAMES):
         one = uncertainty.Interval(iv.value[i], iv.se[i], iv.dof, iv.lo[i], iv.hi[i])
@@ -234,8 +240,8 @@ def _named(iv, batched, nb, n_agglomerates, steps_per_shear_time, level):
             one = one._replace(se=np.nan, lo=np.nan, hi=np.nan)
         elif k.startswith("P_") and n_tot > 0:
             one = uncertainty.with_floor(one, math.sqrt(max(one.value * n_tot, 1.0)) / n_tot, level)
-        elif k == "collision_rate" and exposure > 0:
-            one = uncertainty.with_floor(one, math.sqrt(max(coll, 1.0)) / exposure, level)
+        elif k == "collision_rate" and agg_time > 0:
+            one = uncertainty.with_floor(one, math.sqrt(max(coll, 1.0)) / agg_time, level)
         out[k] = one
     return out
 

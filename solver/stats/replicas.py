@@ -64,7 +64,7 @@ def run_values(edges, parts, episodes, block_agg_max, n_agglomerates, steps_per_
     u = cs._tail_starts(edges, parts)
     values = dict(zip(cs.STAT_NAMES, cs._statistics(edges, total, n_agglomerates, steps_per_shear_time, *u)))
     n, steps = total[nb], total[nb + 4]
-    exposure = n_agglomerates * steps / steps_per_shear_time if steps > 0 and n_agglomerates else np.nan
+    exposure = cs.exposure(n_agglomerates, steps, steps_per_shear_time)
     counts = {"collision_rate": total[nb + 3]}
     for x in cs.TAIL_X:
         hi, lo = cs.tail_mass(edges, total[:nb], x)
