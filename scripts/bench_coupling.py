@@ -16,14 +16,14 @@ the warm start of the forcing), then, in each repeat, times
 and, apart, the particle update of a step with a contact within reach (the sub-stepped path,
 ``Suspension._substep``, timed with the state restored), with ``--ab N`` the forced fluid step
 with the force read on the forced runs and at every node against the fluid-only step, in N
-interleaved rounds, and with ``--ab-ibm N --reference DIR`` the IBM part of the step
-(``forces_for`` + ``clear``) of this checkout against that of another checkout ``DIR`` (its
-``solver`` package imported as ``solver_ref``, an IBM built with the same settings on the same
-fluid and bodies), with a fluid-only step, in N interleaved rounds,
+interleaved rounds,
 
 per step, and prints the median over all timed steps and the median of the per-repeat medians,
 with the ratios to the fluid-only step. The parts are timed by wrapping the methods of the
-objects of this run (no change to the solver); the wrappers cost ~1 us each.
+objects of this run (no change to the solver); the wrappers cost ~1 us each. To compare two
+checkouts, run this script from each in turn, alternating which goes first
+(``scripts/bench_ab.py``): an IBM of another checkout timed in this process beside this one's read
+0.78 (a = 3) and 0.97 (a = 6) of an identical copy on 2026-12-24, so it is not done here.
 
     python scripts/bench_coupling.py --phi 0.093 --kind quadruplet --a 6 --steps 20 --threads 2 \
         --json bench.json
@@ -89,55 +89,6 @@ def build(args):
     return cr
 
 
-def reference_ibm_class(path):
-    """The ``IBM`` class of the checkout at ``path``: its ``solver`` package imported under the
-    name ``solver_ref`` (so that both versions live in one process)."""
-    import importlib
-    import importlib.util
-
-    if "solver_ref" not in sys.modules:
-        pkg = os.path.join(os.path.abspath(path), "solver")
-        spec = importlib.util.spec_from_file_location("solver_ref", os.path.join(pkg, "__init__.py"),
-                                                      submodule_search_locations=[pkg])
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules["solver_ref"] = mod
-        spec.loader.exec_module(mod)
-    return importlib.import_module("solver_ref.ibm.ibm").IBM
-
-
-def interleaved_ibm(args, cr):
-    """``--ab-ibm``: the IBM part of a step (``forces_for`` + ``clear``, on the bodies as they
-    are) of this checkout and of the reference one, and a fluid-only step, in ``args.ab_ibm``
-    interleaved rounds after 3 warm-up calls each; medians in ms and their ratio."""
-    fl, sp = cr.fluid, cr.susp
-    ib, b = sp.ibm, sp.bodies
-    ref = reference_ibm_class(args.reference)(fl, ib.a_input, n_iter=ib.n_iter, kernel=ib.kernel,
-                                              retraction=ib.retraction, inner=ib.inner, warm_start=ib.warm_start)
-    call = {"ibm": type(ib).forces_for, "ref_ibm": type(ref).forces_for}
-    clear = {"ibm": type(ib).clear, "ref_ibm": type(ref).clear}
-    objs = {"ibm": ib, "ref_ibm": ref}
-    ts = {"fluid": [], "ibm": [], "ref_ibm": []}
-    for r in range(args.ab_ibm + 3):
-        t = time.perf_counter()
-        type(fl).step(fl, None)
-        dt = time.perf_counter() - t
-        if r >= 3:
-            ts["fluid"].append(dt)
-        for k in (("ibm", "ref_ibm") if r % 2 == 0 else ("ref_ibm", "ibm")):  # each first every other round
-            fl.prepare()
-            t = time.perf_counter()
-            call[k](objs[k], b)
-            clear[k](objs[k])
-            dt = time.perf_counter() - t
-            if r >= 3:
-                ts[k].append(dt)
-    med = {f"{k}_ms": 1e3 * statistics.median(v) for k, v in ts.items()}
-    med["ibm_over_ref"] = med["ibm_ms"] / med["ref_ibm_ms"]
-    med["rounds"] = args.ab_ibm
-    med["reference"] = os.path.abspath(args.reference)
-    return med
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--phi", type=float, default=0.093)
@@ -159,19 +110,8 @@ def main(argv=None):
     ap.add_argument("--split-share", type=float, default=None,
                     help="IBM.SPLIT_SHARE: clusters above this share of nsph / threads are forced by all threads "
                          "together (inf: every cluster on one thread; 0: every cluster by all threads)")
-    ap.add_argument("--ab-ibm", type=int, default=0, metavar="N",
-                    help="with --reference: also time N interleaved rounds of fluid-only step / this IBM / the "
-                         "reference IBM")
-    ap.add_argument("--reference", default=None, metavar="DIR",
-                    help="a checkout of another commit (e.g. git worktree add /tmp/ref COMMIT) whose IBM "
-                         "--ab-ibm times")
     ap.add_argument("--json", default=None, help="write the results to this file")
     args = ap.parse_args(argv)
-    if args.reference and "NUMBA_CACHE_DIR" not in os.environ:
-        # the reference's kernels are typed on solver_ref's classes: keep them out of the
-        # checkouts' own caches (a later plain run of the reference could not load them)
-        os.environ["NUMBA_CACHE_DIR"] = os.path.join(tempfile.gettempdir(), "bench_coupling_ab_cache")
-
     import numba
     import numpy as np
 
@@ -279,7 +219,6 @@ def main(argv=None):
                     ts[k].append(time.perf_counter() - t)
         clock.take()
         ab = {k: statistics.median(v) / statistics.median(ts["fluid"]) for k, v in ts.items()}
-    ab_ibm = interleaved_ibm(args, cr) if args.ab_ibm and args.reference else {}
     clock.take()
     med = {k: statistics.median(all_steps[k]) for k in keys}
     med_rep = {k: statistics.median(per_rep[k]) for k in keys}
@@ -297,10 +236,6 @@ def main(argv=None):
         print(f"  interleaved ({args.ab} x 2 steps each): forced step / fluid-only step = "
               f"{ab['forced_slots']:.3f} (node force on the slots, read along the runs), {ab['forced_runs']:.3f} "
               f"(field read on the forced runs), {ab['forced_dense']:.3f} (field read at every node)")
-    if ab_ibm:
-        print(f"  interleaved ({args.ab_ibm} rounds, medians): fluid-only {ab_ibm['fluid_ms']:.2f} ms, IBM "
-              f"{ab_ibm['ibm_ms']:.2f} ms, reference IBM {ab_ibm['ref_ibm_ms']:.2f} ms ({args.reference}); "
-              f"IBM / reference {ab_ibm['ibm_over_ref']:.3f}")
     stages = {}
     if has_stages and ib.timing:
         stages = {k: 1e3 * v / coupled_steps for k, v in ib.timing.items()}
@@ -313,7 +248,7 @@ def main(argv=None):
         median_ms={k: 1e3 * v for k, v in med.items()}, median_of_repeats_ms={k: 1e3 * v for k, v in med_rep.items()},
         per_repeat_ms={k: [1e3 * v for v in per_rep[k]] for k in keys},
         ratio_to_fluid={k: med[k] / f for k in keys}, ibm_stages_mean_ms=stages,
-        forced_step_interleaved_ratio=ab, ibm_against_reference=ab_ibm, substep_ms=sub_ms,
+        forced_step_interleaved_ratio=ab, substep_ms=sub_ms,
         n_sub_contact=int(getattr(sp, "n_sub_contact", 0)))
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     res["populations_mb"] = cr.fluid.f.nbytes / 1e6

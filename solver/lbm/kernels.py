@@ -467,6 +467,45 @@ def _row_moments(f, src_off, node, xs, m, wrap, buf, acc):
                            + g13 + g14 + g15 + g16 + g17 + g18)
 
 
+@jit.inline
+def prefetch_run(f, src_off, NX, row, x0, ln):
+    """Prefetch every cache line of the 19 population rows of a run (its reads are scattered
+    over 19 rows): one entry per 64 bytes and the last. (Only the first and the last entry of
+    each row, as before, left the middle line of the rows of 14-17 nodes at a = 6 to a demand
+    miss: the gather of ``moments_runs`` took 1.8 times as long, docs/performance-coupling.md.)"""
+    p0 = row * NQ * NX + x0
+    line = 64 // f.itemsize
+    last = max(ln, 1) - 1
+    for q in range(NQ):
+        p = src_off[q] + p0
+        for k in range(0, ln, line):
+            prefetch(f, np.uint64(p + k))
+        prefetch(f, np.uint64(p + last))
+
+
+@jit.inline
+def run_moments(f, src_off, NX, wrap, nx_periodic, row, x0, ln, ob, buf, acc, out):
+    """Density and momentum of the ``ln`` nodes of one run (row ``row``, from padded x ``x0``
+    on) into ``out[ob:ob + ln]`` (:func:`moments_runs`); ``buf`` (19 CHM), ``acc`` (4, CHM):
+    work buffers."""
+    done = 0
+    while done < ln:
+        xs = x0 + done
+        if nx_periodic > 0 and xs > nx_periodic:
+            xs -= nx_periodic
+        m = min(ln - done, CHM)
+        if nx_periodic > 0:
+            m = min(m, nx_periodic + 1 - xs)  # a piece stops at x = nx
+        _row_moments(f, src_off, row * NQ * NX + xs, xs, m, wrap, buf, acc)
+        o = ob + done
+        for i in range(m):
+            out[o + i, 0] = acc[0, i]
+            out[o + i, 1] = acc[1, i]
+            out[o + i, 2] = acc[2, i]
+            out[o + i, 3] = acc[3, i]
+        done += m
+
+
 @jit.parallel
 def moments_runs(f, src_off, NX, wrap, nx_periodic, run_row, run_x0, run_len, run_base, nblk, out):
     """Density and momentum of the pre-collision populations on x-runs of nodes (no force shift).
@@ -484,33 +523,10 @@ def moments_runs(f, src_off, NX, wrap, nx_periodic, run_row, run_x0, run_len, ru
         acc = np.empty((4, CHM))
         r_end = ((b + 1) * nrun) // nblk
         for r in range((b * nrun) // nblk, r_end):
-            row = run_row[r]
-            x0 = run_x0[r]
-            ln = run_len[r]
-            # prefetch the rows of the run after next (the reads are scattered over 19 rows)
-            if r + 2 < r_end:
-                p0 = run_row[r + 2] * NQ * NX + run_x0[r + 2]
-                pl = min(run_len[r + 2], CHM)
-                for q in range(NQ):
-                    prefetch(f, np.uint64(src_off[q] + p0))
-                    if pl > 8:
-                        prefetch(f, np.uint64(src_off[q] + p0 + pl - 1))
-            done = 0
-            while done < ln:
-                xs = x0 + done
-                if nx_periodic > 0 and xs > nx_periodic:
-                    xs -= nx_periodic
-                m = min(ln - done, CHM)
-                if nx_periodic > 0:
-                    m = min(m, nx_periodic + 1 - xs)  # a piece stops at x = nx
-                _row_moments(f, src_off, row * NQ * NX + xs, xs, m, wrap, buf, acc)
-                ob = run_base[r] + done
-                for i in range(m):
-                    out[ob + i, 0] = acc[0, i]
-                    out[ob + i, 1] = acc[1, i]
-                    out[ob + i, 2] = acc[2, i]
-                    out[ob + i, 3] = acc[3, i]
-                done += m
+            if r + 2 < r_end:  # the run after next
+                prefetch_run(f, src_off, NX, run_row[r + 2], run_x0[r + 2], run_len[r + 2])
+            run_moments(f, src_off, NX, wrap, nx_periodic, run_row[r], run_x0[r], run_len[r], run_base[r], buf, acc,
+                        out)
 
 
 @jit.inline
