@@ -23,8 +23,18 @@ profile:
 # Independent runs of every point (seeds profile.seed .. profile.seed + replicas - 1; replica 1 keeps
 # the point's name, replica k > 1 is <point>_r<k>): every interval of the tables comes from them
 # (Student t, replicas - 1 degrees of freedom). One run of 40/gamma_w holds only 1-4 batches of
-# 8 integral times of F_n*, too few for an interval that holds its coverage (tests/test_coverage.py).
-replicas: 3
+# 8 integral times of F_n*, too few for an interval that holds its coverage (tests/test_coverage.py),
+# so a point of one run gets no interval and its comparisons read "untestable".
+replicas: 1
+# The points that run more replicas: where the seed makes its claims, within about 3 hours of the
+# 2 cores (27 runs at ~530 s each, 14 300 s, plus 2 x 9 more here, ~8 700 s, two jobs at a time):
+# the contraction pairs of the doublets at phi = 0.031 and 0.062, the doublets' phi trend in the
+# uniform channel, and the shape comparison at phi = 0.062 in the uniform channel.
+replicas_at:
+  - replicas: 3
+    points: [[doublet, 0.031, 0.0], [doublet, 0.031, 0.2], [doublet, 0.031, 0.3],
+             [doublet, 0.062, 0.0], [doublet, 0.062, 0.2], [doublet, 0.062, 0.3],
+             [doublet, 0.093, 0.0], [triplet, 0.062, 0.0], [quadruplet, 0.062, 0.0]]
 
 # Per axis value, deep-merged into the profile (in axis order); may also set `threads`.
 # Example: overrides: {phi: {0.031: {time: {stats: 60}}}}

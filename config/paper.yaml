@@ -17,4 +17,6 @@ profile:
   ibm: {n_iter: 1}               # one pass with warm start: drag, spin errors <= 0.6% at a = 6 (docs/performance-coupling.md)
   interactions: {prefactor: classical}
   seed: 1
+replicas: 1                       # the seed's design: one run of each case
+replicas_at: []
 threads: 2

@@ -29,6 +29,7 @@ profile:
 overrides: {}
 
 replicas: 1                       # one run per point: no intervals (the tables say so)
+replicas_at: []                   # none with more
 threads: 1                        # numba threads (and cpus_per_task) of each solver job
 
 # Extra single cases, files <case_dir>/<name>.yaml, run besides the study (single-phase ones get

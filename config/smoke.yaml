@@ -22,6 +22,7 @@ profile:
   seed: 1
   checkpoint: {wall_interval: 1}
 replicas: 1                       # one run per point (the tables say so)
+replicas_at: []                   # none with more
 threads: 1
 cases:
   - smoke_uniform

@@ -2,7 +2,8 @@
 process with what the F_n* of a run has: an AR(1) body per contact, a slow common mode shared by
 all contacts (the flow), and short spikes at random times on single contacts (collisions, one
 or two samples long, random sign and exponential size). The replicas and the window are those of
-the default study (``config/config.yaml``: ``replicas``, ``profile.time.stats``), at a coarse
+the default study (``config/config.yaml``: the fewest replicas, above one, of any of its points,
+``study.interval_replicas``, and ``profile.time.stats``), at a coarse
 20 samples per 1/gamma_w; each statistic goes through the tables' path (histogram time blocks,
 ``replicas.run_values``, ``replicas.point_intervals``).
 
@@ -12,6 +13,7 @@ and the intervals the tables do not use are shown to under-cover: batch means in
 with batches shorter than the integral time, and Garwood's Poisson interval on a count of
 episodes that cluster (the common mode)."""
 import os
+import sys
 from statistics import NormalDist
 
 import numpy as np
@@ -24,10 +26,13 @@ from solver.stats import replicas
 from solver.stats import uncertainty as unc
 from tests.workflow import synth
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "workflow", "scripts"))
+import study  # noqa: E402  (workflow/scripts/study.py)
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 with open(os.path.join(ROOT, "config", "config.yaml")) as _fh:
     _DEFAULT = yaml.safe_load(_fh)
-R = int(_DEFAULT["replicas"])  # replicas of the default study
+R = study.interval_replicas(_DEFAULT)  # the fewest replicas any interval of the default study comes from
 WINDOW = float(_DEFAULT["profile"]["time"]["stats"])  # its statistics window, 1/gamma_w
 T = 20  # samples per 1/gamma_w (coarse: the statistics depend on times in units of 1/gamma_w)
 N_AGG, PER = 8, 3  # agglomerates, contacts each

@@ -64,23 +64,61 @@ def fake_results(workdir, names):
             os.utime(p, (stamp + 100 * i, stamp + 100 * i))
 
 
-def test_default_study_is_3_replicas_of_27_points(tmp_path):
+def test_default_study_runs_more_replicas_where_the_seed_makes_its_claims(tmp_path):
     config = default_config()
-    assert config["replicas"] == 3
+    assert config["replicas"] == 1
+    more = study.replicas_at(config)
+    assert set(more.values()) == {3} and len(more) == 9
+    assert ("doublet", 0.031, 0.2) in more and ("quadruplet", 0.062, 0.0) in more
     r = snakemake(tmp_path, config, "-n", "--cores", "2")
     assert r.returncode == 0, r.stdout + r.stderr
     names = scheduled(r.stdout)
-    assert len(names) == 3 * 27 and len(set(names)) == 81
-    assert {"quadruplet_phi0.062_h0.2", "quadruplet_phi0.062_h0.2_r2", "quadruplet_phi0.062_h0.2_r3"} <= set(names)
+    assert len(names) == 27 + 2 * 9 and len(set(names)) == 45
+    assert {"doublet_phi0.062_h0.2", "doublet_phi0.062_h0.2_r2", "doublet_phi0.062_h0.2_r3"} <= set(names)
+    assert "quadruplet_phi0.062_h0.2" in names and "quadruplet_phi0.062_h0.2_r2" not in names
     assert len(scheduled(r.stdout, "warmup")) == 1
     assert not (tmp_path / "results").exists()
-    # the replicas of every point: independent jobs with distinct seeds, the profile's first
+    # the replicas of a point: independent jobs with distinct seeds, the profile's first
     cases = study.study_cases(config)
     assert sorted(cases) == sorted(names)
     for point in study.study_points(config["study"]):
         name = study.case_id(*point)
-        seeds = [cases[study.replica_name(name, k)][0]["seed"] for k in (1, 2, 3)]
-        assert seeds == [config["profile"]["seed"] + k for k in range(3)]
+        R = more.get((point[0], float(point[1]), float(point[2])), 1)
+        seeds = [cases[study.replica_name(name, k)][0]["seed"] for k in range(1, R + 1)]
+        assert seeds == [config["profile"]["seed"] + k for k in range(R)]
+    assert study.interval_replicas(config) == 3
+
+
+def test_replicas_at_sets_the_count_of_its_points_only():
+    config = default_config()
+    config["replicas"] = 2
+    config["replicas_at"] = [{"replicas": 1, "points": [["triplet", 0.093, 0.3]]},
+                             {"replicas": 4, "points": [["doublet", "0.031", 0]]}]
+    cases = study.study_cases(config)
+    assert "triplet_phi0.093_h0.3" in cases and "triplet_phi0.093_h0.3_r2" not in cases
+    assert [k for k in cases if k.startswith("doublet_phi0.031_h0_") or k == "doublet_phi0.031_h0"] == [
+        "doublet_phi0.031_h0", "doublet_phi0.031_h0_r2", "doublet_phi0.031_h0_r3", "doublet_phi0.031_h0_r4"]
+    assert len(cases) == 2 * 25 + 1 + 4
+    assert study.interval_replicas(config) == 2
+    config["replicas"] = 1
+    config["replicas_at"] = []
+    assert study.interval_replicas(config) is None
+
+
+@pytest.mark.parametrize("blocks, words", [
+    ([{"replicas": 3, "points": [["doublet", 0.05, 0.0]]}], ["replicas_at[0].points", "[doublet, 0.05, 0.0]".replace(
+        "[doublet", "['doublet'")]),
+    ([{"replicas": 3, "points": [["doublet", 0.031, 0.0]]}, {"replicas": 2, "points": [["doublet", 0.031, 0.0]]}],
+     ["replicas_at[1].points", "named twice"]),
+    ([{"replicas": 0, "points": [["doublet", 0.031, 0.0]]}], ["replicas_at[0].replicas", "0"]),
+])
+def test_bad_replicas_at_is_refused_naming_the_block(blocks, words):
+    config = default_config()
+    config["replicas_at"] = blocks
+    with pytest.raises(ValueError) as err:
+        study.study_cases(config)
+    for w in words:
+        assert w in str(err.value), str(err.value)
 
 
 @pytest.mark.parametrize("triggers", [[], ["--rerun-triggers", "mtime"]])
@@ -101,6 +139,7 @@ def test_a_new_axis_value_schedules_exactly_its_jobs(tmp_path, triggers):
 def test_overrides_are_deep_merged_per_axis_value():
     config = default_config()
     config["replicas"] = 1  # a seed per axis value: one replica only
+    config["replicas_at"] = []
     config["overrides"] = {"phi": {0.031: {"time": {"stats": 60}, "threads": 4}}, "h_over_H": {"0.3": {"seed": 7}}}
     cases = study.study_cases(config)
     low = cases["doublet_phi0.031_h0"]
@@ -119,7 +158,8 @@ def _bad(tmp_path, edit):
 
 @pytest.mark.parametrize("edit, words", [
     (lambda c: c["study"].update(ph=c["study"].pop("phi")), ["ph"]),
-    (lambda c: c["study"].update(phi=[0.062, -1]), ["phi", "-1", "doublet_phi-1_h0"]),
+    (lambda c: c["study"].update(phi=[0.062, -1]) or c.update(replicas_at=[]), ["phi", "-1", "doublet_phi-1_h0"]),
+    (lambda c: c["study"].update(phi=[0.062]), ["replicas_at[0].points", "0.031", "sets its own replicas_at"]),
     (lambda c: c["study"].update(agglomerate=["doublet", "pentuplet"]), ["agglomerate", "pentuplet"]),
     (lambda c: c["profile"].update(tme={"stats": 3}), ["tme"]),
     (lambda c: c.update(breakage={"tensile": [10, 100], "compresive": [1, 2]}), ["compresive"]),
@@ -127,6 +167,9 @@ def _bad(tmp_path, edit):
     (lambda c: c.update(replicas=-2), ["replicas", "-2"]),
     (lambda c: c.update(replicas=2.5), ["replicas", "2.5"]),
     (lambda c: c.update(overrides={"h_over_H": {0.3: {"seed": 7}}}), ["overrides.h_over_H.0.3.seed", "replicas = 3"]),
+    (lambda c: c.update(replicas_at=[{"replicas": 2, "points": [["doublet", 0.031]]}]), ["replicas_at"]),
+    (lambda c: c.update(replicas_at=[{"replicas": 2, "points": [["doublet", 0.05, 0.0]]}]),
+     ["replicas_at[0].points", "0.05"]),
 ])
 def test_a_bad_config_stops_before_any_job_naming_the_key(tmp_path, edit, words):
     r = _bad(tmp_path, edit)

@@ -65,6 +65,20 @@ properties:
     type: integer
     minimum: 1
     default: 1
+  replicas_at:
+    description: >
+      study points that run another number of replicas than `replicas` (where the seed makes its
+      claims), each block {replicas: R, points: [[agglomerate, phi, h_over_H], ...]}; a point must lie
+      on the study's axes and may be named once
+    type: array
+    default: []
+    items:
+      type: object
+      additionalProperties: false
+      required: [replicas, points]
+      properties:
+        replicas: {type: integer, minimum: 1}
+        points: {$ref: "#/$defs/points"}
   threads:
     description: numba threads (and SLURM cpus_per_task) of each solver job
     type: integer

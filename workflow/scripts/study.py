@@ -6,7 +6,8 @@ the tests; the cases are validated, and their cost estimated, by the solver in-p
 ``overrides`` (in axis order), with the three axis keys set to the point's values. With
 ``replicas: R`` every point runs R times as independent jobs with the seeds ``seed``, ``seed + 1``,
 …, ``seed + R - 1`` (``seed`` the profile's): replica 1 keeps the point's name, replica k > 1 is
-``<point>_r<k>`` (:func:`replica_name`). The case file of a job holds the *resolved* case (every key,
+``<point>_r<k>`` (:func:`replica_name`); the points of ``replicas_at`` run their own number of
+replicas (:func:`replicas_at`). The case file of a job holds the *resolved* case (every key,
 the solver's defaults filled in: :func:`case_text` of ``Settings.case``), so a changed default
 changes the file and reruns the case.
 """
@@ -101,20 +102,62 @@ def replicas_of(config):
     return r
 
 
+def replicas_at(config, replicas=None):
+    """{point: R} of the study points that run another number of replicas than ``replicas`` (the
+    ``replicas`` key, :func:`replicas_of`): the ``replicas_at`` blocks, each ``{replicas: R,
+    points: [[agglomerate, phi, h_over_H], ...]}``, where the seed makes its claims. A point that
+    is not on the study's axes, a point named twice, or R not an integer >= 1 raises ValueError
+    naming the block."""
+    base = replicas_of(config) if replicas is None else replicas
+    on_axes = {(a, float(p), float(h)) for a, p, h in study_points(config["study"])}
+    out = {}
+    for i, block in enumerate(config.get("replicas_at") or []):
+        r = block.get("replicas")
+        if isinstance(r, float) and r.is_integer():
+            r = int(r)
+        if isinstance(r, bool) or not isinstance(r, int) or r < 1:
+            raise ValueError(f"replicas_at[{i}].replicas = {r!r}: not allowed (allowed: an integer >= 1)")
+        for point in block.get("points") or []:
+            key = (point[0], float(point[1]), float(point[2]))
+            if key not in on_axes:
+                raise ValueError(f"replicas_at[{i}].points: {list(point)} is not a point of the study's axes "
+                                 f"(agglomerate {config['study']['agglomerate']}, phi {config['study']['phi']}, "
+                                 f"h_over_H {config['study']['h_over_H']}; a --configfile that changes the axes "
+                                 "sets its own replicas_at, [] for none)")
+            if key in out:
+                raise ValueError(f"replicas_at[{i}].points: {list(point)} is named twice")
+            out[key] = r
+    if base > 1 or any(r > 1 for r in out.values()):
+        replicas_of({**config, "replicas": max([base, *out.values()])})  # the per-axis seed check
+    return out
+
+
+def interval_replicas(config):
+    """The smallest number of replicas, above one, of a point of the study: the fewest replicas
+    that any interval of the tables comes from (what ``tests/test_coverage.py`` checks); None when
+    every point runs once."""
+    base = replicas_of(config)
+    counts = {base, *replicas_at(config, base).values()}
+    above = sorted(r for r in counts if r > 1)
+    return above[0] if above else None
+
+
 def _base_seed(raw):
     """The seed of a case (the schema's default where the profile does not set one)."""
     return int(raw.get("seed", case_schema.schema()["properties"]["seed"]["default"]))
 
 
 def study_cases(config):
-    """{id: (raw case, threads)} of every study point and replica (:func:`replicas_of`), in axis
-    order, replicas of a point together; replica k runs the profile's seed + k - 1."""
+    """{id: (raw case, threads)} of every study point and replica (:func:`replicas_of`, or the
+    point's own count of :func:`replicas_at`), in axis order, replicas of a point together;
+    replica k runs the profile's seed + k - 1."""
     out = {}
     replicas = replicas_of(config)
+    own = replicas_at(config, replicas)
     for point in study_points(config["study"]):
         raw, threads = point_case(config, point)
         seed = _base_seed(raw)
-        for k in range(1, replicas + 1):
+        for k in range(1, own.get((point[0], float(point[1]), float(point[2])), replicas) + 1):
             out[replica_name(case_id(*point), k)] = ({**copy.deepcopy(raw), "seed": seed + k - 1}, threads)
     return out
 
