@@ -189,3 +189,29 @@ def test_equilibration_is_detected_past_a_transient_and_near_the_start_of_a_stat
         s0, _, _ = unc.detect_equilibration(x)
         assert s0 < n / 4, s0
     assert np.isnan(unc.detect_equilibration(np.zeros(8))[0])
+
+
+def test_design_for_finds_the_replicas_that_resolve_the_difference():
+    """The replicas per point returned are the first count at which the difference's interval,
+    with each point's replica spread held fixed, excludes zero; one fewer does not; a difference
+    of zero needs more than the cap; the seed's window scales the standard error by
+    sqrt(window / seed_window)."""
+    a = unc.replica_interval([1.0, 1.5, 0.7])
+    b = unc.replica_interval([0.2, 0.9, 0.5])
+    d = a.value - b.value
+    des = unc.design_for(a, b, 40.0)
+    assert des.half_width == pytest.approx(unc.difference(a, b).hi - d)
+    assert des.half_width > abs(d)  # unresolved with three replicas each
+
+    def interval_at(r):  # the same spreads, r replicas per point
+        sa, sb = a.se * np.sqrt(a.dof + 1), b.se * np.sqrt(b.dof + 1)
+        return unc.difference(unc.Interval(a.value, sa / np.sqrt(r), r - 1, np.nan, np.nan),
+                              unc.Interval(b.value, sb / np.sqrt(r), r - 1, np.nan, np.nan))
+
+    r = int(des.replicas)
+    assert interval_at(r).lo > 0 and not interval_at(r - 1).lo > 0
+    s2 = a.se ** 2 * 3 + b.se ** 2 * 3
+    assert des.seed_z == pytest.approx(d / np.sqrt(s2 * 40.0 / 150.0))
+    assert unc.design_for(a, a, 40.0).replicas != unc.design_for(a, a, 40.0).replicas  # NaN: never resolved
+    one = unc.replica_interval([1.0])
+    assert np.isnan(unc.design_for(one, b, 40.0).half_width)

@@ -184,6 +184,45 @@ def verdict(diff, direction=1):
     return "yes" if lo > 0 else ("no" if hi < 0 else "unresolved")
 
 
+class Design(NamedTuple):
+    """What a comparison of two points asks of the study (:func:`design_for`): ``half_width`` the
+    smallest difference its interval could tell from zero (t se of the difference), ``replicas``
+    the replicas per point, at the same window, at which the difference measured would be
+    resolved (NaN where it would take more than the cap, or without an interval), ``seed_z`` the
+    difference over the standard error one run per point of ``seed_window`` would have had (the
+    seed's design: it resolves the difference where |seed_z| exceeds the normal quantile; with
+    one run per point it gives no interval of its own)."""
+    half_width: float
+    replicas: float
+    seed_z: float
+
+
+def design_for(a, b, window, seed_window=150.0, level=LEVEL, cap=1000):
+    """:class:`Design` of the difference of two points' replica intervals ``a`` and ``b``
+    (:func:`replica_interval`, R = dof + 1 replicas of ``window`` each). Each point's replica
+    standard deviation s (se sqrt(R)) is taken as known: R' replicas per point give se' =
+    sqrt((s_a^2 + s_b^2) / R') and Welch's degrees of freedom (R' - 1) (s_a^2 + s_b^2)^2 / (s_a^4 +
+    s_b^4); one run of ``seed_window`` per point gives se = sqrt((s_a^2 + s_b^2) window /
+    seed_window) (the variance of a run statistic taken as inversely proportional to its window).
+    NaN fields where a side has no interval."""
+    nan = float("nan")
+    d = float(a.value) - float(b.value)
+    sa2 = float(a.se) ** 2 * (float(a.dof) + 1.0)
+    sb2 = float(b.se) ** 2 * (float(b.dof) + 1.0)
+    if not (math.isfinite(d) and math.isfinite(sa2) and math.isfinite(sb2) and sa2 + sb2 > 0):
+        return Design(nan, nan, nan)
+    diff = difference(a, b, level)
+    half = float(diff.hi - diff.value)
+    shape = (sa2 + sb2) ** 2 / (sa2 ** 2 + sb2 ** 2)  # Welch dof per replica - 1, between 1 and 2
+    need = nan
+    for r in range(2, cap + 1):
+        if float(t_quantile(level, (r - 1) * shape)) * math.sqrt((sa2 + sb2) / r) < abs(d):
+            need = float(r)
+            break
+    seed_se = math.sqrt((sa2 + sb2) * float(window) / float(seed_window))
+    return Design(half, need, d / seed_se)
+
+
 def replica_interval(values, level=LEVEL):
     """:class:`Interval` of the mean of independent replica values (one per run, e.g. one seed
     each after its own spin-up): the mean, se = s / sqrt(R), Student t with R - 1 degrees of

@@ -295,7 +295,37 @@ def test_results_doc_restates_the_tables(grid, tables_out, tmp_path):
     tr = pd.read_csv(tab["trends_csv"])
     for r in tr.itertuples():
         assert r.all_cases in doc
-    assert sum(line.startswith("| ") for line in doc.splitlines()) == 1 + 27
+    tables_part = doc.split("## Tables")[1]
+    assert sum(line.startswith("| ") for line in tables_part.splitlines()) == 1 + 27
+    # what the runs could see: one row per unresolved comparison with an interval, and the
+    # replicas that would resolve it are the first count whose interval excludes zero
+    det = pd.read_csv(tab["trends_detail_csv"])
+    seen = det[np.isfinite(det.smallest_seen)]
+    assert len(seen) > 0 and "## What the runs could see, and what would resolve the rest" in doc
+    design = doc.split("## What the runs could see")[1].split("## Tables")[0]
+    rows = [line for line in design.splitlines() if line.startswith("| ") and not line.startswith("| finding")]
+    assert len(rows) == int((seen.verdict == "unresolved").sum())
+    assert (seen.smallest_seen >= 0).all()
+    un = seen[seen.verdict == "unresolved"]
+    assert (un.smallest_seen >= un.difference.abs()).all()  # unresolved: the interval holds zero
+    res = seen[seen.verdict.isin(["yes", "no"])]
+    assert (res.smallest_seen < res.difference.abs()).all()
+    for finding in seen.finding.unique():
+        assert f"- {finding}: " in design
+    # against the seed: one row per claim, the a = 3 verdicts per kind from the trend table, a = 6
+    # not run (no resolution verdicts in this root) until a resolution table is given
+    seed = doc.split("## Against the seed")[1].split("## ")[0]
+    claim_rows = [line for line in seed.splitlines() if line.startswith("| ") and "the seed's claim" not in line]
+    assert len(claim_rows) == len(results_doc.SEED_CLAIMS) and all(r.endswith("| not run |") for r in claim_rows)
+    shape = tr[tr.finding == results_doc.SEED_CLAIMS[0][1]]
+    assert results_doc._by_kind(shape, "verdict") in claim_rows[0]
+    res = det.rename(columns={"verdict": "verdict_a6"})
+    res.loc[res.finding == results_doc.SEED_CLAIMS[2][1], "verdict_a6"] = "yes"
+    text = results_doc.document(facts, pd.read_csv(tab["summary_csv"]), tr, "abc", "today", det, res)
+    rows6 = [line for line in text.split("## Against the seed")[1].split("## ")[0].splitlines()
+             if line.startswith("| ") and "the seed's claim" not in line]
+    assert rows6[2].endswith("| tail: yes; body: yes |")
+    assert rows6[1].endswith("| not in the check |")  # the peak level is not a comparison of points
     assert pd.read_csv(out["summary_csv"]).shape == pd.read_csv(tab["summary_csv"]).shape
     assert open(out["figures"][0], "rb").read() == fig.read_bytes()
     # runs of different resolved settings are not reported as one study

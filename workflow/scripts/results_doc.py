@@ -10,6 +10,7 @@ import os
 import shutil
 import subprocess
 import sys
+from statistics import NormalDist
 
 import numpy as np
 import pandas as pd
@@ -75,8 +76,102 @@ def _finding_lines(trends):
     return lines
 
 
-def document(facts, summary, trends, commit, date):
-    """The Markdown text of the report."""
+#: the seed's claims on the contact forces, in this project's words, and the finding of the trend
+#: table (``tables.FINDINGS``, ``tables.trend_peak_level``) that judges each
+SEED_CLAIMS = (
+    ("Doublets feel narrower force distributions than triplets and quadruplets (uniform channel; the "
+     "seed's Figs 5 and 6)", "doublets have narrower PDFs than triplets and quadruplets (uniform channel)"),
+    ("Contact forces peak at |F_n*| of about 50, against about 20 that the wall shear alone would give",
+     "peak |F_n*| of order 50 (against ~20 from the undisturbed wall shear)"),
+    ("The contractions widen the distributions of F_n*", "contractions widen the PDFs"),
+    ("The tails widen as φ grows", "tails of the PDF lie higher at higher phi (both ends)"),
+    ("In the contractions the tails of triplets and quadruplets turn from Gaussian toward exponential",
+     "contractions turn the tails of triplets and quadruplets from Gaussian toward exponential"),
+)
+
+
+def _combine(verdicts):
+    """One word for a set of verdicts: the verdict they share, else 'mixed' with the counts."""
+    v = [x for x in verdicts if isinstance(x, str) and x]
+    if not v:
+        return "not tested"
+    if len(set(v)) == 1:
+        return v[0]
+    counts = ", ".join(f"{v.count(w)} {w}" for w in ("yes", "no", "unresolved", "untestable", "mixed") if v.count(w))
+    return f"mixed ({counts})"
+
+
+def _by_kind(rows, column):
+    """'kind: verdict' per kind of measure (tail, body, shape, peak) of a finding's rows."""
+    parts = []
+    for kind, g in rows.groupby("kind", sort=False):
+        parts.append(f"{kind}: {_combine(list(g[column]))}")
+    return "; ".join(parts) if parts else "not tested"
+
+
+def _seed_table(trends, resolution=None):
+    """Each claim of the seed on the contact forces beside this project's verdict at a = 3 (the
+    trend table, per kind of measure) and at a = 6 (``docs/data/resolution-verdicts.csv`` of
+    ``snakemake resolution``, where it has been run: its four points only)."""
+    lines = ["## Against the seed", "",
+             "Each claim of the seed's results on the contact forces (in this project's words) beside the verdict "
+             "of this study at a = 3 (every comparison of the trend table, per kind of measure: tail, body, tail "
+             "shape, peak level) and at a = 6 (the resolution check, `docs/resolution.md`: its four points only). "
+             "**yes** confirms the claim with 95 % intervals, **no** contradicts it, **unresolved**: the interval "
+             "holds zero, **untestable**: a point without replicas.", "",
+             "| the seed's claim | a = 3 (this study) | a = 6 (resolution check) |", "|---|---|---|"]
+    has6 = resolution is not None and not resolution.empty and "verdict_a6" in resolution
+    for claim, finding in SEED_CLAIMS:
+        g = trends[trends.finding == finding]
+        if has6:
+            r6 = resolution[resolution.finding == finding]
+            at6 = _by_kind(r6, "verdict_a6") if len(r6) else "not in the check"
+        else:
+            at6 = "not run"
+        lines.append(f"| {claim} | {_by_kind(g, 'verdict')} | {at6} |")
+    return lines + [""]
+
+
+def _design_lines(details):
+    """What the runs could see, per finding, and what would resolve the comparisons they left
+    unresolved (``tables.trend_details``: ``smallest_seen``, ``replicas_to_resolve``,
+    ``seed_design_z``)."""
+    if details is None or details.empty or "replicas_to_resolve" not in details:
+        return []
+    z = float(NormalDist().inv_cdf(0.975))
+    lines = ["## What the runs could see, and what would resolve the rest", "",
+             "Per comparison with an interval (both points with replicas): the smallest difference its 95 % "
+             "interval could tell from zero (t × se), the replicas per point of the same window at which the "
+             "difference measured would be resolved (each point's replica spread taken as known; "
+             "`solver.stats.uncertainty.design_for`), and whether the seed's own design, one run of 150/γ̇w per "
+             f"case, would have had a standard error small enough (|difference| > {z:.2f} se; that design "
+             "gives no interval of its own: with one run per case a verdict is untestable).", ""]
+    has = details[np.isfinite(details.smallest_seen.astype(float))]
+    if has.empty:
+        return lines + ["No comparison has an interval (every point has one replica).", ""]
+    for finding, g in has.groupby("finding", sort=False):
+        un = g[g.verdict == "unresolved"]
+        need = un.replicas_to_resolve.astype(float)
+        seed_ok = int((g.seed_design_z.abs() > z).sum())
+        part = (f"- {finding}: {len(g)} comparisons with an interval, {len(un)} unresolved"
+                + (f"; these would need {int(np.nanmin(need))}–{int(np.nanmax(need))} replicas per point "
+                   f"(median {np.nanmedian(need):.0f})" if np.isfinite(need).any() else "")
+                + (f", {int((~np.isfinite(need)).sum())} more than 1000 (a difference near zero)"
+                   if len(un) and (~np.isfinite(need)).any() else "")
+                + f"; the seed's design would have resolved {seed_ok} of the {len(g)}.")
+        lines.append(part)
+    lines += ["", "| finding | comparison | measure | difference | smallest seen | replicas to resolve | "
+              "seed design: difference / se |", "|---|---|---|---|---|---|---|"]
+    for r in has[has.verdict == "unresolved"].itertuples():
+        need = f"{r.replicas_to_resolve:.0f}" if np.isfinite(r.replicas_to_resolve) else "> 1000"
+        lines.append(f"| {r.finding} | {r.comparison} | {r.measure} | {r.difference:.3g} | {r.smallest_seen:.3g} | "
+                     f"{need} | {r.seed_design_z:.2f} |")
+    return lines + [""]
+
+
+def document(facts, summary, trends, commit, date, details=None, resolution=None):
+    """The Markdown text of the report (``resolution``: the resolution check's verdicts by radius,
+    where it has been run)."""
     n = len(facts)
     wall = facts.wall_time_s
     by_phi = facts.groupby("phi").wall_time_s.mean()
@@ -116,6 +211,8 @@ def document(facts, summary, trends, commit, date):
         "per agglomerate per 1/γ̇w) and block maxima (`results/tables/trends.md`, every comparison in "
         "`docs/data/default-study/trends_detail.csv`).", "",
         *_finding_lines(trends), "",
+        *_seed_table(trends, resolution),
+        *_design_lines(details),
         "## Tables", "",
         "Summary per point (values [95 % interval across the replicas]): `docs/data/default-study/summary.csv` "
         "(every statistic with its interval and standard error); trends: `trends.csv`; breakage outlook from the first passages: "
@@ -149,8 +246,11 @@ def main(inp, out, params):
     facts = run_facts(inp["runs"])
     summary = pd.read_csv(inp["summary"])
     trends = pd.read_csv(inp["trends"])
+    details = pd.read_csv(inp["trends_detail"])
     root = params.get("root", ".")
-    text = document(facts, summary, trends, _commit(root), datetime.date.today().isoformat())
+    res_path = params.get("resolution_verdicts") or os.path.join(root, "docs", "data", "resolution-verdicts.csv")
+    resolution = pd.read_csv(res_path) if os.path.exists(res_path) else None
+    text = document(facts, summary, trends, _commit(root), datetime.date.today().isoformat(), details, resolution)
     os.makedirs(os.path.dirname(out["doc"]), exist_ok=True)
     with open(out["doc"], "w") as fh:
         fh.write(text)

@@ -273,11 +273,19 @@ def _check_pair(a, b, axis):
                               ignore=provenance.OPERATIONAL + ("seed",), what=f"compared along {axis}")
 
 
+#: the seed's statistics window, 1/gamma_w (one run of 50 + 150/gamma_w per case)
+SEED_WINDOW = 150.0
+
+
 def trend_details(df):
     """One row per finding, measure and comparison: the difference (second - first case) with its
     interval (solver.stats.uncertainty.difference) and the verdict (solver.stats.uncertainty.verdict) against
     the seed's direction; ``in_seed`` False where the comparison involves a case the seed did not
-    run (phi = 0.093 in a contraction)."""
+    run (phi = 0.093 in a contraction); and what the study asks (solver.stats.uncertainty.design_for):
+    ``smallest_seen`` the smallest difference the interval could tell from zero,
+    ``replicas_to_resolve`` the replicas per point of the same window that would resolve the
+    difference measured, ``seed_design_z`` the difference over the standard error of one run per
+    point of :data:`SEED_WINDOW` (the seed's design)."""
     rows = []
     for finding, pairs, axis, measures in FINDINGS:
         for label, a, b in pairs(df):
@@ -287,13 +295,18 @@ def trend_details(df):
                     direction, note = -direction, "seed: the exception (compressive higher at phi 0.031)"
                 else:
                     note = ""
-                d = uncertainty.difference(interval_of(b, measure), interval_of(a, measure))
+                ib, ia = interval_of(b, measure), interval_of(a, measure)
+                d = uncertainty.difference(ib, ia)
+                des = uncertainty.design_for(ib, ia, a.get("stats_t_star", np.nan), SEED_WINDOW)
                 rows.append(dict(finding=finding, measure=measure, kind=kind, comparison=label,
                                  in_seed=in_seed(a) and in_seed(b), expected="+" if direction > 0 else "-",
                                  first=a[column(measure)], second=b[column(measure)], difference=d.value,
-                                 lo=d.lo, hi=d.hi, verdict=uncertainty.verdict(d, direction), note=note))
+                                 lo=d.lo, hi=d.hi, verdict=uncertainty.verdict(d, direction),
+                                 smallest_seen=des.half_width, replicas_to_resolve=des.replicas,
+                                 seed_design_z=des.seed_z, note=note))
     return pd.DataFrame(rows, columns=["finding", "measure", "kind", "comparison", "in_seed", "expected", "first",
-                                       "second", "difference", "lo", "hi", "verdict", "note"])
+                                       "second", "difference", "lo", "hi", "verdict", "smallest_seen",
+                                       "replicas_to_resolve", "seed_design_z", "note"])
 
 
 def _counts(v):
