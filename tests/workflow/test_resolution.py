@@ -19,10 +19,14 @@ with open(os.path.join(ROOT, "config", "resolution.yaml")) as fh:
     CONFIG = yaml.safe_load(fh)
 
 
-def test_every_point_at_every_radius_with_the_mach_number_of_a3():
+def test_the_points_of_each_radius_with_replicas_and_the_mach_number_of_a3():
     cases = study.resolution_cases(CONFIG)
-    assert len(cases) == len(CONFIG["points"]) * len(CONFIG["radii"]) >= 12
-    assert {"res_a3_quadruplet_phi0.062_h0", "res_a6_quadruplet_phi0.062_h0.3", "res_a6_doublet_phi0.031_h0"} <= set(cases)
+    per = study.resolution_points(CONFIG)
+    R = CONFIG["replicas"]
+    assert R >= 2 and len(cases) == R * sum(len(p) for p in per.values())
+    assert len(per[3]) == len(CONFIG["points"]) and len(per[6]) == 2  # a = 6: the doublets' pair only
+    assert {"res_a3_quadruplet_phi0.062_h0", "res_a6_doublet_phi0.031_h0.3_r3", "res_a6_doublet_phi0.031_h0"} <= set(cases)
+    assert "res_a6_quadruplet_phi0.062_h0" not in cases
     machs = set()
     for name, (raw, threads) in cases.items():
         s = settings.from_case(raw)  # valid, calibrated radius included
@@ -30,8 +34,40 @@ def test_every_point_at_every_radius_with_the_mach_number_of_a3():
         machs.add(round(s.units.mach_expected, 3))
         assert s.sampling.snapshots == (s.time.spinup + s.time.stats,) and threads == CONFIG["threads"]
     assert len(machs) == 1  # the same Mach number at every radius
-    raw6 = cases["res_a6_quadruplet_phi0.062_h0"][0]
+    raw6 = cases["res_a6_doublet_phi0.031_h0"][0]
     assert raw6["resolution"] == {"a": 6, "steps_per_shear_time": 1000}
+    seeds = [cases[study.replica_name("res_a6_doublet_phi0.031_h0", k)][0]["seed"] for k in range(1, R + 1)]
+    assert seeds == [CONFIG["profile"]["seed"] + k for k in range(R)]
+
+
+def test_bad_only_at_is_refused_naming_it():
+    import pytest
+
+    for only, words in (({5: [["doublet", 0.031, 0.0]]}, ["only_at.5", "radii"]),
+                        ({6: [["triplet", 0.031, 0.0]]}, ["only_at.6", "triplet"])):
+        with pytest.raises(ValueError) as err:
+            study.resolution_cases({**CONFIG, "only_at": only})
+        for w in words:
+            assert w in str(err.value)
+
+
+def test_a3_cases_that_are_study_runs_read_them(tmp_path):
+    """The resolution check at a = 3 with the study's profile and seeds reads the study's runs
+    (``RESOLUTION_RUNS`` of common.smk: the same resolved case text) instead of running them again."""
+    from solver.case import settings as sm
+
+    with open(os.path.join(ROOT, "config", "config.yaml")) as fh:
+        cfg = yaml.safe_load(fh)
+    st = study.study_cases(cfg)
+    res = study.resolution_cases(CONFIG)
+    text = {n: study.case_text(sm.from_case(raw).case) for n, (raw, _) in {**st, **res}.items()}
+    by_text = {text[n]: n for n in st}
+    same = {n: by_text[text[n]] for n in res if text[n] in by_text}
+    assert same["res_a3_doublet_phi0.031_h0"] == "doublet_phi0.031_h0"
+    assert same["res_a3_doublet_phi0.031_h0.3_r3"] == "doublet_phi0.031_h0.3_r3"
+    assert same["res_a3_quadruplet_phi0.062_h0.3"] == "quadruplet_phi0.062_h0.3"
+    assert "res_a3_quadruplet_phi0.062_h0.3_r2" not in same  # the study runs that point once
+    assert not any(n.startswith(("res_a4", "res_a6")) for n in same)
 
 
 def test_the_report_says_where_a_verdict_changes_between_radii(tmp_path):

@@ -43,6 +43,10 @@ PARTICLE = list(STUDY) + [c for c in EXTRA if SPECS[c].has_spheres]
 # the resolved case (every key, the solver's defaults filled in): a changed default reruns the case
 CASE_TEXT = {name: study.case_text(SPECS[name].case) for name in ALL}
 THREADS = {name: threads for name, (_, threads) in ALL.items()}
+# a resolution case whose resolved case is a study run's (a = 3 with the study's profile and seed)
+# reads that run instead of running it again
+_STUDY_BY_TEXT = {CASE_TEXT[name]: name for name in STUDY}
+RESOLUTION_RUNS = [_STUDY_BY_TEXT.get(CASE_TEXT[name], name) for name in RESOLUTION]
 
 
 RESOURCES = {name: study.resources(cost.estimate(SPECS[name]), THREADS[name]) for name in ALL}

@@ -27,6 +27,23 @@ properties:
   profile:
     description: case keys shared by every run (the whole profile; nothing comes from config/config.yaml)
     type: object
+  replicas:
+    description: independent runs of every point at every radius (seeds profile.seed .. profile.seed + R - 1)
+    type: integer
+    minimum: 1
+    default: 1
+  only_at:
+    description: radii that run only some of the points (radius -> points of `points`), for cost
+    type: object
+    default: {}
+    additionalProperties:
+      type: array
+      minItems: 1
+      items:
+        type: array
+        prefixItems: [{enum: [sphere, doublet, triplet, quadruplet]}, {type: number}, {type: number}]
+        minItems: 3
+        maxItems: 3
   threads:
     description: numba threads of each solver job
     type: integer

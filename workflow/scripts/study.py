@@ -204,16 +204,40 @@ def resources(units, threads, margin=1.5):
     return dict(mem_mb=max(mem_mb, 1000), runtime=runtime)
 
 
+def resolution_points(res):
+    """{radius: points} of the resolution check: every point of ``points`` at every radius of
+    ``radii``, except at the radii of ``only_at`` (radius -> points, for cost), which run the points
+    named there. A radius of ``only_at`` that is not in ``radii``, or a point there that is not in
+    ``points``, raises ValueError naming it."""
+    points = [tuple(p) for p in res["points"]]
+    on = {(p[0], float(p[1]), float(p[2])) for p in points}
+    out = {a: points for a in res["radii"]}
+    for key, pts in (res.get("only_at") or {}).items():
+        radius = next((a for a in res["radii"] if _same(key, a)), None)
+        if radius is None:
+            raise ValueError(f"only_at.{key}: not one of the radii {res['radii']}")
+        for p in pts:
+            if (p[0], float(p[1]), float(p[2])) not in on:
+                raise ValueError(f"only_at.{key}: point {list(p)} is not one of the points {[list(q) for q in points]}")
+        out[radius] = [tuple(p) for p in pts]
+    return out
+
+
 def resolution_cases(res):
-    """{id: (raw case, threads)} of the resolution check (``config/resolution.yaml``): each point at
-    each radius a, with the profile and ``steps_per_shear_time_at_a3 * a / 3`` steps per
+    """{id: (raw case, threads)} of the resolution check (``config/resolution.yaml``): the points of
+    each radius a (:func:`resolution_points`), ``replicas`` runs each (seeds profile.seed .., names
+    as :func:`replica_name`), with the profile and ``steps_per_shear_time_at_a3 * a / 3`` steps per
     1/gamma_w (the Mach number of a = 3), named like ``res_a6_quadruplet_phi0.062_h0.3``."""
     out = {}
-    for a in res["radii"]:
+    R = replicas_of({"replicas": res.get("replicas", 1)})
+    for a, points in resolution_points(res).items():
         steps = round(float(res["steps_per_shear_time_at_a3"]) * float(a) / 3.0)
-        for point in res["points"]:
+        for point in points:
             raw = _at_point(deep_merge(res["profile"], {"resolution": {"a": a, "steps_per_shear_time": steps}}), point)
-            out[f"res_a{float(a):g}_{case_id(*point)}"] = (raw, int(res.get("threads", 1)))
+            seed = _base_seed(raw)
+            for k in range(1, R + 1):
+                out[replica_name(f"res_a{float(a):g}_{case_id(*point)}", k)] = (
+                    {**copy.deepcopy(raw), "seed": seed + k - 1}, int(res.get("threads", 1)))
     return out
 
 
