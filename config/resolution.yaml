@@ -17,7 +17,7 @@ radii: [3, 4, 6]
 # the doublets' contraction pair only, where the a = 3 study resolves the narrowing of the body,
 # and its tail-event rates; three replicas of each point at each radius, so that every radius
 # gives intervals (about 6 x 17 min at a = 6, 6 x 6 min at a = 4, and at a = 3 the study's own
-# runs where the resolved case and seed are the same, plus two replicas of quadruplets h/H = 0.3)
+# runs where the resolved case and seed are the same: every a = 3 case)
 only_at:
   4: [[doublet, 0.031, 0.0], [doublet, 0.031, 0.3]]
   6: [[doublet, 0.031, 0.0], [doublet, 0.031, 0.3]]

@@ -65,8 +65,8 @@ def test_a3_cases_that_are_study_runs_read_them(tmp_path):
     same = {n: by_text[text[n]] for n in res if text[n] in by_text}
     assert same["res_a3_doublet_phi0.031_h0"] == "doublet_phi0.031_h0"
     assert same["res_a3_doublet_phi0.031_h0.3_r3"] == "doublet_phi0.031_h0.3_r3"
-    assert same["res_a3_quadruplet_phi0.062_h0.3"] == "quadruplet_phi0.062_h0.3"
-    assert "res_a3_quadruplet_phi0.062_h0.3_r2" not in same  # the study runs that point once
+    assert same["res_a3_quadruplet_phi0.062_h0.3_r2"] == "quadruplet_phi0.062_h0.3_r2"
+    assert len([n for n in res if n.startswith("res_a3")]) == len(same)  # every a = 3 case is a study run
     assert not any(n.startswith(("res_a4", "res_a6")) for n in same)
 
 
