@@ -88,12 +88,21 @@ def inner_cells(i, sph, fp, nodes, prm, phi, inn, cells):
     pl = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # sum alpha m, sum alpha (x - c_i) x m
     v = 0.0
     n = 0
+    Ro2 = Ro * Ro
     for dz in range(B):
         Dz = oz + dz - 0.5 - cz
         for dy in range(B):
             Dy = oy + dy - 0.5 - cy
+            q2 = Ro2 - Dy * Dy - Dz * Dz
+            if q2 <= 0.0:
+                continue  # no cell of the row within Ro of the centre: no inner fraction
+            # the cells of the footprint interval within Ro of the centre (the others have no
+            # inner fraction; the same cells in the same order as the whole interval gave)
+            w = math.sqrt(q2) + 1.0
+            lo = max(xa[i, dz, dy], int(math.floor(cx + 0.5 - ox - w)))
+            hi = min(xb[i, dz, dy], int(math.ceil(cx + 0.5 - ox + w)))
             t = (dz * B + dy) * B
-            for dx in range(xa[i, dz, dy], xb[i, dz, dy] + 1):
+            for dx in range(lo, hi + 1):
                 k = Tbox[i, t + dx]
                 if G[k, 3] == 0.0:
                     continue
