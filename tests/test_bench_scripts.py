@@ -1,6 +1,7 @@
-"""scripts/bench_ab.py: each checkout's bench_coupling.py runs in its own process, the rounds
-alternate which goes first, and the summary is the median and range of each side and of the
-per-round ratio B / A (fake checkouts whose benchmark writes known numbers)."""
+"""The A/B scripts. scripts/bench_ab.py: each checkout's bench_coupling.py runs in its own
+process, the rounds alternate which goes first, and the summary is the median and range of each
+side and of the per-round ratio B / A (fake checkouts whose benchmark writes known numbers).
+scripts/bench_cases.py: its cases are the workflow's resolved cases of the study points."""
 import importlib.util
 import json
 import os
@@ -11,8 +12,8 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _load():
-    spec = importlib.util.spec_from_file_location("bench_ab", os.path.join(ROOT, "scripts", "bench_ab.py"))
+def _load(name="bench_ab"):
+    spec = importlib.util.spec_from_file_location(name, os.path.join(ROOT, "scripts", f"{name}.py"))
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -63,3 +64,23 @@ def test_zero_rounds_are_refused(tmp_path):
     _fake_checkout(tmp_path / "x", 1.0, tmp_path / "log")
     with pytest.raises(SystemExit):
         _load().main(["--a-dir", str(tmp_path / "x"), "--b-dir", str(tmp_path / "x"), "--rounds", "0"])
+
+
+def test_bench_cases_runs_the_workflows_resolved_cases(tmp_path):
+    import sys
+
+    import yaml
+
+    mod = _load("bench_cases")
+    assert mod.parse_point("triplet, 0.031, 0.3") == ("triplet", 0.031, 0.3)
+    with pytest.raises(Exception, match="agglomerate,phi,h_over_H"):
+        mod.parse_point("triplet 0.031")
+    files = mod.case_files([("doublet", 0.062, 0.2)], str(tmp_path))
+    sys.path.insert(0, os.path.join(ROOT, "workflow", "scripts"))
+    import study
+    from solver.case import settings
+
+    with open(os.path.join(ROOT, "config", "config.yaml")) as fh:
+        config = yaml.safe_load(fh)
+    raw, _ = study.point_case(config, ("doublet", 0.062, 0.2))
+    assert open(files["doublet_phi0.062_h0.2"]).read() == study.case_text(settings.from_case(raw).case)
