@@ -36,13 +36,14 @@ def cli():
 
 @pytest.fixture(scope="session")
 def cli_popen():
-    """``cli_popen(*args, cwd=DIR)``: start ``python -m solver ARGS`` without waiting (a ``Popen``,
-    output discarded)."""
+    """``cli_popen(*args, cwd=DIR, capture=False)``: start ``python -m solver ARGS`` without waiting
+    (a ``Popen``; output discarded, or with ``capture`` piped as text for ``communicate``)."""
     env = _cli_env()
 
-    def start(*args, cwd):
+    def start(*args, cwd, capture=False):
+        pipe = subprocess.PIPE if capture else subprocess.DEVNULL
         return subprocess.Popen([sys.executable, "-m", "solver", *map(str, args)], cwd=cwd, env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                stdout=pipe, stderr=pipe, text=capture)
     return start
 
 

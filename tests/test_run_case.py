@@ -135,6 +135,51 @@ def test_sigkill_of_the_cli_then_resume_gives_the_uninterrupted_result(tiny_run,
     _assert_same_run(full, out)
 
 
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_stop_signal_writes_a_checkpoint_and_resume_gives_the_uninterrupted_result(tiny_run, tmp_path, cli,
+                                                                                   cli_popen, write_case, sig):
+    """SIGTERM (a scheduler's time limit, Snakemake stopping its jobs) or SIGINT (Ctrl-C), sent once
+    the time loop has written its first checkpoint: the run ends after the current step with a new
+    checkpoint at that step, the output closed and marked ``interrupted by SIG...``, exit code 128
+    + the signal's number (a failed job for a workflow); ``--resume`` completes it bitwise."""
+    _, _, full = tiny_run
+    path = write_case(tmp_path / "case.yaml", TINY_CKPT_ALWAYS)
+    out = tmp_path / "stopped.nc"
+    ckpt = f"{out}.ckpt.npz"
+    proc = cli_popen("run", path, "--out", out, "--threads", "1", cwd=tmp_path, capture=True)
+    try:
+        while not (os.path.exists(ckpt) and out.exists()):
+            assert proc.poll() is None, f"the run ended (rc {proc.returncode}) before its first checkpoint"
+            time.sleep(0.005)
+        assert proc.poll() is None, "the run finished before it could be stopped"
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    name = signal.Signals(sig).name
+    assert proc.returncode == 128 + int(sig), err
+    assert f"interrupted by {name}" in err and "--resume" in err
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["status"] == f"interrupted by {name}"
+        stopped_samples = ds.sizes["time"]
+    with np.load(ckpt) as z:
+        stopped_at = int(z["time"])
+    assert 0 < stopped_at < N_TOTAL and 1 <= stopped_samples <= stopped_at // EVERY + 1
+    r = cli("run", path, "--out", out, "--threads", "1", "--resume", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert f"resumed from {ckpt}" in r.stderr and f"at step {stopped_at}" in r.stderr
+    _assert_same_run(full, out)
+
+
+def test_the_signal_handlers_are_restored_after_a_run(tiny_run, tmp_path):
+    before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    out = str(tmp_path / "x.nc")
+    assert run_mod.CaseRun(settings_mod.from_case(copy.deepcopy(TINY)), out).run(stop_after_steps=5) == "interrupted"
+    assert {s: signal.getsignal(s) for s in before} == before
+
+
 def test_an_unreadable_checkpoint_stops_with_a_clear_message_and_leaves_the_output(tmp_path, cli, write_case):
     """A truncated checkpoint (a disk filled, a copy cut short) and one that lacks an array are
     refused by name before anything is written: the message names the checkpoint and what to do,

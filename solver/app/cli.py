@@ -4,6 +4,7 @@ import argparse
 import json
 import logging
 import os
+import signal
 import sys
 
 
@@ -57,6 +58,11 @@ def cmd_run(args):
               f"the last checkpoint is {args.out}.ckpt.npz)", file=sys.stderr)
         return 3
     print(f"{status}: {args.out}")
+    if status.startswith("interrupted by "):  # a stop signal: checkpoint written, not done
+        sig = getattr(signal, status.rsplit(" ", 1)[-1])
+        print(f"{status}: checkpoint {args.out}.ckpt.npz written; rerun with --resume to continue",
+              file=sys.stderr)
+        return 128 + int(sig)
     return 0
 
 

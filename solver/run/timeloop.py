@@ -15,13 +15,16 @@
 The loop writes one netCDF file (``solver/io/netcdf.py``), appending records as they come, syncing
 it with each checkpoint (a wall-clock interval); a finished run removes its checkpoint unless
 ``checkpoint.keep``. A run that fails writes what it has, marks the file ``failed: <reason>`` and
-raises; an interrupted one (``stop_after_steps``) keeps a checkpoint to resume from.
+raises; an interrupted one (``stop_after_steps``, or SIGTERM / SIGINT, which end it after the
+current step) keeps a checkpoint to resume from.
 """
 import hashlib
 import json
 import logging
 import os
+import signal
 import sys
+import threading
 import time
 import zipfile
 
@@ -133,10 +136,37 @@ class TimeLoop:
         self.writer.set_attrs(self.attrs(status))
         self.writer.sync()
 
+    #: the signals that stop a run at the end of the current step with a checkpoint: a
+    #: scheduler's notice before its time limit (SLURM sends SIGTERM), Snakemake stopping its
+    #: jobs, Ctrl-C
+    STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+    def _catch_signals(self):
+        """Handlers that note a stop signal (``stop_signal``) for the loop to act on; the old
+        handlers, to restore (none outside the main thread, where signals cannot be caught)."""
+        self.stop_signal = None
+
+        def note(signum, frame):
+            self.stop_signal = signum
+
+        if threading.current_thread() is not threading.main_thread():
+            return {}
+        return {s: signal.signal(s, note) for s in self.STOP_SIGNALS}
+
     # -- the loop -----------------------------------------------------------------------------
     def run(self, resume=False, checkpoint_s=None, stop_after_steps=None):
         """Run (or, with ``resume`` and a checkpoint, continue) the case; returns the status
-        (``complete`` or ``interrupted``)."""
+        (``complete``, ``interrupted`` after ``stop_after_steps``, or ``interrupted by SIGTERM``
+        / ``SIGINT``: a stop signal ends the run after the current step, with a checkpoint that
+        ``resume`` continues from, the output file closed and readable)."""
+        old_handlers = self._catch_signals()
+        try:
+            return self._run(resume, checkpoint_s, stop_after_steps)
+        finally:
+            for s, h in old_handlers.items():
+                signal.signal(s, h)
+
+    def _run(self, resume, checkpoint_s, stop_after_steps):
         checkpoint_s = checkpoint_s or self.checkpoint.wall_interval
         if resume and os.path.exists(self.ckpt):
             self.open_output(self.load_checkpoint())
@@ -168,6 +198,10 @@ class TimeLoop:
                         last_ckpt = time.perf_counter()
                 if stop_after_steps is not None and self.steps - self._t_start >= stop_after_steps:
                     status = "interrupted"
+                    break
+                if self.stop_signal is not None:
+                    status = f"interrupted by {signal.Signals(self.stop_signal).name}"
+                    log.info("%s at step %d: writing a checkpoint", status, self.steps)
                     break
             if status == "complete":
                 self.finish()
