@@ -4,7 +4,6 @@ environment, the solver runs a tiny case of the calibrated lubrication law (whos
 import os
 import shutil
 import subprocess
-import sys
 import venv
 
 import xarray as xr

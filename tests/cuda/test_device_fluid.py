@@ -25,7 +25,7 @@ cudasim.simulator_or_skip()
 
 from solver import cuda as backend  # noqa: E402
 from solver.cuda.fluid import DeviceFluid  # noqa: E402
-from solver.lbm import diagnostics, geometry, lattice  # noqa: E402
+from solver.lbm import diagnostics, geometry  # noqa: E402
 from solver.lbm.fluid import Fluid  # noqa: E402
 
 STEP_ATOL = 1e-15
