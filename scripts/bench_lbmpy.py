@@ -76,8 +76,11 @@ def lbmpy_data_handling_kernel(grid, precision, threads, target=None, nontempora
     from lbmpy import ForceModel, LBMConfig, LBMOptimisation, LBStencil, Method, Stencil, create_lb_function
 
     if target is None:
-        import cpuinfo
-
+        try:
+            import cpuinfo
+        except ImportError:
+            raise SystemExit("error: --build data-handling needs py-cpuinfo to pick the vector target "
+                             "(pip install py-cpuinfo), or give --target") from None
         target = "X86_AVX512" if "avx512f" in cpuinfo.get_cpu_info().get("flags", []) else "CurrentCPU"
     dh = ps.create_data_handling(domain_size=tuple(grid), periodicity=(True, False, False),
                                  default_target=ps.Target.CPU)
