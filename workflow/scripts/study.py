@@ -82,23 +82,41 @@ def replica_name(point_name, k):
     return point_name if k == 1 else f"{point_name}_r{k}"
 
 
+def _count(value, key, allowed):
+    """A replica count: an integer >= 1 (an integral float taken as one); else ValueError naming
+    ``key``."""
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{key} = {value!r}: not allowed (allowed: {allowed})")
+    return value
+
+
+def _no_seed_per_axis(config, r):
+    """With ``r`` > 1 replicas of a point, a ``seed`` set per axis value in ``overrides`` would give
+    every replica of those points one seed: ValueError naming the key."""
+    if r <= 1:
+        return
+    for axis, blocks in (config.get("overrides") or {}).items():
+        for value, block in (blocks or {}).items():
+            if "seed" in (block or {}):
+                raise ValueError(
+                    f"overrides.{axis}.{value}.seed: with replicas = {r} the replicas of every point run the "
+                    f"seeds profile.seed .. profile.seed + {r - 1}; an explicit seed per axis value would be one seed "
+                    "repeated in every replica of those points: set the seed in the profile only")
+
+
+def _point_key(point):
+    """A study point as a hashable key: (agglomerate, phi, h_over_H), the numbers as floats."""
+    return point[0], float(point[1]), float(point[2])
+
+
 def replicas_of(config):
     """The ``replicas`` key (an integer >= 1; default 1). A value of 0, a negative number or a
     non-integer, and (with more than one replica) a ``seed`` set per axis value in ``overrides``
     (which would give every replica of those points the same seed) raise ValueError naming the key."""
-    r = config.get("replicas", 1)
-    if isinstance(r, float) and r.is_integer():
-        r = int(r)
-    if isinstance(r, bool) or not isinstance(r, int) or r < 1:
-        raise ValueError(f"replicas = {r!r}: not allowed (allowed: an integer >= 1, the independent runs per point)")
-    if r > 1:
-        for axis, blocks in (config.get("overrides") or {}).items():
-            for value, block in (blocks or {}).items():
-                if "seed" in (block or {}):
-                    raise ValueError(
-                        f"overrides.{axis}.{value}.seed: with replicas = {r} the replicas of every point run the "
-                        f"seeds profile.seed .. profile.seed + {r - 1}; an explicit seed per axis value would be one seed "
-                        "repeated in every replica of those points: set the seed in the profile only")
+    r = _count(config.get("replicas", 1), "replicas", "an integer >= 1, the independent runs per point")
+    _no_seed_per_axis(config, r)
     return r
 
 
@@ -109,16 +127,12 @@ def replicas_at(config, replicas=None):
     is not on the study's axes, a point named twice, or R not an integer >= 1 raises ValueError
     naming the block."""
     base = replicas_of(config) if replicas is None else replicas
-    on_axes = {(a, float(p), float(h)) for a, p, h in study_points(config["study"])}
+    on_axes = {_point_key(p) for p in study_points(config["study"])}
     out = {}
     for i, block in enumerate(config.get("replicas_at") or []):
-        r = block.get("replicas")
-        if isinstance(r, float) and r.is_integer():
-            r = int(r)
-        if isinstance(r, bool) or not isinstance(r, int) or r < 1:
-            raise ValueError(f"replicas_at[{i}].replicas = {r!r}: not allowed (allowed: an integer >= 1)")
+        r = _count(block.get("replicas"), f"replicas_at[{i}].replicas", "an integer >= 1")
         for point in block.get("points") or []:
-            key = (point[0], float(point[1]), float(point[2]))
+            key = _point_key(point)
             if key not in on_axes:
                 raise ValueError(f"replicas_at[{i}].points: {list(point)} is not a point of the study's axes "
                                  f"(agglomerate {config['study']['agglomerate']}, phi {config['study']['phi']}, "
@@ -127,8 +141,7 @@ def replicas_at(config, replicas=None):
             if key in out:
                 raise ValueError(f"replicas_at[{i}].points: {list(point)} is named twice")
             out[key] = r
-    if base > 1 or any(r > 1 for r in out.values()):
-        replicas_of({**config, "replicas": max([base, *out.values()])})  # the per-axis seed check
+    _no_seed_per_axis(config, max([base, *out.values()]))
     return out
 
 
@@ -147,6 +160,14 @@ def _base_seed(raw):
     return int(raw.get("seed", case_schema.schema()["properties"]["seed"]["default"]))
 
 
+def _replicas(out, name, raw, R, threads):
+    """Replicas 1..R of the case ``raw`` into ``out``, named as :func:`replica_name`, replica k with
+    the case's seed + k - 1."""
+    seed = _base_seed(raw)
+    for k in range(1, R + 1):
+        out[replica_name(name, k)] = ({**copy.deepcopy(raw), "seed": seed + k - 1}, threads)
+
+
 def study_cases(config):
     """{id: (raw case, threads)} of every study point and replica (:func:`replicas_of`, or the
     point's own count of :func:`replicas_at`), in axis order, replicas of a point together;
@@ -156,9 +177,7 @@ def study_cases(config):
     own = replicas_at(config, replicas)
     for point in study_points(config["study"]):
         raw, threads = point_case(config, point)
-        seed = _base_seed(raw)
-        for k in range(1, own.get((point[0], float(point[1]), float(point[2])), replicas) + 1):
-            out[replica_name(case_id(*point), k)] = ({**copy.deepcopy(raw), "seed": seed + k - 1}, threads)
+        _replicas(out, case_id(*point), raw, own.get(_point_key(point), replicas), threads)
     return out
 
 
@@ -210,14 +229,14 @@ def resolution_points(res):
     named there. A radius of ``only_at`` that is not in ``radii``, or a point there that is not in
     ``points``, raises ValueError naming it."""
     points = [tuple(p) for p in res["points"]]
-    on = {(p[0], float(p[1]), float(p[2])) for p in points}
+    on = {_point_key(p) for p in points}
     out = {a: points for a in res["radii"]}
     for key, pts in (res.get("only_at") or {}).items():
         radius = next((a for a in res["radii"] if _same(key, a)), None)
         if radius is None:
             raise ValueError(f"only_at.{key}: not one of the radii {res['radii']}")
         for p in pts:
-            if (p[0], float(p[1]), float(p[2])) not in on:
+            if _point_key(p) not in on:
                 raise ValueError(f"only_at.{key}: point {list(p)} is not one of the points {[list(q) for q in points]}")
         out[radius] = [tuple(p) for p in pts]
     return out
@@ -229,15 +248,12 @@ def resolution_cases(res):
     as :func:`replica_name`), with the profile and ``steps_per_shear_time_at_a3 * a / 3`` steps per
     1/gamma_w (the Mach number of a = 3), named like ``res_a6_quadruplet_phi0.062_h0.3``."""
     out = {}
-    R = replicas_of({"replicas": res.get("replicas", 1)})
+    R = _count(res.get("replicas", 1), "replicas", "an integer >= 1, the independent runs per point and radius")
     for a, points in resolution_points(res).items():
         steps = round(float(res["steps_per_shear_time_at_a3"]) * float(a) / 3.0)
         for point in points:
             raw = _at_point(deep_merge(res["profile"], {"resolution": {"a": a, "steps_per_shear_time": steps}}), point)
-            seed = _base_seed(raw)
-            for k in range(1, R + 1):
-                out[replica_name(f"res_a{float(a):g}_{case_id(*point)}", k)] = (
-                    {**copy.deepcopy(raw), "seed": seed + k - 1}, int(res.get("threads", 1)))
+            _replicas(out, f"res_a{float(a):g}_{case_id(*point)}", raw, R, int(res.get("threads", 1)))
     return out
 
 
