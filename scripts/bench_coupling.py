@@ -82,6 +82,8 @@ def build(args):
            "precision": args.precision, "initial_flow": "developed", "seed": args.seed}
     if getattr(args, "n_iter", None):
         raw["ibm"] = {"n_iter": args.n_iter}
+    if getattr(args, "backend", None):
+        raw["backend"] = args.backend
     case = settings_mod.from_case(raw)
     out = os.path.join(tempfile.mkdtemp(prefix="bench_coupling_"), "bench.nc")
     cr = run_mod.CaseRun(case, out)

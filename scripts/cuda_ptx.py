@@ -1,4 +1,5 @@
-"""Compile every device kernel of ``solver/cuda/kernels.py`` to PTX with numba-cuda, without a GPU.
+"""Compile every device kernel of ``solver/cuda/kernels.py`` (the fluid) and ``solver/cuda/coupling.py``
+(the immersed boundaries) to PTX with numba-cuda, without a GPU.
 
 The simulator runs the kernels as Python and types nothing, so a kernel that the CUDA target
 cannot compile (an unsupported construct, a float64 constant in the float32 kernel) passes the
@@ -6,7 +7,7 @@ simulator tests. This compiles each kernel, for both population dtypes, with the
 ``DeviceFluid`` passes, for compute capability ``--cc`` (default 9.0, Hopper), and reports per kernel
 the PTX size, its global loads, local-memory use and, for float32, the float64 instructions
 (none but in the moment sums, which are float64 as on the CPU; none and no local memory in the
-stream-collide kernel, or it fails). Needs numba-cuda with its NVVM (``pip install -e ".[cuda]"``); exits 1 on
+stream-collide kernel, or it fails; the coupling works in float64 as the CPU's does). Needs numba-cuda with its NVVM (``pip install -e ".[cuda]"``); exits 1 on
 any failure, 2 when numba-cuda or NVVM is missing.
 
     python scripts/cuda_ptx.py [--cc 9.0] [--out DIR]
@@ -50,6 +51,41 @@ def signatures(dtype):
     }
 
 
+def coupling_signatures(dtype):
+    """{name: (python function, argument types)} of every kernel of ``solver.cuda.coupling`` for
+    populations of ``dtype``, with the argument types ``DeviceIBM`` passes (the IBM's arrays are
+    float64 whatever the populations)."""
+    import numpy as np
+    from numba import typeof
+    from numba.core import types
+    from solver.cuda import coupling as C
+
+    def a(dt, nd=1):
+        return typeof(np.zeros((2,) * nd, dtype=dt))
+
+    i64, f64, b1 = types.int64, types.float64, types.boolean
+    T, I1, I2, U8 = a(dtype), a(np.int64), a(np.int64, 2), a(np.uint8)
+    D, D2, D3 = a(np.float64), a(np.float64, 2), a(np.float64, 3)
+    bodies = (I1, D2, D, D3, D2, D2)  # sphere -> agglomerate, arms, mass, inverse inertia, end velocities
+    sigs = {
+        "box_nodes": (I2, i64, I1, I1, i64, i64, i64, T, I1, i64, D2, U8, D, I2, D2, D2, D, U8),
+        "inner_cells": (D2, I2, i64, f64, I2, D2, D, D2, D, D2, D2, D, D),
+        "marker_stencils": (D2, I2, i64, i64, D2, I2, D2, D, b1, D2, I1, D, D, D, D2),
+        "start_loads": (I1, I1, b1, b1, D2, D2, D2, D2, D3) + bodies,
+        "interpolate": (i64, i64, D2, I2, D2, D2, I1, b1, D2, D2, I1, D2, D2, D2, b1, D2, D),
+        "solve_sums": (D2, D2, D, D, f64, b1, D2, D2),
+        "solve_bodies": (i64, I1, I1, D2, D, D3, D3, D2, D2, D2),
+        "marker_forces": (D2, b1, b1, D, D2, I1, D2, D2, D2, D2, D2),
+        "force_sums": (D2, D2, D2),
+        "spread": (i64, i64, i64, i64, I2, D2, I1, f64, D2, D2),
+        "inner_share": (D2, I2, i64, I2, D2, D2, D2, D, D2),
+        "apply_loads": (I1, I1, b1, b1, D2, D2, D2, f64, D3) + bodies,
+        "node_force": (i64, i64, I2, U8, D2, D2, D, T),
+        "clear_boxes": (i64, i64, i64, I2, T, U8),
+    }
+    return {f"coupling.{k}": (getattr(C, k).py_func, v) for k, v in sigs.items()}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cc", default="9.0", help="compute capability MAJOR.MINOR")
@@ -72,7 +108,7 @@ def main(argv=None):
     import numpy as np
     failed = 0
     for dtype in (np.float64, np.float32):
-        for name, (fn, sig) in signatures(dtype).items():
+        for name, (fn, sig) in {**signatures(dtype), **coupling_signatures(dtype)}.items():
             label = f"{name}[{np.dtype(dtype)}]"
             try:
                 ptx, _ = cuda.compile_ptx(fn, sig, cc=cc)
@@ -85,7 +121,7 @@ def main(argv=None):
                 print(f"{label}: FAILED {type(err).__name__}: {msg[:2000]}")
                 continue
             f64 = sum(ptx.count(op) for op in F64_OPS) if dtype == np.float32 else None
-            bad = (f64 and name not in FLOAT64_SUMS) or (".local" in ptx and name == "stream_collide")
+            bad = (f64 and name not in FLOAT64_SUMS and not name.startswith("coupling.")) or (".local" in ptx and name == "stream_collide")
             failed += bool(bad)
             print(f"{label}: {len(ptx)} chars, {ptx.count('ld.global')} global loads, "
                   f"local memory {'yes' if '.local' in ptx else 'no'}"

@@ -9,22 +9,22 @@ writes every figure of docs/performance-gpu.md to one JSON file, with the card t
    bandwidth (``solver.app.bench.BYTES_PER_UPDATE``: 152 B per update in float32) over the measured
    copy bandwidth; target >= 70 %.
 3. ``coupled``: at a = 6, quadruplets phi = 0.093 (the case of ``scripts/bench_coupling.py``, built
-   through ``solver.run.loop.CaseRun`` with the fluid on the device, the immersed boundaries and the
-   particles on the host): the median coupled step over the median fluid-only step; target <= 1.5.
-4. ``profile``: one case of config/paper.yaml (quadruplet, phi 0.093, h/H 0.2) for
-   ``--shear-times`` shear times of coupled steps (the time loop's ``CaseRun.advance``, samples
-   left out): steps per second, and the paper's 27-case study estimated at that rate; target <= 6 h.
+   through ``solver.run.loop.CaseRun`` with ``backend: cuda``: the fluid, the immersed boundaries
+   and the body solves on the device, the contacts and the time integration on the host): the
+   median coupled step over the median fluid-only step (target <= 1.5), with the immersed
+   boundaries' part (:func:`measure_coupled`).
+4. ``profile``: one case of config/paper.yaml (quadruplet, phi 0.093, h/H 0.2) with ``backend:
+   cuda`` for ``--shear-times`` shear times of coupled steps (the time loop's ``CaseRun.advance``,
+   samples left out): steps per second, and the paper's 27-case study estimated at that rate;
+   target <= 6 h.
 
-Until ``backend`` is a case key, the cases of 3 and 4 get the device fluid by building
-``CaseRun`` with ``solver.run.loop``'s ``Fluid`` replaced by ``solver.cuda.make_fluid('cuda', ...)``.
 ``--simulator`` runs 1 and 2 on numba's CUDA simulator on a tiny grid: a test of the script, not a
-measurement.
+measurement (:func:`measure_coupled` is tested on the CPU backend).
 
     python scripts/gpu_check.py --out gpu_check.json            # all four, ~5 min on an H100
     python scripts/gpu_check.py --out t.json --simulator --parts bandwidth,fluid
 """
 import argparse
-import contextlib
 import json
 import os
 import platform
@@ -151,38 +151,48 @@ def fluid(cuda, args, copy_Bps):
     return out
 
 
-@contextlib.contextmanager
-def device_fluid_in_caserun():
-    """``solver.run.loop.CaseRun`` builds a ``DeviceFluid`` while this holds (until ``backend`` is a
-    case key)."""
-    from types import SimpleNamespace
-    from solver import cuda as backend
-    from solver.run import loop as run_mod
-    keep = run_mod.fluid_mod  # solver.lbm.fluid, replaced in solver.run.loop's namespace only
-    run_mod.fluid_mod = SimpleNamespace(Fluid=lambda *a, **k: backend.make_fluid("cuda", *a, **k))
+def measure_coupled(cr, steps, sync):
+    """Median wall times (s) of the fluid-only step, the coupled step (``Suspension.step``) and its
+    immersed-boundary part (``forces_for``, synchronised before and after) of ``CaseRun`` ``cr``
+    on any backend (``sync``: wait for its device), after a few untimed coupled steps."""
+    fl, sp = cr.fluid, cr.susp
+    for _ in range(3):
+        sp.step()
+    sync()
+    t_fluid = _timed(lambda: fl.step(None), steps, sync)
+    t_ibm = []
+    ib = sp.ibm
+    untimed = ib.forces_for
+
+    def timed(*a, **k):
+        sync()
+        t0 = time.perf_counter()
+        out = untimed(*a, **k)
+        sync()
+        t_ibm.append(time.perf_counter() - t0)
+        return out
+
+    ib.forces_for = timed
     try:
-        yield
+        t_coupled = _timed(sp.step, steps, sync)
     finally:
-        run_mod.fluid_mod = keep
+        del ib.forces_for  # the class's method again
+    f, c, i = statistics.median(t_fluid), statistics.median(t_coupled), statistics.median(t_ibm[1:])
+    return dict(fluid_step_s=f, coupled_step_s=c, ibm_s=i, ratio=c / f, ibm_over_fluid=i / f)
 
 
 def coupled(cuda, args):
-    """Median coupled step over the median fluid-only step at a = 6, quadruplets phi = 0.093."""
+    """Median coupled step over the median fluid-only step at a = 6, quadruplets phi = 0.093, with
+    everything of the step on the device but the contacts and the time integration."""
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     import bench_coupling
     ns = argparse.Namespace(a=6.0, steps_per_shear_time=None, mach=None, kind="quadruplet", phi=0.093,
-                            precision=args.precision, seed=1, n_iter=1)
-    with device_fluid_in_caserun():
-        cr = bench_coupling.build(ns)
-    fl, sp = cr.fluid, cr.susp
-    for _ in range(10):
-        sp.step()
-    fl.synchronize()
-    t_fluid = _timed(lambda: fl.step(None), args.coupled_steps, fl.synchronize)
-    t_coupled = _timed(sp.step, args.coupled_steps, fl.synchronize)
-    f, c = statistics.median(t_fluid), statistics.median(t_coupled)
-    return dict(spheres=int(sp.bodies.r.shape[0]), markers_per_sphere=int(sp.ibm.n_markers),
-                fluid_nodes=cr.geometry.fluid_count, fluid_step_s=f, coupled_step_s=c, ratio=c / f)
+                            precision=args.precision, seed=1, n_iter=1, backend="cuda")
+    cr = bench_coupling.build(ns)
+    rec = measure_coupled(cr, args.coupled_steps, cr.fluid.synchronize)
+    rec.update(spheres=int(cr.susp.bodies.r.shape[0]), markers_per_sphere=int(cr.susp.ibm.n_markers),
+               fluid_nodes=cr.geometry.fluid_count, immersed_boundaries=type(cr.susp.ibm).__name__)
+    return rec
 
 
 def profile(cuda, args):
@@ -196,9 +206,9 @@ def profile(cuda, args):
     with open(PAPER_CONFIG) as fh:
         config = yaml.safe_load(fh)
     raw, _ = study.point_case(config, PAPER_POINT)
+    raw["backend"] = "cuda"
     case = case_mod.validate(raw)
-    with device_fluid_in_caserun():
-        cr = run_mod.CaseRun(case, os.path.join(tempfile.mkdtemp(prefix="gpu_check_"), "case.nc"))
+    cr = run_mod.CaseRun(case, os.path.join(tempfile.mkdtemp(prefix="gpu_check_"), "case.nc"))
     cr.initialise()
     n = max(1, int(round(args.shear_times * cr.T)))
     for _ in range(10):

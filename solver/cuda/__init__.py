@@ -5,8 +5,10 @@
 ``pip install -e ".[cuda]"``) and an NVIDIA GPU with its driver, or numba's CUDA simulator
 (``NUMBA_ENABLE_CUDASIM=1`` set before numba is imported; it runs a thread at a time, for tests on
 tiny grids). :func:`available` says which, or raises :class:`BackendError` with what is missing,
-before any compute; :func:`make_fluid` builds the fluid of a backend. Nothing here imports
-``numba.cuda`` before it is asked for the ``cuda`` backend.
+before any compute; :func:`make_fluid` builds the fluid of a backend and :func:`make_ibm` its
+immersed boundaries (on the device with the fluid: ``coupling.DeviceIBM``); :func:`placement`
+says what runs where. Nothing here imports ``numba.cuda`` before it is asked for the ``cuda``
+backend.
 """
 import numpy as np
 
@@ -72,3 +74,24 @@ def make_fluid(backend, geometry, rates, body_force=(0.0, 0.0, 0.0), dtype=np.fl
         return Fluid(geometry, rates, body_force, dtype)
     from .fluid import DeviceFluid
     return DeviceFluid(geometry, rates, body_force, dtype)
+
+
+def make_ibm(backend, fluid, a_input, forcing=None, inner="lattice", measure_slip=False):
+    """The immersed boundaries of ``backend`` on ``fluid`` (``make_fluid``): the host
+    ``solver.ibm.ibm.IBM`` for ``cpu``, ``coupling.DeviceIBM`` (forcing, inner fractions and body
+    solves on the device) for ``cuda``."""
+    if backend == "cpu":
+        from ..ibm.ibm import IBM
+        return IBM(fluid, a_input, forcing, inner, measure_slip)
+    check_backend(backend)
+    from .coupling import DeviceIBM
+    return DeviceIBM(fluid, a_input, forcing, inner, measure_slip)
+
+
+def placement(backend, device):
+    """What runs where with ``backend`` on ``device`` (``check_backend``'s description), for the
+    output's attributes: a dict of the parts of a step and the processor each runs on."""
+    host = "host CPU"
+    on = host if backend == "cpu" else f"device: {device}"
+    return {"ran_fluid": on, "ran_immersed_boundaries": on, "ran_body_solves": on,
+            "ran_contacts_and_time_integration": host}

@@ -40,6 +40,19 @@ def _launch(n):
     return _blocks(n, t), t
 
 
+class ResidentForce:
+    """A node force already in the device fluid's own force field (``DeviceFluid._force``, its
+    rows flagged in ``DeviceFluid._rows``), written there by ``solver.cuda.coupling.DeviceIBM``:
+    ``DeviceFluid.step(RESIDENT)`` reads it as it is and leaves zeroing it to its writer."""
+
+    def __repr__(self):
+        return "RESIDENT"
+
+
+#: the one :class:`ResidentForce`
+RESIDENT = ResidentForce()
+
+
 class DeviceFluid(PopulationState):
     """D3Q19 TRT lattice-Boltzmann fluid on a ``Geometry`` with a uniform body force, on the
     GPU (numba-cuda; numba's CUDA simulator where ``NUMBA_ENABLE_CUDASIM=1``).
@@ -153,19 +166,28 @@ class DeviceFluid(PopulationState):
         kernels.scatter_force[_launch(nodes.size)](self._force, self._rows, NX, d_nodes, cuda.to_device(vals))
         return d_nodes
 
+    def resident_force(self):
+        """The device force field (3 N values, the population dtype; zero off a forced step) that
+        a :class:`ResidentForce` lives in, made on first use."""
+        if self._force is None:
+            self._force = cuda.to_device(np.zeros(3 * self.N, dtype=self.dtype))
+        return self._force
+
     def step(self, force=None, runs=None):
         """Advance one time step. ``force``: optional host (3, N) field (flat or shaped) added to
         the uniform body force, in the population dtype; ``runs``: optional ``(row_first, x0,
         length)``, the x-runs where ``force`` may be non-zero (``Fluid.step``); only the values
         on them are sent to the device (without ``runs``: the values at every fluid node). With
-        ``runs = (row_first, x0, length, base)`` ``force`` is compact (``Fluid.step``)."""
+        ``runs = (row_first, x0, length, base)`` ``force`` is compact (``Fluid.step``). ``force =
+        RESIDENT``: the node force is already in the device field (``DeviceIBM``)."""
         self.prepare()
         NZ, NY, NX = self.shape
         geo = self.geometry
         p = self.parity
         wrap = self.wrap if p == 1 else 0
-        forced = self._upload_force(force, runs) if force is not None else None
-        fld = self._force if forced is not None else self._prm  # unread when no row is flagged
+        resident = isinstance(force, ResidentForce)
+        forced = self._upload_force(force, runs) if force is not None and not resident else None
+        fld = self._force if (forced is not None or resident) else self._prm  # unread when no row is flagged
         grid = (_blocks(geo.nx, self._bx), geo.ny, geo.nz)
         self._k.stream_collide[grid, (self._bx, 1, 1)](self.d_f, fld, self._rows, self._solid, self._src[p],
                                                        self._dst[p], wrap, self._prm, NX, NY, geo.nx)

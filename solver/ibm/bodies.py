@@ -31,27 +31,53 @@ def add_force_moment(acc, g, fx, fy, fz):
 
 
 @jit.inline
+def add_solve_terms(es, cs, cm, ox, oy, oz, ex, ey, ez, first):
+    """One marker's terms of the body solve (``forcing.interp_sphere``): the right-hand side sums
+    ``es`` (6-tuple) plus c (e, off x e) and, on the ``first`` pass, the matrix sums ``cs``
+    (10-tuple) plus c (1, off, off off^T as xx, yy, zz, xy, xz, yz); c = 2 rho_m beta dV (also
+    compiled for the device)."""
+    es = (es[0] + cm * ex, es[1] + cm * ey, es[2] + cm * ez, es[3] + cm * (oy * ez - oz * ey),
+          es[4] + cm * (oz * ex - ox * ez), es[5] + cm * (ox * ey - oy * ex))
+    if first:
+        cs = (cs[0] + cm, cs[1] + cm * ox, cs[2] + cm * oy, cs[3] + cm * oz, cs[4] + cm * ox * ox,
+              cs[5] + cm * oy * oy, cs[6] + cm * oz * oz, cs[7] + cm * ox * oy, cs[8] + cm * ox * oz,
+              cs[9] + cm * oy * oz)
+    return es, cs
+
+
+@jit.inline
+def push_arrays(a, ax, ay, az, mass, Iinv, va, wa, fx, fy, fz, tx, ty, tz):
+    """:func:`push_body` on plain arrays (agglomerate a, the sphere's arm (ax, ay, az)): also
+    compiled for the device (``solver/cuda/coupling.py``)."""
+    Tx = tx + ay * fz - az * fy
+    Ty = ty + az * fx - ax * fz
+    Tz = tz + ax * fy - ay * fx
+    va[a, 0] += fx / mass[a]
+    va[a, 1] += fy / mass[a]
+    va[a, 2] += fz / mass[a]
+    for k in range(3):
+        wa[a, k] += Iinv[a, k, 0] * Tx + Iinv[a, k, 1] * Ty + Iinv[a, k, 2] * Tz
+
+
+@jit.inline
 def push_body(bd, i, fx, fy, fz, tx, ty, tz):
     """Move the end-of-step velocities of sphere i's agglomerate by the load (F, T) on the sphere
     (T about its centre): v += F / m, omega += I^-1 (T + arm x F)."""
-    a = bd.sph_agg[i]
-    arm = bd.arm
-    Tx = tx + arm[i, 1] * fz - arm[i, 2] * fy
-    Ty = ty + arm[i, 2] * fx - arm[i, 0] * fz
-    Tz = tz + arm[i, 0] * fy - arm[i, 1] * fx
-    bd.va[a, 0] += fx / bd.mass[a]
-    bd.va[a, 1] += fy / bd.mass[a]
-    bd.va[a, 2] += fz / bd.mass[a]
-    for k in range(3):
-        bd.wa[a, k] += bd.Iinv[a, k, 0] * Tx + bd.Iinv[a, k, 1] * Ty + bd.Iinv[a, k, 2] * Tz
+    push_arrays(bd.sph_agg[i], bd.arm[i, 0], bd.arm[i, 1], bd.arm[i, 2], bd.mass, bd.Iinv, bd.va, bd.wa,
+                fx, fy, fz, tx, ty, tz)
 
 
 @jit.kernel
 def assemble_body(a, bd, csum):
     """The 6x6 matrix ``bd.A0[a]`` of agglomerate a: its mass and inertia plus the marker 'added
     mass' sums ``csum`` of its spheres (see :func:`forcing.interp_sphere`)."""
-    s_first, s_last = bd.first[a], bd.first[a + 1]
-    arm, mass, Iw, A0 = bd.arm, bd.mass, bd.Iw, bd.A0
+    assemble_matrix(a, bd.first, bd.order, bd.arm, bd.mass, bd.Iw, bd.A0, csum)
+
+
+@jit.inline
+def assemble_matrix(a, first, order, arm, mass, Iw, A0, csum):
+    """:func:`assemble_body` on plain arrays (also compiled for the device)."""
+    s_first, s_last = first[a], first[a + 1]
     for p in range(6):
         for q in range(6):
             A0[a, p, q] = 0.0
@@ -60,7 +86,7 @@ def assemble_body(a, bd, csum):
         for q in range(3):
             A0[a, 3 + p, 3 + q] = Iw[a, p, q]
     for k in range(s_first, s_last):
-        i = bd.order[k]
+        i = order[k]
         ax, ay, az = arm[i, 0], arm[i, 1], arm[i, 2]
         C0 = csum[i, 0]
         # s = sum c r and Q = sum c r r^T, r = arm + off
@@ -102,11 +128,18 @@ def assemble_body(a, bd, csum):
 @jit.kernel
 def solve_body(a, bd, esum):
     """``bd.xs[a]``: the body's response for this pass's right-hand side -(sum c e, sum c r x e)."""
-    s_first, s_last = bd.first[a], bd.first[a + 1]
-    arm = bd.arm
     bb = np.zeros(6)
-    for k in range(s_first, s_last):
-        i = bd.order[k]
+    body_rhs(a, bd.first, bd.order, bd.arm, esum, bb)
+    A = bd.A0[a].copy()
+    solve6(A, bb, bd.xs[a])
+
+
+@jit.inline
+def body_rhs(a, first, order, arm, esum, bb):
+    """The right-hand side -(sum c e, sum c r x e) of agglomerate a's solve added into ``bb``
+    (6,; zero on entry), from its spheres' sums ``esum`` (also compiled for the device)."""
+    for k in range(first[a], first[a + 1]):
+        i = order[k]
         ax, ay, az = arm[i, 0], arm[i, 1], arm[i, 2]
         E0x, E0y, E0z = esum[i, 0], esum[i, 1], esum[i, 2]
         bb[0] -= E0x
@@ -115,8 +148,6 @@ def solve_body(a, bd, esum):
         bb[3] -= esum[i, 3] + ay * E0z - az * E0y
         bb[4] -= esum[i, 4] + az * E0x - ax * E0z
         bb[5] -= esum[i, 5] + ax * E0y - ay * E0x
-    A = bd.A0[a].copy()
-    solve6(A, bb, bd.xs[a])
 
 
 @jit.kernel

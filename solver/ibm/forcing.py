@@ -50,7 +50,7 @@ import numpy as np
 
 from .. import jit
 from ..jit import prange, take_next, vfma, vspread
-from .bodies import add_force_moment, apply_loads, assemble_body, push_body, solve_body
+from .bodies import add_force_moment, add_solve_terms, apply_loads, assemble_body, push_body, solve_body
 from .clusters import group
 from .delta import combine3
 from .footprints import padded_index
@@ -131,8 +131,8 @@ def interp_sphere(i, B, Tb, Uf, target, want_slip, first, prm, mk, ps):
     V0, V1, V2, W0, W1, W2 = target
     NL = offs.shape[0]
     S1 = 3 if kid == 0 else 4
-    e0 = e1 = e2 = t0_ = t1_ = t2_ = 0.0  # right-hand side sums
-    c0 = c1 = c2 = c3 = q0 = q1 = q2 = q3 = q4 = q5 = 0.0  # matrix sums
+    es = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # right-hand side sums
+    cs = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # matrix sums
     for j in range(NL):
         m = i * NL + j
         ox, oy, oz = offs[j, 0], offs[j, 1], offs[j, 2]
@@ -149,31 +149,13 @@ def interp_sphere(i, B, Tb, Uf, target, want_slip, first, prm, mk, ps):
         if want_slip:
             slip[m] = math.sqrt(ex * ex + ey * ey + ez * ez)
         if implicit:
-            cm = 2.0 * rm[m] * beta[m] * dV
-            e0 += cm * ex
-            e1 += cm * ey
-            e2 += cm * ez
-            t0_ += cm * (oy * ez - oz * ey)
-            t1_ += cm * (oz * ex - ox * ez)
-            t2_ += cm * (ox * ey - oy * ex)
-            if first:
-                c0 += cm
-                c1 += cm * ox
-                c2 += cm * oy
-                c3 += cm * oz
-                q0 += cm * ox * ox
-                q1 += cm * oy * oy
-                q2 += cm * oz * oz
-                q3 += cm * ox * oy
-                q4 += cm * ox * oz
-                q5 += cm * oy * oz
+            es, cs = add_solve_terms(es, cs, 2.0 * rm[m] * beta[m] * dV, ox, oy, oz, ex, ey, ez, first)
     if implicit:
-        esum[i, 0], esum[i, 1], esum[i, 2] = e0, e1, e2
-        esum[i, 3], esum[i, 4], esum[i, 5] = t0_, t1_, t2_
+        for k in range(6):
+            esum[i, k] = es[k]
         if first:
-            csum[i, 0], csum[i, 1], csum[i, 2], csum[i, 3] = c0, c1, c2, c3
-            csum[i, 4], csum[i, 5], csum[i, 6] = q0, q1, q2
-            csum[i, 7], csum[i, 8], csum[i, 9] = q3, q4, q5
+            for k in range(10):
+                csum[i, k] = cs[k]
 
 
 @jit.kernel

@@ -20,7 +20,6 @@ from .. import __version__
 from ..lbm import collision
 from ..lbm import diagnostics
 from .. import cuda as backends
-from ..ibm import ibm
 from ..particles import bonds as bonds_mod
 from ..particles import interactions
 from ..io import netcdf
@@ -77,7 +76,7 @@ class CaseRun(TimeLoop):
         bodies = rigid.Agglomerates.create(sc.kind, sc.X, sc.Q, sc.a, s.density_ratio,
                                            Lx=float(geo.nx) if geo.periodic[0] else 0.0, v=sc.V, omega=sc.W)
         a_in = s.ibm.a_input
-        ib = ibm.IBM(self.fluid, a_in, s.ibm.forcing)
+        ib = backends.make_ibm(s.backend, self.fluid, a_in, s.ibm.forcing)
         sc.attrs.update(a_input=a_in, ibm_markers_per_sphere=ib.n_markers)
         sc.table += f"\n  IBM: input radius {a_in:.4f} for a = {sc.a:g}, {ib.n_markers} markers per sphere"
         inter = None
@@ -167,7 +166,8 @@ class CaseRun(TimeLoop):
         a = {f"case_{k}": v for k, v in netcdf.flatten(self.settings.case).items()}
         a.update(self.scene.attrs)
         a.update(
-            scene=self.scene.name, backend_device=self.device, steps_per_shear_time=self.T, spinup_end_t_star=self.n_spinup / self.T,
+            scene=self.scene.name, backend_device=self.device, **backends.placement(self.settings.backend, self.device),
+            steps_per_shear_time=self.T, spinup_end_t_star=self.n_spinup / self.T,
             force_unit=self.scene.force_unit, fluid_nodes=self.geometry.fluid_count, code_version=__version__,
             wall_time_s=self.wall_s, mlups=self.mlups, status=status, case_yaml=yaml.safe_dump(self.settings.case),
             units_note="dimensional values in lattice units (dx = dt = rho0 = 1), stored with units '1'")

@@ -1,7 +1,10 @@
 """``backend: cuda`` through the CLI on numba's CUDA simulator (this folder's conftest switches it
-on for the subprocesses too): a tiny coupled case runs and reads back, and a run stopped on the
-CPU resumes on the device, both equal to the CPU run to round-off (float64; the device step
-differs from the CPU kernel by at most ~1e-16 a step, tests/cuda/test_device_fluid.py)."""
+on for the subprocesses too): the fluid, the immersed boundaries and the body solves on the
+device. A tiny coupled case runs and reads back, a run stopped on the CPU resumes on the device
+and one stopped on the device resumes on the CPU, all equal to the CPU run to round-off (float64;
+the device fluid step differs from the CPU kernel by at most ~1e-16 a step,
+tests/cuda/test_device_fluid.py, the device forcing by round-off of its sums' order,
+tests/cuda/test_device_ibm.py); two doublets give F_n* equal to 1e-6 (its float32 storage)."""
 import numpy as np
 import pytest
 import xarray as xr
@@ -34,14 +37,56 @@ def cpu_run(tmp_path_factory, cli, write_case):
     return d, path
 
 
-def test_a_coupled_case_runs_on_the_device_and_reads_back(cpu_run, cli):
+@pytest.fixture(scope="module")
+def cuda_run(cpu_run, cli):
     d, path = cpu_run
     r = cli("run", path, "--out", d / "cuda.nc", "--threads", "1", "--backend", "cuda", cwd=d)
     assert r.returncode == 0, r.stderr
+    return d, path
+
+
+def test_a_coupled_case_runs_on_the_device_and_reads_back(cuda_run):
+    d, path = cuda_run
     with xr.open_dataset(d / "cpu.nc") as a, xr.open_dataset(d / "cuda.nc") as b:
         assert b.attrs["status"] == "complete" and b.attrs["backend_device"] == "numba CUDA simulator"
         assert b.attrs["case_backend"] == "cuda" and a.attrs["backend_device"] == "cpu"
         assert b.sizes["time"] == a.sizes["time"] == 4
+        _close(a, b)
+
+
+def test_the_output_says_what_ran_where(cuda_run):
+    d, _ = cuda_run
+    with xr.open_dataset(d / "cuda.nc") as b, xr.open_dataset(d / "cpu.nc") as a:
+        for part in ("ran_fluid", "ran_immersed_boundaries", "ran_body_solves"):
+            assert b.attrs[part] == "device: numba CUDA simulator" and a.attrs[part] == "host CPU"
+        assert b.attrs["ran_contacts_and_time_integration"] == "host CPU"
+
+
+#: two doublets in 10 x 5 x 5 nodes: their contact forces
+DOUBLETS = dict(TINY, agglomerate="doublet", phi=0.11, a_over_H=0.25)
+
+
+def test_doublets_on_the_device_give_the_cpu_contact_forces(tmp_path, cli, write_case):
+    path = write_case(tmp_path / "doublets.yaml", DOUBLETS)
+    for backend in ("cpu", "cuda"):
+        r = cli("run", path, "--out", tmp_path / f"{backend}.nc", "--threads", "1", "--backend", backend, cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+    with xr.open_dataset(tmp_path / "cpu.nc") as a, xr.open_dataset(tmp_path / "cuda.nc") as b:
+        assert a.sizes["contact"] == 2 and np.abs(a["Fn_star"].values).max() > 1.0
+        for v in ("u_bulk", "Fn_star"):
+            scale = float(np.abs(a[v].values).max())
+            np.testing.assert_allclose(b[v].values, a[v].values, rtol=0, atol=1e-6 * scale, err_msg=v)
+
+
+def test_a_device_checkpoint_resumes_on_the_cpu(cpu_run, cli):
+    d, path = cpu_run
+    out = d / "back.nc"
+    r = cli("run", path, "--out", out, "--threads", "1", "--stop-after-steps", "3", "--backend", "cuda", cwd=d)
+    assert r.returncode == 0 and "interrupted" in r.stdout, r.stderr
+    r = cli("run", path, "--out", out, "--threads", "1", "--resume", "--backend", "cpu", cwd=d)
+    assert r.returncode == 0 and "resumed from" in r.stderr, r.stderr
+    with xr.open_dataset(d / "cpu.nc") as a, xr.open_dataset(out) as b:
+        assert b.attrs["status"] == "complete"
         _close(a, b)
 
 

@@ -65,3 +65,20 @@ def test_ptx_check_compiles_every_kernel_or_says_what_is_missing():
         assert "pip install -e \".[cuda]\"" in p.stderr
     else:
         assert p.returncode == 0 and "all kernels compiled" in p.stdout, p.stdout + p.stderr
+
+
+def test_the_coupled_measurement_on_the_cpu_backend():
+    """``measure_coupled``, the timing of part 3, on a small channel case of the CPU backend: every
+    figure present and positive, the ratios the quotients of the medians, the method restored."""
+    import argparse
+    import bench_coupling
+
+    ns = argparse.Namespace(a=3.0, steps_per_shear_time=500, mach=None, kind="doublet", phi=0.031,
+                            precision="float64", seed=1, n_iter=1, backend="cpu")
+    cr = bench_coupling.build(ns)
+    rec = gpu_check.measure_coupled(cr, 3, lambda: None)
+    assert all(rec[k] > 0 for k in ("fluid_step_s", "coupled_step_s", "ibm_s"))
+    assert rec["ratio"] == pytest.approx(rec["coupled_step_s"] / rec["fluid_step_s"])
+    assert rec["ibm_over_fluid"] == pytest.approx(rec["ibm_s"] / rec["fluid_step_s"])
+    assert rec["coupled_step_s"] > rec["ibm_s"]
+    assert "forces_for" not in vars(cr.susp.ibm)  # the timing wrapper is gone

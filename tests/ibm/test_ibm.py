@@ -478,11 +478,11 @@ def test_density_ratio_1p5_settling_a6():
 # ---------------------------------------------------------------------------------------------
 # regression against golden outputs (of the implementation before the x-run rewrite)
 # ---------------------------------------------------------------------------------------------
-def _scene_fluids(periodic, ridge, n=2, nx=26):
+def _scene_fluids(periodic, ridge, n=2, nx=26, fluid_cls=fluid.Fluid):
     geo = geometry.Geometry(nx, 15, 16, periodic=periodic, ridge=ridge)
     out = []
     for _ in range(n):
-        fl = fluid.Fluid(geo, collision.rates(0.4), body_force=(1e-5, 2e-6, -1e-6))
+        fl = fluid_cls(geo, collision.rates(0.4), (1e-5, 2e-6, -1e-6))
         nodes = fl.fluid_nodes
         u = 0.01 * np.random.default_rng(5).normal(size=(3, nodes.size))
         fl.initialise(1.0 + 0.01 * np.random.default_rng(6).normal(size=nodes.size), u)
@@ -522,22 +522,23 @@ _DIGEST_SAMPLES = 128
 _DIGEST_PROJECTIONS = 8
 
 
-def golden_run(kw, ibm_cls=IBM):
-    """The outputs of ``GOLDEN_STEPS`` coupled steps of one golden configuration: a dict
+def golden_run(kw, ibm_cls=IBM, fluid_cls=fluid.Fluid, steps=GOLDEN_STEPS):
+    """The outputs of ``steps`` coupled steps of one golden configuration: a dict
     ``"<step>/<name>"`` -> array (loads, node force field, marker forces and slips, inner momenta,
-    end-of-step velocities) and ``"f"`` -> the populations at the end."""
+    end-of-step velocities) and ``"f"`` -> the populations at the end. ``ibm_cls``, ``fluid_cls``:
+    the immersed boundaries and the fluid (the device pair in tests/cuda/test_device_ibm.py)."""
     kw = dict(kw)
     periodic = kw.pop("periodic", (True, False, False))
     ridge = kw.pop("ridge", None)
     implicit = kw.pop("implicit", True)
     a = kw.pop("a", 2.5)
-    (fl,) = _scene_fluids(periodic, None if ridge is None else geometry.Ridge(*ridge), n=1)
+    (fl,) = _scene_fluids(periodic, None if ridge is None else geometry.Ridge(*ridge), n=1, fluid_cls=fluid_cls)
     agg = _scene_bodies(a)
     forcing = ForcingSettings(**{k: kw.pop(k) for k in ("kernel", "n_iter", "retraction", "warm_start") if k in kw})
     ib = ibm_cls(fl, a, forcing, **kw)
     F_o = np.full((4, 3), 1e-4)
     out = {}
-    for s in range(GOLDEN_STEPS):
+    for s in range(steps):
         fl.prepare()
         if implicit:
             F, T = ib.forces_for(agg, F_o, None)
@@ -553,7 +554,7 @@ def golden_run(kw, ibm_cls=IBM):
             agg.advance(F + F_o, T, 1.0)
         fl.step(ib.node_force, ib.slot_runs)  # as Suspension.step: the node force read along its runs
         ib.clear()
-    out["f"] = np.array(fl.f, dtype=np.float64)
+    out["f"] = np.array(fl.host_populations(), dtype=np.float64)
     return out
 
 
