@@ -11,13 +11,13 @@ variants:
     duct: {base: {a: 3}, vary: {a: [4, 6], precision: [float32]}}
     ridge: {base: {a: 2}, vary: {a: [3, 4]}}
     sc_drag: {base: {a: 3}, vary: {a: [4, 6], precision: [float32], n_iter: [1, 2]}}
-    doublet_shear: {base: {a: 3}, vary: {a: [4], steps_per_shear_time: [500, 400], precision: [float32], n_iter: [1, 2]}}
+    doublet_shear: {base: {a: 3}, vary: {a: [4], steps_per_shear_time: [500, 400], precision: [float32], n_iter: [1, 2], inner: [rigid]}}
     approach: {base: {a: 3}, vary: {prefactor: [none, seed, calibrated], a: [4]}}
-    multiphase: {base: {a: 3}, vary: {seed: [2], n_iter: [1], steps_per_shear_time: [500], prefactor: [seed, calibrated]}}
+    multiphase: {base: {a: 3}, vary: {seed: [2], n_iter: [1], steps_per_shear_time: [500], prefactor: [seed, calibrated], inner: [rigid]}}
   full:
     duct: {base: {a: 3}, vary: {a: [4, 6, 8], precision: [float32]}}
     ridge: {base: {a: 3}, vary: {a: [4, 6, 8]}}
     sc_drag: {base: {a: 3}, vary: {a: [4, 6, 8], precision: [float32], n_iter: [1, 2]}}
-    doublet_shear: {base: {a: 3}, vary: {a: [4, 6, 8], steps_per_shear_time: [500, 400], precision: [float32], n_iter: [1, 2]}}
+    doublet_shear: {base: {a: 3}, vary: {a: [4, 6, 8], steps_per_shear_time: [500, 400], precision: [float32], n_iter: [1, 2], inner: [rigid]}}
     approach: {base: {a: 3}, vary: {prefactor: [none, seed, calibrated], a: [4, 6]}}
-    multiphase: {base: {a: 3, stats: 20}, vary: {seed: [2, 3], n_iter: [1, 2], steps_per_shear_time: [500], precision: [float64], prefactor: [seed, calibrated], a: [4]}}
+    multiphase: {base: {a: 3, stats: 20}, vary: {seed: [2, 3], n_iter: [1, 2], steps_per_shear_time: [500], precision: [float64], prefactor: [seed, calibrated], a: [4], inner: [rigid]}}

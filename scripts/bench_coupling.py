@@ -82,6 +82,8 @@ def build(args):
            "precision": args.precision, "initial_flow": "developed", "seed": args.seed}
     if getattr(args, "n_iter", None):
         raw["ibm"] = {"n_iter": args.n_iter}
+    if getattr(args, "inner", None):
+        raw.setdefault("ibm", {})["inner"] = args.inner
     if getattr(args, "backend", None):
         raw["backend"] = args.backend
     case = settings_mod.from_case(raw)
@@ -106,6 +108,8 @@ def main(argv=None):
     ap.add_argument("--precision", default="float32", choices=["float32", "float64"])
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--n-iter", type=int, default=None, help="multi-direct forcing passes (case default: 3)")
+    ap.add_argument("--inner", default=None, choices=["lattice", "rigid"],
+                    help="the fluid inside the spheres, ibm.inner (case default: lattice)")
     ap.add_argument("--ab", type=int, default=0, metavar="N",
                     help="also time N interleaved rounds of fluid-only / forced (slots) / forced (field on the runs) / "
                          "forced (field everywhere) steps")

@@ -84,3 +84,13 @@ def test_bench_cases_runs_the_workflows_resolved_cases(tmp_path):
         config = yaml.safe_load(fh)
     raw, _ = study.point_case(config, ("doublet", 0.062, 0.2))
     assert open(files["doublet_phi0.062_h0.2"]).read() == study.case_text(settings.from_case(raw).case)
+
+
+def test_bench_coupling_builds_the_case_with_the_inner_fluid_asked_for():
+    """``--inner rigid`` reaches the case (``ibm.inner``) and so the IBM that is timed."""
+    import argparse
+    bench_coupling = _load("bench_coupling")
+    ns = argparse.Namespace(a=3.0, steps_per_shear_time=500, mach=None, kind="doublet", phi=0.031,
+                            precision="float32", seed=1, n_iter=1, inner="rigid")
+    cr = bench_coupling.build(ns)
+    assert cr.settings.ibm.inner == "rigid" and cr.susp.ibm.inner == "rigid"

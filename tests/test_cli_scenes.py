@@ -29,6 +29,9 @@ CASES = {
                                     collision={"model": "bgk"}, ibm={"calibrated": False, "kernel": "peskin4", "n_iter": 1},
                                     interactions={"prefactor": "seed"},
                                     sampling={"every": 0.05, "trace_agglomerates": 2, "trace_every": 2}),
+    # the rigid inner fluid (no inner cells) at the lowest density ratio it allows
+    "channel_doublet_rigid_inner": dict(CHANNEL, agglomerate="doublet", phi=0.1, density_ratio=1.2,
+                                        ibm={"calibrated": False, "inner": "rigid"}),
     # the calibrated lubrication law (tabulated correction, a = 3)
     "channel_quadruplet_calibrated": dict(CHANNEL, agglomerate="quadruplet", phi=0.15,
                                           interactions={"prefactor": "calibrated"}),

@@ -101,6 +101,8 @@ BAD_CASES = {
     "viscosity-too-small": ({"resolution": {"a": 6, "steps_per_shear_time": 1e7}},
                             ["resolution.steps_per_shear_time = 1e+07", "allowed range [0.001, 5.0]"]),
     "no-solids-with-agglomerates": ({"agglomerate": "doublet", "phi": 0}, ["phi = 0", "allowed range (0, 0.3]"]),
+    "rigid-inner-fluid-too-light": ({"ibm": {"inner": "rigid"}, "density_ratio": 1.1},
+                                    ["ibm.inner = 'rigid'", "density_ratio = 1.1", "allowed range [1.2, inf)"]),
     "viscosity-outside-calibration": ({"agglomerate": "doublet", "resolution": {"a": 3, "steps_per_shear_time": 1500}},
                                       ["nu = 0.35503", "outside the calibrated range [0.806885, 3.22754] at a = 3"]),
     "too-dense-to-place": ({"agglomerate": "quadruplet", "phi": 0.29, "ibm": {"calibrated": False},

@@ -15,6 +15,8 @@ import math
 import jsonschema
 import yaml
 
+from ..ibm.settings import RIGID_MIN_DENSITY_RATIO
+
 
 class CaseError(ValueError):
     """A case file that cannot be run as written."""
@@ -150,5 +152,9 @@ def check_scene(case):
         raise CaseError(f"bonds.{finite[0]} = {case['bonds'][finite[0]]!r}: bonds need agglomerates of two or more "
                         f"spheres in scene channel or couette (here scene {scene}, agglomerate "
                         f"{case['agglomerate']}); allowed: .inf, or leave bonds out")
+    if case["ibm"]["inner"] == "rigid" and case["density_ratio"] < RIGID_MIN_DENSITY_RATIO:
+        raise CaseError(f"ibm.inner = 'rigid' with density_ratio = {case['density_ratio']}: the rigid inner fluid needs "
+                        f"density_ratio >= {RIGID_MIN_DENSITY_RATIO} (allowed range [{RIGID_MIN_DENSITY_RATIO}, inf)); "
+                        "use ibm.inner: lattice below it")
     if scene == "channel" and case["agglomerate"] != "none" and case["phi"] <= 0:
         raise CaseError(f"phi = {case['phi']} with agglomerate {case['agglomerate']}: allowed range (0, 0.3]")

@@ -90,6 +90,7 @@ class IBM:
     forcing: ForcingSettings
     calibrated: bool
     a_input: float | None  # None where the scene has no spheres on a lattice
+    inner: str = "lattice"  # the fluid inside the spheres: lattice | rigid (solver/ibm/ibm.py)
 
 
 @dataclass(frozen=True)
@@ -260,7 +261,7 @@ def build(case):
         statistics=Statistics(tuple(float(t) for t in case["statistics"]["thresholds"]), float(case["statistics"]["block"])),
         bonds=BondStrengths(**{k: float(v) for k, v in (case.get("bonds") or {}).items()}),
         checkpoint=Checkpoint(float(case["checkpoint"]["wall_interval"]), bool(case["checkpoint"]["keep"])),
-        ibm=IBM(forcing, bool(s["calibrated"]), a_input),
+        ibm=IBM(forcing, bool(s["calibrated"]), a_input, s["inner"]),
         interactions=Interactions(
             lubrication=bool(c["lubrication"]), lubrication_wall=bool(c["lubrication_wall"]), prefactor=c["prefactor"],
             s0_over_a=float(c["s0_over_a"]), delta_over_a=float(c["delta_over_a"]), soft_sphere=bool(c["soft_sphere"]),

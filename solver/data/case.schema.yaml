@@ -279,6 +279,13 @@ properties:
         description: choose the input radius from the shipped hydrodynamic-radius calibration
         type: boolean
         default: true
+      inner:
+        description: >
+          the fluid inside the spheres (solver/ibm/ibm.py): lattice = its momentum taken from the
+          lattice over the inner cells (stable at any density ratio); rigid = assumed to move
+          with the sphere (no inner cells: cheaper; needs density_ratio >= 1.2)
+        enum: [lattice, rigid]
+        default: lattice
   bonds:
     description: >
       strengths of the bonds (contact points) of the agglomerates (solver/particles/bonds.py): a

@@ -45,6 +45,24 @@ a-moving-point term v_i x P_i is left out (it vanishes when the inner fluid move
 sphere). On the first call, or after ``reset``, the previous momenta are taken as this step's
 momenta before forcing. ``inner="none"`` drops the correction (fixed spheres at steady state).
 
+``inner="rigid"`` (Uhlmann 2005; Breugem 2012, eq. 11) assumes instead that the fluid inside each
+sphere (radius ``a_input``, density 1) moves with it: no inner cells, no level set, every marker's
+spread force counts on the body (beta = 1), and
+
+    F_h,i = F_ibm,i + m_f (v_i^{n+1} - v_i^n),     T_h,i = T_ibm,i + I_f (omega^{n+1} - omega^n),
+
+m_f = 4 pi a_input^3 / 3 and I_f = 2 m_f a_input^2 / 5 per sphere (v_i the velocity of the
+sphere's centre). With the implicit coupling that is the body solve of an agglomerate of mass
+m - M_f and inertia I - I_f (its inner fluid's mass and inertia tensor taken off): the markers are
+driven to the end-of-step velocities of that lighter body under F_ibm + F_other, and the loads
+returned add the inner fluid's part, so that ``rigid.Agglomerates.advance`` with the true mass and
+inertia reaches ``v_end`` and ``L_end``. The bookkeeping identity below holds with P_i = m_f v_i.
+The lighter body needs m > M_f; the case requires rho_s / rho_f >= 1.2
+(``settings.RIGID_MIN_DENSITY_RATIO``), where the approximation is known to stay stable
+(Uhlmann 2005); with prescribed motion the inner part is m_f (v^n - v^{n-1}) of the prescribed
+velocities (zero on the first call). It skips the inner cells' work: what the speed-against-error
+study weighs against its error.
+
 With a uniform body force on every node (the channel's pressure gradient) the IBM holds the inner
 fluid against it, so the particle receives the pressure-gradient force g V_p, and a sphere held
 fixed in a periodic box feels exactly rho g L^3 at steady state (Ladd's calibration).
@@ -102,7 +120,7 @@ class IBM:
     kernel ('roma3' | 'peskin4'), ``n_iter`` multi-direct forcing passes (>= 1), ``retraction``
     (the marker shell sits at ``a_input - retraction``) and ``warm_start`` (start each step's
     forcing from the previous step's marker forces, see forcing.py); ``inner``: 'lattice' |
-    'none', ``measure_slip``: one more interpolation
+    'rigid' | 'none' (module docstring), ``measure_slip``: one more interpolation
     per step for the marker slip after the last pass (otherwise ``slip`` is the slip the last pass
     corrected, an upper bound). With no spheres nothing is computed and ``force`` is None.
 
@@ -183,6 +201,7 @@ class IBM:
         self._centres = np.zeros((0, 3))
         self.P_inner = self.L_inner = None
         self.v_end = self.omega_end = None
+        self._prescribed_prev = None  # the last prescribed velocities (inner = 'rigid')
         self.timing = None
 
     @property
@@ -252,6 +271,7 @@ class IBM:
         new scene."""
         self.P_inner = self.L_inner = None
         self._Fm_prev = None
+        self._prescribed_prev = None
 
     def get_state(self):
         """What the next step needs from this one (for checkpoints): a dict of arrays or None."""
@@ -293,7 +313,16 @@ class IBM:
         n = c.shape[0]
         v = np.ascontiguousarray(np.asarray(velocities, dtype=np.float64).reshape(n, 3))
         w = np.ascontiguousarray(np.asarray(omegas, dtype=np.float64).reshape(n, 3))
-        return self._compute(c, v, w, None)
+        F, T = self._compute(c, v, w, None)
+        if self.inner == "rigid" and n:
+            mf, jf = self._inner_mass()
+            prev = self._prescribed_prev
+            dv, dw = (v - prev[0], w - prev[1]) if prev is not None and prev[0].shape == v.shape else (0.0 * v, 0.0 * w)
+            self.F_inner, self.T_inner = mf * dv, jf * dw
+            self.P_inner, self.L_inner = mf * v, jf * w
+            self._prescribed_prev = (v.copy(), w.copy())
+            F, T = F + self.F_inner, T + self.T_inner
+        return F, T
 
     def forces_for(self, agg, F_other=None, T_other=None, implicit=True):
         """Free agglomerates (``rigid.Agglomerates``, ``update_spheres`` done): implicit coupling.
@@ -312,20 +341,71 @@ class IBM:
             return self.forces(agg.r, agg.vs, agg.omega[agg.agg])
         N = agg.n
         mass = np.ascontiguousarray(agg.m, dtype=np.float64)
-        Iw = np.ascontiguousarray(agg.inertia_world())
+        Iw_true = Iw = np.ascontiguousarray(agg.inertia_world())
         Iinv = np.ascontiguousarray(np.linalg.inv(Iw))
         va = np.array(agg.v, dtype=np.float64)
-        Lp = np.array(agg.L, dtype=np.float64)
+        w0 = np.einsum("aij,aj->ai", Iinv, agg.L)
+        if self.inner == "rigid":  # the body less its inner fluid
+            mass, Iw = self._lighter_bodies(agg, mass, Iw)
+            Iinv = np.ascontiguousarray(np.linalg.inv(Iw))
         if F_other is not None:
             va += np.asarray(F_other, dtype=np.float64).reshape(N, 3) / mass[:, None]
-        if T_other is not None:
-            Lp += np.asarray(T_other, dtype=np.float64).reshape(N, 3)
-        wa = np.ascontiguousarray(np.einsum("aij,aj->ai", Iinv, Lp))
+        if self.inner == "rigid":
+            wa = w0 + (0.0 if T_other is None else
+                       np.einsum("aij,aj->ai", Iinv, np.asarray(T_other, dtype=np.float64).reshape(N, 3)))
+        else:
+            Lp = np.array(agg.L, dtype=np.float64)
+            if T_other is not None:
+                Lp += np.asarray(T_other, dtype=np.float64).reshape(N, 3)
+            wa = np.einsum("aij,aj->ai", Iinv, Lp)
         rig = (np.ascontiguousarray(agg.agg, dtype=np.int64), np.ascontiguousarray(agg.arm), mass,
-               Iw, Iinv, np.ascontiguousarray(va), wa, np.ascontiguousarray(agg.first, dtype=np.int64),
-               np.ascontiguousarray(agg.order, dtype=np.int64))
+               Iw, Iinv, np.ascontiguousarray(va), np.ascontiguousarray(wa),
+               np.ascontiguousarray(agg.first, dtype=np.int64), np.ascontiguousarray(agg.order, dtype=np.int64))
         c = np.ascontiguousarray(agg.r, dtype=np.float64)
-        return self._compute(c, _E2, _E2, rig)
+        F, T = self._compute(c, _E2, _E2, rig)
+        if self.inner == "rigid" and c.shape[0]:
+            F, T = self._rigid_inner_loads(agg, F, T, np.asarray(agg.v, dtype=np.float64), w0)
+            self.L_end = np.einsum("aij,aj->ai", Iw_true, self.omega_end)
+        return F, T
+
+    def _inner_mass(self):
+        """Mass and moment of inertia about its centre of the fluid inside one sphere (inner =
+        'rigid'): a sphere of radius a_input and density 1."""
+        m = 4.0 / 3.0 * math.pi * self.a_input ** 3
+        return m, 0.4 * m * self.a_input ** 2
+
+    def _lighter_bodies(self, agg, mass, Iw):
+        """The agglomerates' mass and world inertia less those of their inner fluid (inner =
+        'rigid'); IBMError unless positive (rho_s / rho_f too close to 1 for the rigid inner
+        fluid)."""
+        mf, jf = self._inner_mass()
+        arm = np.asarray(agg.arm, dtype=np.float64)
+        n_of = np.bincount(agg.agg, minlength=agg.n).astype(np.float64)
+        r2 = np.einsum("ij,ij->i", arm, arm)
+        If_sph = (jf + mf * r2)[:, None, None] * np.eye(3) - mf * np.einsum("ij,ik->ijk", arm, arm)
+        If = np.zeros((agg.n, 3, 3))
+        np.add.at(If, agg.agg, If_sph)
+        m_eff = mass - mf * n_of
+        I_eff = Iw - If
+        if np.any(m_eff <= 0.0) or np.any(np.linalg.eigvalsh(I_eff) <= 0.0):
+            raise IBMError("ibm.inner = 'rigid' needs agglomerates heavier than the fluid they enclose "
+                           f"(mass {mass.min():.4g} against {mf * n_of.max():.4g} of inner fluid): "
+                           "use inner = 'lattice' at this density ratio")
+        return np.ascontiguousarray(m_eff), np.ascontiguousarray(I_eff)
+
+    def _rigid_inner_loads(self, agg, F, T, v0, w0):
+        """The loads with the rigid inner fluid's part added (inner = 'rigid'): per sphere
+        m_f (dv + dw x arm) and I_f dw, dv and dw the change of its agglomerate's velocities
+        over the step (``v_end``, ``omega_end`` against ``v0``, ``w0``)."""
+        mf, jf = self._inner_mass()
+        dv = (self.v_end - v0)[agg.agg]
+        dw = (self.omega_end - w0)[agg.agg]
+        Fi = mf * (dv + np.cross(dw, agg.arm))
+        Ti = jf * dw
+        self.F_inner, self.T_inner = Fi, Ti
+        vs_end = self.v_end[agg.agg] + np.cross(self.omega_end[agg.agg], agg.arm)
+        self.P_inner, self.L_inner = mf * vs_end, jf * self.omega_end[agg.agg]
+        return F + Fi, T + Ti
 
     # -- the work ---------------------------------------------------------------------------------
     def _tick(self, name, t0):

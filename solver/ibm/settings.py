@@ -5,7 +5,10 @@ import math
 
 KERNELS = ("roma3", "peskin4")
 KERNEL_WIDTH = {"roma3": 3, "peskin4": 4}
-INNER = ("lattice", "none")
+INNER = ("lattice", "rigid", "none")
+#: the lowest density ratio rho_s / rho_f at which a case may take the rigid inner fluid
+#: (Uhlmann 2005: that treatment goes unstable near 1.2)
+RIGID_MIN_DENSITY_RATIO = 1.2
 N_ITER_DEFAULT = 3
 RETRACTION_DEFAULT = 0.3
 KERNEL_DEFAULT = "roma3"

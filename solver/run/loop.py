@@ -76,7 +76,7 @@ class CaseRun(TimeLoop):
         bodies = rigid.Agglomerates.create(sc.kind, sc.X, sc.Q, sc.a, s.density_ratio,
                                            Lx=float(geo.nx) if geo.periodic[0] else 0.0, v=sc.V, omega=sc.W)
         a_in = s.ibm.a_input
-        ib = backends.make_ibm(s.backend, self.fluid, a_in, s.ibm.forcing)
+        ib = backends.make_ibm(s.backend, self.fluid, a_in, s.ibm.forcing, inner=s.ibm.inner)
         sc.attrs.update(a_input=a_in, ibm_markers_per_sphere=ib.n_markers)
         sc.table += f"\n  IBM: input radius {a_in:.4f} for a = {sc.a:g}, {ib.n_markers} markers per sphere"
         inter = None

@@ -15,13 +15,13 @@ Problems and their knobs (defaults in ``PROBLEMS``):
   array (``drag.py``). Knobs a, precision, n_iter.
 * ``doublet_shear``: free touching doublet in simple shear; half-turn period and peak |F_n*|
   against the creeping-flow values (``shear.py``). Knobs a, steps_per_shear_time (at the run's a,
-  scaled from a = 3), precision, n_iter.
+  scaled from a = 3), precision, n_iter, inner (the inner fluid: lattice | rigid, ``ibm.inner``).
 * ``approach``: two spheres pushed together; lambda(s) against the exact two-sphere law at
   s/a = 0.01 ... 0.5, worst relative error (``approach.py``). Knobs a, prefactor, precision,
   n_iter.
 * ``multiphase``: quadruplets at phi = 0.062 in the uniform channel, a short window; mean, std,
   1st/99th percentiles of F_n* (reference: the workflow takes the base run; ``channel.py``). Knobs a,
-  steps_per_shear_time, precision, n_iter, prefactor, seed.
+  steps_per_shear_time, precision, n_iter, prefactor, seed, inner.
 
 Knob ``steps_per_shear_time`` is always given at a = 3 and scaled with a (the production value is
 660 at a = 3, the seed's 1320 at a = 6: the same Mach number at every a).
@@ -45,12 +45,13 @@ PROBLEMS = {
     "duct": dict(a=3.0, precision="float64"),
     "ridge": dict(a=3.0, precision="float64", h_over_H=0.2, steps_per_shear_time=None),
     "sc_drag": dict(a=3.0, precision="float64", n_iter=3),
-    "doublet_shear": dict(a=3.0, steps_per_shear_time=650, precision="float64", n_iter=3),
+    "doublet_shear": dict(a=3.0, steps_per_shear_time=650, precision="float64", n_iter=3, inner="lattice"),
     "approach": dict(a=3.0, prefactor="classical", precision="float64", n_iter=3),
     "multiphase": dict(a=3.0, steps_per_shear_time=660, precision="float32", n_iter=3, prefactor="classical",
-                       seed=1, spinup=2.0, stats=6.0),
+                       seed=1, spinup=2.0, stats=6.0, inner="lattice"),
 }
 PRECISIONS = ("float32", "float64")
+INNER = ("lattice", "rigid")
 
 
 class ProblemError(ValueError):
@@ -70,6 +71,8 @@ def knobs_for(problem, given):
         raise ProblemError(f"{problem}: precision = {knobs['precision']!r} is outside the allowed set: float32 | float64")
     if not (float(knobs["a"]) >= 1.0):
         raise ProblemError(f"{problem}: a = {knobs['a']!r} is outside the allowed range: >= 1 lattice unit")
+    if "inner" in knobs and knobs["inner"] not in INNER:
+        raise ProblemError(f"{problem}: inner = {knobs['inner']!r} is outside the allowed set: {' | '.join(INNER)}")
     if "n_iter" in knobs and not (int(knobs["n_iter"]) >= 1):
         raise ProblemError(f"{problem}: n_iter = {knobs['n_iter']!r} is outside the allowed range: integer >= 1")
     return knobs
@@ -122,7 +125,8 @@ def run_problem(problem, given=None):
                      r.steps)
     if problem == "doublet_shear":
         T = float(knobs["steps_per_shear_time"]) * a / 3.0
-        ds, _ = shear_run("doublet", a, T, 8.8, precision=knobs["precision"], n_iter=int(knobs["n_iter"]))
+        ds, _ = shear_run("doublet", a, T, 8.8, precision=knobs["precision"], n_iter=int(knobs["n_iter"]),
+                          inner=knobs["inner"])
         _, _, t_half, peak = doublet_analysis(ds)
         nodes, steps = int(ds.attrs["fluid_nodes"]), int(round(8.8 * T))
         return _rows(problem, knobs, [("half-turn period", t_half, HALF_PERIOD), ("peak |F_n*|", peak, FN_REF)],
@@ -138,7 +142,7 @@ def run_problem(problem, given=None):
         return _rows(problem, knobs, items, time.perf_counter() - t0, r["nodes"], r["steps"])
     if problem == "multiphase":
         r = channel_stats({"resolution": {"a": a, "steps_per_shear_time": float(knobs["steps_per_shear_time"]) * a / 3.0},
-                           "ibm": {"n_iter": int(knobs["n_iter"])}, "precision": knobs["precision"],
+                           "ibm": {"n_iter": int(knobs["n_iter"]), "inner": knobs["inner"]}, "precision": knobs["precision"],
                            "interactions": {"prefactor": knobs["prefactor"]}, "seed": int(knobs["seed"]),
                            "time": {"spinup": float(knobs["spinup"]), "stats": float(knobs["stats"])}})
         items = [(q, r[q], float("nan")) for q in ("mean", "std", "p01", "p99")] + [("peak Mach", r["peak_mach"], float("nan"))]

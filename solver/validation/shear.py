@@ -16,16 +16,17 @@ B_REF, FN_REF, HALF_PERIOD = 0.592, 19.2, 7.80
 
 
 def shear_run(kind, a, T, duration, axis=(1.0, 0.0, 0.0), box=12.0, every=0.05, precision="float64",
-              n_iter=None, out_dir=None):
+              n_iter=None, out_dir=None, inner="lattice"):
     """One agglomerate ``kind`` of sphere radius ``a`` at the centre of a Couette cell of side
     ``box * a`` (``T`` steps per 1/gamma), its axis along ``axis``, for ``duration``/gamma, through
-    ``solver.case.schema`` and ``solver.run.loop``; returns the output dataset (loaded) and the run's wall
-    seconds."""
+    ``solver.case.schema`` and ``solver.run.loop`` (``inner``: ``ibm.inner``); returns the output
+    dataset (loaded) and the run's wall seconds."""
     spec = {"scene": "couette", "agglomerate": kind, "resolution": {"a": a, "steps_per_shear_time": T},
             "box_over_a": [box, box, box], "initial_axis": list(axis), "time": {"spinup": 0.0, "stats": duration},
             "sampling": {"every": every}, "precision": precision}
+    spec["ibm"] = {"inner": inner}
     if n_iter is not None:
-        spec["ibm"] = {"n_iter": int(n_iter)}
+        spec["ibm"]["n_iter"] = int(n_iter)
     case = settings_mod.from_case(spec)
     out = os.path.join(out_dir or tempfile.mkdtemp(prefix="shear_"), f"{kind}_a{a:g}.nc")
     cr = run_mod.CaseRun(case, out)

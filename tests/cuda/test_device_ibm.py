@@ -4,7 +4,7 @@ against the CPU path (``solver.ibm.ibm.IBM`` with a ``Fluid``), on numba's CUDA 
 Fast: three small scenes that between them reach every branch of the device step (a doublet
 across x = 0 near a wall touching a triplet, so that stencils wrap, meet walls, share nodes and
 reach the neighbour's inner cells; both kernels; implicit and prescribed motion; with and without
-warm start, the lattice inner fluid, the final slip, a ridge, every axis periodic), a few coupled
+warm start, the lattice and the rigid inner fluid, the final slip, a ridge, every axis periodic), a few coupled
 steps each. Slow (``pytest -m slow``, ~5 min on the simulator): every golden configuration of
 tests/ibm/test_ibm.py, its three steps.
 
@@ -39,6 +39,7 @@ SCENES = {
                                           False, dict(periodic=(True, False, False), ridge=geometry.Ridge(3, 4, 6)),
                                           2),
     "implicit-no-inner-periodic": (dict(inner="none", n_iter=2), True, dict(periodic=(True, True, True)), 2),
+    "implicit-rigid-inner": (dict(inner="rigid", n_iter=1), True, dict(periodic=(True, False, False)), 2),
 }
 
 
@@ -77,7 +78,9 @@ def _run(fluid_cls, ibm_cls, settings, implicit, geo_kw, steps, a=1.6):
         rec = dict(F=F, T=T, force=ib.force, Fm=ib.Fm, slip=ib.slip, F_ibm=ib.F_ibm, T_ibm=ib.T_ibm,
                    total=ib.total_force, cells=np.array([ib.n_inner_cells], dtype=float))
         if inner == "lattice":
-            rec.update(P=ib.P_inner, L=ib.L_inner, vol=ib.inner_volume)
+            rec.update(vol=ib.inner_volume)
+        if inner != "none":
+            rec.update(P=ib.P_inner, L=ib.L_inner, F_inner=ib.F_inner, T_inner=ib.T_inner)
         if implicit:
             rec.update(v_end=ib.v_end, omega_end=ib.omega_end, L_end=ib.L_end)
             F, T = agg.loads(F, T)
@@ -107,6 +110,8 @@ def test_the_device_step_equals_the_cpu_step(name):
     assert np.abs(ref[0]["F"]).max() > 1e-4 and np.abs(ref[0]["force"]).max() > 1e-5  # the spheres were forced
     if settings.get("inner", "lattice") == "lattice":
         assert ref[0]["cells"][0] > 0
+    else:
+        assert ref[0]["cells"][0] == 0
 
 
 def test_the_per_sphere_sums_with_several_threads_per_block(monkeypatch):

@@ -310,14 +310,15 @@ def free_step(fl, ib, agg, F_o=None, T_o=None):
     return Fh, Th
 
 
-@pytest.mark.parametrize("kind", ["sphere", "doublet"])
-def test_total_momentum_grows_by_the_applied_force(kind):
+@pytest.mark.parametrize("kind,inner", [("sphere", "lattice"), ("doublet", "lattice"), ("doublet", "rigid")])
+def test_total_momentum_grows_by_the_applied_force(kind, inner):
     """Fluid + solid momentum (minus the inner fluid counted in both) grows by exactly the body
-    force on the fluid plus the external force on the agglomerate, every step."""
+    force on the fluid plus the external force on the agglomerate, every step; with the rigid
+    inner fluid its momentum is m_f v."""
     L, nu, a = 16, 0.6, 2.5
     g = np.array([2e-6, -1e-6, 5e-7])
     fl = periodic_box(L, nu, g)
-    ib = IBM(fl, a)
+    ib = IBM(fl, a, inner=inner)
     agg = rigid.Agglomerates.create(kind, [[3.1, 7.7, 8.4]], rigid.quat_from_axis([1.0, 1.0, 0.3]), a, 1.5,
                                     Lx=L, v=[2e-3, 1e-3, -1e-3], omega=[1e-4, -2e-4, 3e-4])
     F_o = np.array([[1e-3, 2e-3, -1e-3]])
@@ -359,7 +360,7 @@ def test_explicit_coupling_is_unstable_implicit_is_not():
     assert out[True][-1] < 1e-2 and np.all(out[True][5:] < 0.1)
 
 
-def settle(a, L, nu, rho_s, steps, Ue=1e-3, n_iter=ibm.N_ITER_DEFAULT):
+def settle(a, L, nu, rho_s, steps, Ue=1e-3, n_iter=ibm.N_ITER_DEFAULT, inner="lattice"):
     """A free sphere pulled by a constant force in a periodic box whose fluid carries the opposite
     force (zero total momentum). Returns the histories of v_x and of the relative velocity
     v_x - <u_x> (in units of the velocity a fixed sphere of radius a would have)."""
@@ -367,7 +368,7 @@ def settle(a, L, nu, rho_s, steps, Ue=1e-3, n_iter=ibm.N_ITER_DEFAULT):
     Fe = 6 * np.pi * nu * a * K * Ue
     gf = -Fe / L ** 3
     fl = periodic_box(L, nu, (gf, 0.0, 0.0))
-    ib = IBM(fl, cal.input_radius(a, nu), ForcingSettings(n_iter=n_iter))
+    ib = IBM(fl, cal.input_radius(a, nu), ForcingSettings(n_iter=n_iter), inner=inner)
     agg = rigid.Agglomerates.create("sphere", [[L / 2 + 0.23, L / 2 + 0.37, L / 2 + 0.1]], (1, 0, 0, 0), a,
                                     rho_s, Lx=L)
     F_o = np.array([[Fe, 0.0, 0.0]])
@@ -388,18 +389,26 @@ def settle(a, L, nu, rho_s, steps, Ue=1e-3, n_iter=ibm.N_ITER_DEFAULT):
     return np.array(v), np.array(rel)
 
 
-def test_density_ratio_1p5_settling_is_stable_and_has_the_calibrated_drag():
-    v, rel = settle(3.0, 12, NU3, 1.5, 300)
+@pytest.mark.parametrize("inner,rho_s", [("lattice", 1.5), ("rigid", 1.5), ("rigid", 2.5)])
+def test_density_ratio_1p5_settling_is_stable_and_has_the_calibrated_drag(inner, rho_s):
+    """At steady settling the inner fluid moves with the sphere whatever its treatment: the
+    rigid one is stable at rho_s / rho_f = 1.5 and 2.5 and gives the calibrated drag too."""
+    v, rel = settle(3.0, 12, NU3, rho_s, 300, inner=inner)
     assert np.all(np.isfinite(v))
     assert np.max(np.abs(np.diff(v[100:]))) < 1e-3  # no oscillation once settled
     # terminal drag of the free sphere = drag of the held sphere of the calibration
     assert rel[-1] == pytest.approx(1.0, abs=0.01)
 
 
-def test_density_ratio_1p5_spin_and_translation_decay():
+@pytest.mark.parametrize("inner", ["lattice", "rigid"])
+def test_density_ratio_1p5_spin_and_translation_decay(inner):
+    """Spin and translation decay without overshoot; the translation to the share of the
+    momentum that the model conserves: m v0 / (m + fluid outside) with the lattice inner fluid,
+    (m - m_f) v0 / (m - m_f + all fluid) with the rigid one (its inner fluid starts at rest, the
+    model counts it as moving with the sphere)."""
     for w0, v0 in (([0, 1e-3, 0], [0, 0, 0]), ([0, 0, 0], [1e-3, 0, 0])):
         fl = periodic_box(16, NU3)
-        ib = IBM(fl, 2.72)
+        ib = IBM(fl, 2.72, inner=inner)
         agg = rigid.Agglomerates.create("sphere", [[8.2, 8.3, 8.1]], (1, 0, 0, 0), 3.0, 1.5, v=v0, omega=w0)
         hist = []
         for _ in range(80):
@@ -409,8 +418,21 @@ def test_density_ratio_1p5_spin_and_translation_decay():
         assert np.all(np.isfinite(hist)) and hist.max() < 1.0
         # rotation decays to zero; translation to the momentum-sharing value m v0 / (m + m_fluid)
         m = agg.m[0]
-        final = 0.0 if w0[1] else m / (m + 16 ** 3 - 4 * np.pi / 3 * 27)
+        mf = 4 * np.pi / 3 * 2.72 ** 3
+        share = m / (m + 16 ** 3 - 4 * np.pi / 3 * 27) if inner == "lattice" else (m - mf) / (m - mf + 16 ** 3)
+        final = 0.0 if w0[1] else share
         assert hist[-1] == pytest.approx(final, abs=0.01)
+        if inner == "rigid":
+            assert ib.n_inner_cells == 0  # no inner cells, no level set
+
+
+def test_the_rigid_inner_fluid_needs_a_body_heavier_than_its_inner_fluid():
+    fl = periodic_box(12, NU3)
+    ib = IBM(fl, 2.72, inner="rigid")
+    agg = rigid.Agglomerates.create("doublet", [[6.1, 6.2, 6.3]], (1, 0, 0, 0), 3.0, 0.5)
+    fl.prepare()
+    with pytest.raises(ibm.IBMError, match="rigid.*heavier"):
+        ib.forces_for(agg)
 
 
 # ---------------------------------------------------------------------------------------------
