@@ -738,8 +738,9 @@ class DeviceIBM(IBM):
         self._Fm_prev_d = None
 
     def get_state(self):
-        return dict(Fm_prev=None if self._Fm_prev_d is None else self._Fm_prev_d.copy_to_host(),
-                    P_inner=self.P_inner, L_inner=self.L_inner)
+        st = super().get_state()
+        st["Fm_prev"] = None if self._Fm_prev_d is None else self._Fm_prev_d.copy_to_host()
+        return st
 
     def set_state(self, state):
         super().set_state(state)

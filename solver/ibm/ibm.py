@@ -275,7 +275,9 @@ class IBM:
 
     def get_state(self):
         """What the next step needs from this one (for checkpoints): a dict of arrays or None."""
-        return dict(Fm_prev=self._Fm_prev, P_inner=self.P_inner, L_inner=self.L_inner)
+        pv, pw = self._prescribed_prev if self._prescribed_prev is not None else (None, None)
+        return dict(Fm_prev=self._Fm_prev, P_inner=self.P_inner, L_inner=self.L_inner, prescribed_v=pv,
+                    prescribed_w=pw)
 
     def set_state(self, state):
         """Restore :meth:`get_state` (a checkpoint)."""
@@ -285,6 +287,8 @@ class IBM:
         self._Fm_prev = cp(state.get("Fm_prev"))
         self.P_inner = cp(state.get("P_inner"))
         self.L_inner = cp(state.get("L_inner"))
+        pv, pw = cp(state.get("prescribed_v")), cp(state.get("prescribed_w"))
+        self._prescribed_prev = (pv, pw) if pv is not None and pw is not None else None
 
     def _work(self, name, n, tail=(), dtype=np.float64):
         """A work array of n rows kept between steps (a view of a buffer that only grows;
