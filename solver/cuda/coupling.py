@@ -25,7 +25,7 @@ otherwise: the loads and the pushes on the end-of-step velocities, in sphere ord
 agglomerate (the 6x6 solve). The host sends one buffer of floats and one of integers per step
 and reads one buffer back. The arithmetic of each stage is the CPU's (the helpers that hold it,
 ``bodies.push_arrays``, ``assemble_matrix``, ``body_rhs``, ``solve6``, ``add_force_moment``,
-``add_solve_terms``, ``delta.roma_weights``, ``delta.phi``, ``footprints.padded_index``, are the CPU
+``add_solve_terms``, ``marker_increment``, ``setup.cell_fraction``, ``delta.roma_weights``, ``delta.phi``, ``footprints.padded_index``, are the CPU
 functions compiled for the device); what differs is the order of some sums: the spreading adds
 into the nodes with atomics (the order in which a node shared by several markers receives them is
 the scheduler's) and the per-sphere sums run as tree reductions. The difference to the CPU path
@@ -40,7 +40,7 @@ from numba import cuda
 from . import kernels as fluid_kernels
 from .fluid import RESIDENT, DeviceFluid
 from .. import cuda as backend
-from ..ibm import bodies, delta, footprints
+from ..ibm import bodies, delta, footprints, setup
 from ..ibm.ibm import IBM
 from ..ibm.settings import HALF_DIAG
 
@@ -55,6 +55,8 @@ roma_weights = cuda.jit(device=True)(delta.roma_weights.py_func)
 phi = cuda.jit(device=True)(delta.phi.py_func)
 add_force_moment = cuda.jit(device=True)(bodies.add_force_moment.py_func)
 add_solve_terms = cuda.jit(device=True)(bodies.add_solve_terms.py_func)
+marker_increment = cuda.jit(device=True)(bodies.marker_increment.py_func)
+cell_fraction = cuda.jit(device=True)(setup.cell_fraction.py_func)
 push_arrays = cuda.jit(device=True)(bodies.push_arrays.py_func)
 assemble_matrix = cuda.jit(device=True)(bodies.assemble_matrix.py_func)
 body_rhs = cuda.jit(device=True)(bodies.body_rhs.py_func)
@@ -223,24 +225,7 @@ def _inner_row(i, r, c, o, B, R, node_of, G, g, alpha, A):
                 continue
             Dx = ox + dx - 0.5 - cx
             d2 = Dx * Dx + Dy * Dy + Dz * Dz
-            a = 0.0
-            if d2 <= Ri * Ri and Ri > 0.0:
-                a = 1.0
-            elif d2 < Ro * Ro:
-                neg = 0.0
-                tot = 0.0
-                for kz in range(2):
-                    Z = oz + dz + kz - 1 - cz
-                    for ky in range(2):
-                        Y = oy + dy + ky - 1 - cy
-                        yz = Y * Y + Z * Z
-                        for kx in range(2):
-                            X = ox + dx + kx - 1 - cx
-                            ph = math.sqrt(X * X + yz) - R
-                            tot += abs(ph)
-                            if ph < 0.0:
-                                neg -= ph
-                a = neg / tot if neg != 0.0 else 0.0
+            a = cell_fraction(ox + dx - 1, oy + dy - 1, oz + dz - 1, cx, cy, cz, d2, R, Ri, Ro)
             if a != 0.0:
                 acc = add_force_moment(acc, (1.0, Dx, Dy, Dz), a * (G[n, 0] + g[0]), a * (G[n, 1] + g[1]),
                                        a * (G[n, 2] + g[2]))
@@ -452,19 +437,14 @@ def _marker_forces(m, offs, warm, implicit, rm, e, sph_agg, arm, xs, Fm0, Fm, dF
     else:
         i = m // NL
         j = m - i * NL
-        X0 = X1 = X2 = X3 = X4 = X5 = 0.0
+        X = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         ax = ay = az = 0.0
         if implicit:
             a = sph_agg[i]
-            X0, X1, X2, X3, X4, X5 = xs[a, 0], xs[a, 1], xs[a, 2], xs[a, 3], xs[a, 4], xs[a, 5]
+            X = (xs[a, 0], xs[a, 1], xs[a, 2], xs[a, 3], xs[a, 4], xs[a, 5])
             ax, ay, az = arm[i, 0], arm[i, 1], arm[i, 2]
-        rx = ax + offs[j, 0]
-        ry = ay + offs[j, 1]
-        rz = az + offs[j, 2]
-        r2 = 2.0 * rm[m]
-        fx = r2 * (e[m, 0] + X0 + X4 * rz - X5 * ry)
-        fy = r2 * (e[m, 1] + X1 + X5 * rx - X3 * rz)
-        fz = r2 * (e[m, 2] + X2 + X3 * ry - X4 * rx)
+        fx, fy, fz = marker_increment(2.0 * rm[m], e[m, 0], e[m, 1], e[m, 2], X, ax + offs[j, 0], ay + offs[j, 1],
+                                      az + offs[j, 2])
         Fm[m, 0] += fx
         Fm[m, 1] += fy
         Fm[m, 2] += fz

@@ -46,6 +46,15 @@ def add_solve_terms(es, cs, cm, ox, oy, oz, ex, ey, ez, first):
 
 
 @jit.inline
+def marker_increment(r2, ex, ey, ez, X, rx, ry, rz):
+    """A marker's force increment of a pass (``forcing.marker_forces``): r2 (e + the body's
+    response X = (v, w) (6-tuple) at the marker's arm (rx, ry, rz)), r2 = 2 rho_m (also compiled
+    for the device)."""
+    return (r2 * (ex + X[0] + X[4] * rz - X[5] * ry), r2 * (ey + X[1] + X[5] * rx - X[3] * rz),
+            r2 * (ez + X[2] + X[3] * ry - X[4] * rx))
+
+
+@jit.inline
 def push_arrays(a, ax, ay, az, mass, Iinv, va, wa, fx, fy, fz, tx, ty, tz):
     """:func:`push_body` on plain arrays (agglomerate a, the sphere's arm (ax, ay, az)): also
     compiled for the device (``solver/cuda/coupling.py``)."""

@@ -50,11 +50,12 @@ import numpy as np
 
 from .. import jit
 from ..jit import prange, take_next, vfma, vspread
-from .bodies import add_force_moment, add_solve_terms, apply_loads, assemble_body, push_body, solve_body
+from .bodies import (add_force_moment, add_solve_terms, apply_loads, assemble_body, marker_increment, push_body,
+                     solve_body)
 from .clusters import group
 from .delta import combine3
 from .footprints import padded_index
-from .setup import _corner_level_set, add_alpha, fill_box, inner_cells, marker_stencils, no_inner_cells
+from .setup import add_alpha, fill_box, inner_cells, marker_stencils, no_inner_cells
 
 
 @jit.inline
@@ -166,7 +167,6 @@ def marker_forces(i, warm, X, arm, prm, mk, ps, dFm):
     for the load increments. The spreading is :func:`spread_owned`."""
     offs, rm, e, Fm0, Fm = mk.offs, mk.rm, mk.e, mk.Fm0, mk.Fm
     sums = ps.sums
-    X0, X1, X2, X3, X4, X5 = X
     ax, ay, az = arm
     NL = offs.shape[0]
     own = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # sum dF, sum off x dF
@@ -177,13 +177,7 @@ def marker_forces(i, warm, X, arm, prm, mk, ps, dFm):
             fx, fy, fz = Fm0[m, 0], Fm0[m, 1], Fm0[m, 2]
             Fm[m, 0], Fm[m, 1], Fm[m, 2] = fx, fy, fz
         else:
-            rx = ax + ox
-            ry = ay + oy
-            rz = az + oz
-            r2 = 2.0 * rm[m]
-            fx = r2 * (e[m, 0] + X0 + X4 * rz - X5 * ry)
-            fy = r2 * (e[m, 1] + X1 + X5 * rx - X3 * rz)
-            fz = r2 * (e[m, 2] + X2 + X3 * ry - X4 * rx)
+            fx, fy, fz = marker_increment(2.0 * rm[m], e[m, 0], e[m, 1], e[m, 2], X, ax + ox, ay + oy, az + oz)
             Fm[m, 0] += fx
             Fm[m, 1] += fy
             Fm[m, 2] += fz
@@ -312,14 +306,11 @@ def _forces_of(i, it, prm, bd, mk, ps):
 
 
 @jit.kernel
-def _setup_alpha(i, sph, fp, nodes, prm, box, inn, cells):
-    """Sphere i's inner cells and inner momentum (``setup.inner_cells``, on the level set at the
-    corners of its box in ``box``), or none without the lattice inner fluid."""
-    B = fp.xa.shape[1]
+def _setup_alpha(i, sph, fp, nodes, prm, inn, cells):
+    """Sphere i's inner cells and inner momentum (``setup.inner_cells``), or none without the
+    lattice inner fluid."""
     if prm.inner:
-        phi = box[4 * B * B * B:]
-        _corner_level_set(phi, sph.c[i], fp.o[i], B, prm.R)
-        inner_cells(i, sph, fp, nodes, prm, phi, inn, cells)
+        inner_cells(i, sph, fp, nodes, prm, inn, cells)
     else:
         no_inner_cells(i, inn, cells)
 
@@ -359,7 +350,7 @@ def cluster_step(members, Uf, sph, fp, nodes, prm, box, cells, mk, inn, bd, ps, 
     every = np.int64(-1)  # every plane (a runtime value: add_alpha is compiled once)
     worker0 = np.int64(0)
     for i in members:
-        _setup_alpha(i, sph, fp, nodes, prm, box, inn, cells)
+        _setup_alpha(i, sph, fp, nodes, prm, inn, cells)
         add_alpha(i, every, zown[i], cells, nodes.A)
     for i in members:
         _setup_stencils(i, sph, fp, nodes, prm, box, mk)
@@ -482,11 +473,10 @@ def forcing(nwork, queue, ow, nunit, sph, fp, nodes, prm, scratch, cells, mk, in
         # 1. inner cells, their fractions on the slots, stencils, loads before the passes, first
         # increments (warm start)
         for t in prange(nwork):
-            tid = numba.get_thread_id()
             for h in range(home_first[t], home_first[t + 1]):
                 u = home_list[h]
                 for s in range(unit_first[u], unit_first[u + 1]):
-                    _setup_alpha(big[s], sph, fp, nodes, prm, scratch.box[tid], inn, cells)
+                    _setup_alpha(big[s], sph, fp, nodes, prm, inn, cells)
         if prm.inner:
             for t in prange(nwork):
                 _alpha_slab(np.int64(t), big, zown, cells, nodes.A)

@@ -187,7 +187,7 @@ class IBM:
         # thread-private boxes of the per-sphere setup
         nthr = numba.config.NUMBA_NUM_THREADS
         B3 = self._B ** 3
-        self._scratch4 = np.zeros((nthr, 4 * B3 + (self._B + 1) ** 3))
+        self._scratch4 = np.zeros((nthr, 4 * B3))
         # most cells of a box with a non-zero inner fraction: their centres lie within R_in of the
         # sphere's centre, so their unit cubes within R_in + HALF_DIAG
         self._cap = min(B3, int(4.0 / 3.0 * math.pi * (self._R_in + HALF_DIAG) ** 3) + 1) if inner == "lattice" else 1

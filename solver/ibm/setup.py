@@ -3,7 +3,8 @@ and the inner-fluid momentum, the sphere's footprint in a thread-private box, an
 stencil, density and the share of a spread force that lands outside the spheres.
 
 Inner cells: per sphere the volume fractions alpha (level set over the cell corners, Kempe &
-Froehlich 2012, evaluated on the corner grid of the box) give the inner momentum before forcing
+Froehlich 2012, evaluated at the corners of the cells that straddle the surface only) give the
+inner momentum before forcing
 and a compact list of the sphere's inner cells (:func:`inner_cells`); their sum over the spheres
 on the slots, ``A = sum_i alpha_i``, gives each marker the share of its spread force that lands
 on any sphere's inner cells (:func:`marker_stencils`), for the added mass of the implicit body
@@ -11,8 +12,7 @@ solve. The loads of each pass then take the node force on each sphere's inner ce
 (``bodies.apply_loads``).
 
 The box of a sphere holds, per node of its footprint, 4 lanes (rho, fluid mask, A, -); lane 3 is
-never written (it stays zero from the allocation, and no sum uses it); behind the nodes, the
-level set at the (B + 1)^3 cell corners.
+never written (it stays zero from the allocation, and no sum uses it).
 """
 import math
 
@@ -31,39 +31,28 @@ def _weight_rows(kid):
     return (3 if kid == 0 else 4), np.empty(4), np.empty(4), np.empty(4)
 
 
-@jit.kernel
-def _corner_level_set(phi, c, o, B, R):
-    """Level set |x - c| - R of the sphere at the cell corners (integer positions o + d - 1,
-    d = 0..B) of its box into ``phi``, where a cell that straddles the surface can need it."""
-    cx, cy, cz = c[0], c[1], c[2]
-    ox, oy, oz = o[0], o[1], o[2]
-    B1 = B + 1
-    far = (R + 2.0 * HALF_DIAG + 0.01) ** 2
-    for kz in range(B1):
-        Z = oz + kz - 1 - cz
-        for ky in range(B1):
-            Y = oy + ky - 1 - cy
-            yz = Y * Y + Z * Z
-            if yz >= far:
-                continue
-            t = (kz * B1 + ky) * B1
-            for kx in range(B1):
-                X = ox + kx - 1 - cx
-                phi[t + kx] = math.sqrt(X * X + yz) - R
-
-
 @jit.inline
-def _volume_fraction(phi, B, dx, dy, dz):
-    """Fraction of the cell (dx, dy, dz) of the box inside the sphere, from the level set at its
-    8 corners (Kempe & Froehlich)."""
-    B1 = B + 1
+def cell_fraction(px0, py0, pz0, cx, cy, cz, d2, R, Ri, Ro):
+    """Fraction of a cell inside the sphere of radius R centred at (cx, cy, cz) (Kempe &
+    Froehlich's level-set formula over the cell's 8 corners, the level set |x - c| - R evaluated at
+    each corner): 1 where the cell's centre lies within Ri = R - half a cell diagonal, 0 beyond
+    Ro = R + half a diagonal (``d2``: the centre's squared distance). ``px0, py0, pz0``: the
+    integer position of the cell's lower corner (its padded index - 1), so that every corner's
+    offset from the centre is one rounding (also compiled for the device)."""
+    if d2 <= Ri * Ri and Ri > 0.0:
+        return 1.0
+    if not d2 < Ro * Ro:
+        return 0.0
     neg = 0.0
     tot = 0.0
     for kz in range(2):
+        Z = pz0 + kz - cz
         for ky in range(2):
-            tc = ((dz + kz) * B1 + dy + ky) * B1 + dx
+            Y = py0 + ky - cy
+            yz = Y * Y + Z * Z
             for kx in range(2):
-                ph = phi[tc + kx]
+                X = px0 + kx - cx
+                ph = math.sqrt(X * X + yz) - R
                 tot += abs(ph)
                 if ph < 0.0:
                     neg -= ph
@@ -71,9 +60,8 @@ def _volume_fraction(phi, B, dx, dy, dz):
 
 
 @jit.kernel
-def inner_cells(i, sph, fp, nodes, prm, phi, inn, cells):
-    """Sphere i's cells with a non-zero inner fraction alpha (from the level set ``phi`` at the
-    corners of its box, :func:`_corner_level_set`) into ``cells`` (``state.InnerCells``: slot,
+def inner_cells(i, sph, fp, nodes, prm, inn, cells):
+    """Sphere i's cells with a non-zero inner fraction alpha (:func:`cell_fraction`) into ``cells`` (``state.InnerCells``: slot,
     box position dx | dy << 8 | dz << 16, alpha; in box order), and the inner-fluid momentum before
     forcing ``inn.P0``, ``inn.L0`` (sum alpha (j + g), about the centre) and inner volume
     ``inn.vol``."""
@@ -108,11 +96,7 @@ def inner_cells(i, sph, fp, nodes, prm, phi, inn, cells):
                     continue
                 Dx = ox + dx - 0.5 - cx
                 d2 = Dx * Dx + Dy * Dy + Dz * Dz
-                a = 0.0
-                if d2 <= Ri * Ri and Ri > 0.0:
-                    a = 1.0
-                elif d2 < Ro * Ro:
-                    a = _volume_fraction(phi, B, dx, dy, dz)
+                a = cell_fraction(ox + dx - 1, oy + dy - 1, oz + dz - 1, cx, cy, cz, d2, R, Ri, Ro)
                 if a != 0.0:
                     pl = add_force_moment(pl, (1.0, Dx, Dy, Dz), a * (G[k, 0] + g[0]), a * (G[k, 1] + g[1]),
                                           a * (G[k, 2] + g[2]))

@@ -94,8 +94,7 @@ class Owners(NamedTuple):
 
 
 class Scratch(NamedTuple):
-    """Thread-private work space of the per-sphere setup: the node box (4 lanes per node, then
-    the level set at the cell corners)."""
+    """Thread-private work space of the per-sphere setup: the node box (4 lanes per node)."""
     box: np.ndarray
 
 

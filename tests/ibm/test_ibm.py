@@ -205,7 +205,7 @@ def test_settings_are_checked():
     with pytest.raises(ibm.IBMError, match="ibm.retraction"):
         IBM(fl, 2.0, ForcingSettings(retraction=2.0))  # the shell inside the sphere: checked with a_input
     with pytest.raises(ibm.IBMError, match="ibm.inner"):
-        IBM(fl, 2.0, inner="rigid")
+        IBM(fl, 2.0, inner="solid")
 
 
 # ---------------------------------------------------------------------------------------------
