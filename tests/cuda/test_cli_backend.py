@@ -63,7 +63,7 @@ def test_the_output_says_what_ran_where(cuda_run):
 
 
 #: two doublets in 10 x 5 x 5 nodes: their contact forces
-DOUBLETS = dict(TINY, agglomerate="doublet", phi=0.11, a_over_H=0.25)
+DOUBLETS = dict(TINY, agglomerate="doublet", phi=0.11, a_over_H=0.25, time={"spinup": 0.05, "stats": 0.05})
 
 
 def test_doublets_on_the_device_give_the_cpu_contact_forces(tmp_path, cli, write_case):

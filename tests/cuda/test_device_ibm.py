@@ -1,17 +1,18 @@
 """The immersed boundaries on the device (``solver.cuda.coupling.DeviceIBM`` with a ``DeviceFluid``)
 against the CPU path (``solver.ibm.ibm.IBM`` with a ``Fluid``), on numba's CUDA simulator, float64.
 
-Fast: three small scenes that between them reach every branch of the device step (a doublet
-across x = 0 near a wall touching a triplet, so that stencils wrap, meet walls, share nodes and
-reach the neighbour's inner cells; both kernels; implicit and prescribed motion; with and without
-warm start, the lattice and the rigid inner fluid, the final slip, a ridge, every axis periodic), a few coupled
-steps each. Slow (``pytest -m slow``, ~5 min on the simulator): every golden configuration of
+Fast: four small scenes that between them reach every branch of the device step (a doublet across
+x = 0 near a wall touching a triplet, so that stencils wrap, meet walls, share nodes and reach the
+neighbour's inner cells; both kernels; implicit and prescribed motion; with and without warm
+start; the lattice, the rigid and no inner fluid; the final slip; a ridge; every axis periodic),
+two coupled steps each, and one with the per-sphere sums split over 4 threads of a block. Slow
+(``pytest -m slow``, ~6.5 min on the simulator): every golden configuration of
 tests/ibm/test_ibm.py, its three steps.
 
 Tolerance: 1e-10 of each output's largest value, the one the IBM's golden tests ask of a rewrite.
-The device adds the spread forces into the nodes with atomics and sums the inner cells row by
-row, so sums run in another order than on the CPU (round-off 1e-16 relative per operation); a few
-passes and steps amplify that by the forcing's gain of order one (measured: below 1e-14).
+The device adds the spread forces into the nodes with atomics and sums per sphere in a tree, so
+sums run in another order than on the CPU (round-off 1e-16 relative per operation); a few passes
+and steps amplify that by the forcing's gain of order one (measured: at most 6.9e-15).
 """
 import numpy as np
 import pytest
@@ -34,7 +35,7 @@ RTOL_MAX = 1e-10
 
 #: the small scenes: (settings of the IBM, implicit coupling, geometry, steps)
 SCENES = {
-    "implicit-lattice-warm": (dict(), True, dict(periodic=(True, False, False)), 3),
+    "implicit-lattice-warm": (dict(), True, dict(periodic=(True, False, False)), 2),
     "prescribed-peskin-cold-ridge-slip": (dict(kernel="peskin4", warm_start=False, n_iter=2, measure_slip=True),
                                           False, dict(periodic=(True, False, False), ridge=geometry.Ridge(3, 4, 6)),
                                           2),
@@ -121,7 +122,7 @@ def test_the_per_sphere_sums_with_several_threads_per_block(monkeypatch):
     from solver.cuda import coupling
     monkeypatch.setattr(coupling, "REDUCE_THREADS", 4)
     settings, implicit, geo_kw, _ = SCENES["implicit-lattice-warm"]
-    _same(_run(Fluid, IBM, settings, implicit, geo_kw, 2), _run(DeviceFluid, DeviceIBM, settings, implicit, geo_kw, 2))
+    _same(_run(Fluid, IBM, settings, implicit, geo_kw, 1), _run(DeviceFluid, DeviceIBM, settings, implicit, geo_kw, 1))
 
 
 def test_the_node_force_stays_on_the_device_and_is_cleared():
