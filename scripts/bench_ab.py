@@ -8,11 +8,15 @@ B / A, and writes them with every round's JSON.
         --phi 0.093 --kind quadruplet --a 6 --steps-per-shear-time 1320 --n-iter 1 --repeats 3 --threads 2
 
 Everything after ``--`` goes to ``bench_coupling.py`` unchanged (each checkout runs its own copy of
-it; run nothing else on the machine meanwhile).
+it; run nothing else on the machine meanwhile). ``--a-args`` / ``--b-args`` add options to one side
+only, so that one checkout can be compared with itself under another option::
+
+    python scripts/bench_ab.py --a-dir . --b-dir . --b-args "--inner rigid" --rounds 3 -- --a 6 ...
 """
 import argparse
 import json
 import os
+import shlex
 import statistics
 import subprocess
 import sys
@@ -46,6 +50,8 @@ def main(argv=None):
     ap.add_argument("--a-dir", required=True, help="checkout A (the baseline)")
     ap.add_argument("--b-dir", required=True, help="checkout B (the change)")
     ap.add_argument("--rounds", type=int, default=3, help="rounds; each runs A and B once (>= 1)")
+    ap.add_argument("--a-args", default="", help="options for A's bench_coupling.py only (one string)")
+    ap.add_argument("--b-args", default="", help="options for B's bench_coupling.py only (one string)")
     ap.add_argument("--json", default=None, help="write the summary and every round's results here")
     args = ap.parse_args(own)
     if args.rounds < 1:
@@ -59,7 +65,9 @@ def main(argv=None):
         order = ("A", "B") if r % 2 == 0 else ("B", "A")
         res = {}
         for who in order:
-            res[who] = run_one(args.a_dir if who == "A" else args.b_dir, bench_args, os.path.join(tmp, f"{who}{r}.json"))
+            extra = shlex.split(args.a_args if who == "A" else args.b_args)
+            res[who] = run_one(args.a_dir if who == "A" else args.b_dir, [*bench_args, *extra],
+                               os.path.join(tmp, f"{who}{r}.json"))
         rounds.append(dict(order="".join(order), A=res["A"], B=res["B"]))
         line = "  ".join(f"{k} {res['A']['median_ms'][k]:.2f}/{res['B']['median_ms'][k]:.2f}" for k in KEYS)
         print(f"round {r + 1} ({''.join(order)}), A/B ms: {line}", flush=True)
@@ -76,7 +84,7 @@ def main(argv=None):
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(dict(a_dir=os.path.abspath(args.a_dir), b_dir=os.path.abspath(args.b_dir),
-                           bench_args=bench_args, summary=out, rounds=rounds), fh, indent=1)
+                           bench_args=bench_args, a_args=args.a_args, b_args=args.b_args, summary=out, rounds=rounds), fh, indent=1)
     return out
 
 

@@ -35,18 +35,18 @@ def signatures(dtype):
         return typeof(np.zeros((2,) * nd, dtype=dt))
 
     i64, b1 = types.int64, types.boolean
-    T, T2, I, U8, D, D2 = a(dtype), a(dtype, 2), a(np.int64), a(np.uint8), a(np.float64), a(np.float64, 2)
+    T, T2, IX, U8, D, D2 = a(dtype), a(dtype, 2), a(np.int64), a(np.uint8), a(np.float64), a(np.float64, 2)
     return {
-        "stream_collide": (K.for_dtype(dtype).stream_collide.py_func, (T, T, U8, U8, I, I, i64, T, i64, i64, i64)),
-        "fill_links": (K.fill_links.py_func, (T, i64, I, I, I, T, I, b1)),
-        "copy_rows": (K.copy_rows.py_func, (T, i64, I, I, I)),
-        "moments": (K.moments.py_func, (T, I, i64, i64, I, D2, D2)),
-        "second_moments": (K.second_moments.py_func, (T, I, i64, i64, I, D2, D2)),
-        "gather_populations": (K.gather_populations.py_func, (T, I, i64, i64, I, I, T2)),
-        "row_summary": (K.row_summary.py_func, (T, I, i64, i64, i64, i64, U8, D2, D, a(np.float64, 3))),
-        "link_momentum": (K.link_momentum.py_func, (T, i64, I, I, I, D, I, b1, D2, D, D)),
-        "scatter_force": (K.scatter_force.py_func, (T, U8, i64, I, T2)),
-        "clear_force": (K.clear_force.py_func, (T, U8, i64, I)),
+        "stream_collide": (K.for_dtype(dtype).stream_collide.py_func, (T, T, U8, U8, IX, IX, i64, T, i64, i64, i64)),
+        "fill_links": (K.fill_links.py_func, (T, i64, IX, IX, IX, T, IX, b1)),
+        "copy_rows": (K.copy_rows.py_func, (T, i64, IX, IX, IX)),
+        "moments": (K.moments.py_func, (T, IX, i64, i64, IX, D2, D2)),
+        "second_moments": (K.second_moments.py_func, (T, IX, i64, i64, IX, D2, D2)),
+        "gather_populations": (K.gather_populations.py_func, (T, IX, i64, i64, IX, IX, T2)),
+        "row_summary": (K.row_summary.py_func, (T, IX, i64, i64, i64, i64, U8, D2, D, a(np.float64, 3))),
+        "link_momentum": (K.link_momentum.py_func, (T, i64, IX, IX, IX, D, IX, b1, D2, D, D)),
+        "scatter_force": (K.scatter_force.py_func, (T, U8, i64, IX, T2)),
+        "clear_force": (K.clear_force.py_func, (T, U8, i64, IX)),
         "copy_array": (K.copy_array.py_func, (T, T)),
     }
 

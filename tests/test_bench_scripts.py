@@ -55,6 +55,16 @@ def test_rounds_alternate_and_ratios_are_per_round(tmp_path):
     assert [r["order"] for r in saved["rounds"]] == ["AB", "BA", "AB"]
 
 
+def test_one_sides_options_reach_that_side_only(tmp_path):
+    log = tmp_path / "calls.log"
+    _fake_checkout(tmp_path / "same", 1.0, log)
+    _load().main(["--a-dir", str(tmp_path / "same"), "--b-dir", str(tmp_path / "same"), "--rounds", "2",
+                  "--b-args", "--inner rigid", "--", "--a", "3"])
+    calls = [c.split()[1:] for c in log.read_text().split("\n")[:-1]]
+    # rounds AB, BA: the second and third calls are B's
+    assert calls == [["--a", "3"], ["--a", "3", "--inner", "rigid"], ["--a", "3", "--inner", "rigid"], ["--a", "3"]]
+
+
 def test_a_directory_without_the_benchmark_is_refused(tmp_path):
     with pytest.raises(SystemExit):
         _load().main(["--a-dir", str(tmp_path), "--b-dir", str(tmp_path), "--", "--a", "3"])
