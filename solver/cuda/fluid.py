@@ -22,21 +22,31 @@ import numpy as np
 from numba import cuda
 
 from . import kernels
+from .. import cuda as backend
 from ..lbm import lattice
 from ..lbm.fluid import Fluid, PopulationState, expand_runs
 
-#: threads per block of the one-dimensional kernels (fewer when fewer items: the simulator runs
-#: every thread of a block)
+#: threads per block of the one-dimensional kernels (fewer when fewer items)
 THREADS = 128
+
+#: on numba's simulator every thread of a launch is a Python thread (about 0.3-1.5 ms to start):
+#: one thread per launch there. The kernels loop over their items with the grid's stride, so a
+#: launch of any size covers them all; on a device the grid has a thread per item.
+SIMULATED = backend.simulated()
 
 
 def _blocks(n, threads=THREADS):
-    return max(1, math.ceil(n / threads))
+    return 1 if SIMULATED else max(1, math.ceil(n / threads))
+
+
+def _threads(n, threads=THREADS):
+    """Threads per block of a launch over n items (one on the simulator)."""
+    return 1 if SIMULATED else max(1, min(threads, n))
 
 
 def _launch(n):
     """(blocks, threads) of a one-dimensional kernel over n items."""
-    t = max(1, min(THREADS, n))
+    t = _threads(n)
     return _blocks(n, t), t
 
 
@@ -128,7 +138,8 @@ class DeviceFluid(PopulationState):
         NX = self.shape[2]
         for slots, src, dst in planes:
             if slots.size:
-                kernels.copy_rows[(_blocks(NX), slots.size), min(THREADS, NX)](self.d_f, NX, slots, src, dst)
+                kernels.copy_rows[(_blocks(NX), 1 if SIMULATED else slots.size), _threads(NX)](self.d_f, NX, slots,
+                                                                                               src, dst)
 
     def prepare(self):
         """Fill the bounce-back and periodic values the next step reads (idempotent)."""
@@ -188,9 +199,10 @@ class DeviceFluid(PopulationState):
         resident = isinstance(force, ResidentForce)
         forced = self._upload_force(force, runs) if force is not None and not resident else None
         fld = self._force if (forced is not None or resident) else self._prm  # unread when no row is flagged
-        grid = (_blocks(geo.nx, self._bx), geo.ny, geo.nz)
-        self._k.stream_collide[grid, (self._bx, 1, 1)](self.d_f, fld, self._rows, self._solid, self._src[p],
-                                                       self._dst[p], wrap, self._prm, NX, NY, geo.nx)
+        grid = (1, 1, 1) if SIMULATED else (_blocks(geo.nx, self._bx), geo.ny, geo.nz)
+        block = (_threads(geo.nx, self._bx), 1, 1)
+        self._k.stream_collide[grid, block](self.d_f, fld, self._rows, self._solid, self._src[p], self._dst[p], wrap,
+                                            self._prm, NX, NY, geo.nx)
         if p == 1:
             self._copy_rows(self._planes[1])
         if forced is not None:
@@ -285,8 +297,9 @@ class DeviceFluid(PopulationState):
         geo = self.geometry
         d_rows = cuda.to_device(np.zeros((NZ, NY, 4)))
         b, t = _launch(geo.ny)
-        kernels.row_summary[(b, geo.nz), t](self.d_f, self._src[self.parity], NX, NY, geo.nx, self._read_wrap,
-                                            self._solid, self._c64, self._g, d_rows)
+        blocks = (b, 1 if SIMULATED else geo.nz)
+        kernels.row_summary[blocks, t](self.d_f, self._src[self.parity], NX, NY, geo.nx, self._read_wrap, self._solid,
+                                       self._c64, self._g, d_rows)
         rows = d_rows.copy_to_host()[:, 1:NY - 1]
         part = np.zeros((NZ, 4))
         part[:, :2] = rows[:, :, :2].sum(axis=1)

@@ -62,27 +62,12 @@ def for_dtype(dtype):
     T = numba.from_dtype(np.dtype(dtype))
     cvec = lattice.c.astype(dtype)  # constant arrays of the kernel: its products with them fold away
 
-    @cuda.jit
-    def stream_collide(f, force, forced_rows, solid, src_off, dst_off, wrap, prm, NX, NY, nx):
-        """One fused stream + TRT collision + Guo forcing step of the fluid node of this thread
-        (x from the block and thread index along x, y and z from the block's y and z index):
-        the CPU ``stream_collide`` on one node. Reads its 19 populations through ``src_off``
-        (periodic x folded in with ``wrap``), collides, writes them through ``dst_off``; the
-        AA pattern makes the written slots the read ones, so nodes need no synchronisation.
-        ``force``: flat (3, N) node force added to the uniform body force, read only on rows
-        with ``forced_rows[row]`` set; ``solid``: the solid mask (solid nodes are skipped). The
-        velocities (``cvec`` in the population dtype, ``CX``) are compile-time constants."""
-        i = cuda.blockIdx.x * cuda.blockDim.x + cuda.threadIdx.x
-        if i >= nx:
-            return
-        row = (cuda.blockIdx.z + 1) * NY + cuda.blockIdx.y + 1
-        n = row * NX + i + 1
-        if solid[n]:
-            return
+    @cuda.jit(device=True)
+    def _node_step(f, force, forced_rows, src_off, dst_off, wrap, prm, NX, n, row, g):
+        """The step of fluid node ``n`` (of row ``row``; ``g``: the thread's 19 scratch values)."""
         sp, sm, ap, am = prm[0], prm[1], prm[2], prm[3]
         w0, w1, w2 = prm[7], prm[8], prm[9]
         half, one, three, c45, c15, nine = prm[10], prm[11], prm[12], prm[13], prm[14], prm[15]
-        g = cuda.local.array(NQ, T)
         for q in range(NQ):
             g[q] = f[read_index(src_off, q, n, CX[q], NX, wrap)]
         s = g[0]
@@ -113,6 +98,28 @@ def for_dtype(dtype):
             f[read_index(dst_off, q, n, -CX[q], NX, wrap)] = a
             f[read_index(dst_off, q + 1, n, -CX[q + 1], NX, wrap)] = b
 
+    @cuda.jit
+    def stream_collide(f, force, forced_rows, solid, src_off, dst_off, wrap, prm, NX, NY, nx):
+        """One fused stream + TRT collision + Guo forcing step of the fluid nodes of this thread
+        (x from the block and thread index along x, y and z from the block's y and z index, each
+        with the grid's stride: a full grid gives a node per thread, the simulator's single
+        thread takes them all): the CPU ``stream_collide`` on each node. Reads its 19
+        populations through ``src_off`` (periodic x folded in with ``wrap``), collides, writes
+        them through ``dst_off``; the AA pattern makes the written slots the read ones, so nodes need no synchronisation.
+        ``force``: flat (3, N) node force added to the uniform body force, read only on rows
+        with ``forced_rows[row]`` set; ``solid``: the solid mask (solid nodes are skipped). The
+        velocities (``cvec`` in the population dtype, ``CX``) are compile-time constants."""
+        g = cuda.local.array(NQ, T)
+        nz = f.size // (NQ * NX * NY) - 2
+        for z in range(cuda.blockIdx.z, nz, cuda.gridDim.z):
+            for y in range(cuda.blockIdx.y, NY - 2, cuda.gridDim.y):
+                row = (z + 1) * NY + y + 1
+                for i in range(cuda.blockIdx.x * cuda.blockDim.x + cuda.threadIdx.x, nx,
+                               cuda.blockDim.x * cuda.gridDim.x):
+                    n = row * NX + i + 1
+                    if not solid[n]:
+                        _node_step(f, force, forced_rows, src_off, dst_off, wrap, prm, NX, n, row, g)
+
     return SimpleNamespace(stream_collide=stream_collide)
 
 
@@ -123,16 +130,14 @@ def fill_links(f, NX, link_q, link_dst, link_src, link_corr, opp, inward):
     node ``link_dst`` and of the solid node ``link_src``). ``inward``: from the solid ghost slot
     into the fluid node (before an even step); otherwise from the fluid node into the ghost
     slot the odd step pulls from."""
-    k = cuda.grid(1)
-    if k >= link_q.size:
-        return
-    q = link_q[k]
-    d = q * NX + link_dst[k]
-    s = opp[q] * NX + link_src[k]
-    if inward:
-        f[d] = f[s] + link_corr[k]
-    else:
-        f[s] = f[d] + link_corr[k]
+    for k in range(cuda.grid(1), link_q.size, cuda.gridsize(1)):
+        q = link_q[k]
+        d = q * NX + link_dst[k]
+        s = opp[q] * NX + link_src[k]
+        if inward:
+            f[d] = f[s] + link_corr[k]
+        else:
+            f[s] = f[d] + link_corr[k]
 
 
 @cuda.jit
@@ -140,11 +145,9 @@ def copy_rows(f, NX, slots, src_rows, dst_rows):
     """Periodic images along y or z, one copied value per thread (x along the grid's x, the
     entry k along its y): slot ``slots[k]`` of row ``src_rows[k]`` to row ``dst_rows[k]`` (the
     CPU ``copy_rows``)."""
-    i = cuda.blockIdx.x * cuda.blockDim.x + cuda.threadIdx.x
-    k = cuda.blockIdx.y
-    if i >= NX or k >= slots.size:
-        return
-    f[(dst_rows[k] * NQ + slots[k]) * NX + i] = f[(src_rows[k] * NQ + slots[k]) * NX + i]
+    for k in range(cuda.blockIdx.y, slots.size, cuda.gridDim.y):
+        for i in range(cuda.blockIdx.x * cuda.blockDim.x + cuda.threadIdx.x, NX, cuda.blockDim.x * cuda.gridDim.x):
+            f[(dst_rows[k] * NQ + slots[k]) * NX + i] = f[(src_rows[k] * NQ + slots[k]) * NX + i]
 
 
 @cuda.jit
@@ -152,14 +155,12 @@ def moments(f, src_off, NX, wrap, nodes, c, out):
     """Density and momentum (no force shift) of the pre-collision populations at flat padded
     ``nodes``, one node per thread, summed in float64 in direction order (the CPU ``moments``):
     ``out[k] = (jx, jy, jz, rho)``."""
-    k = cuda.grid(1)
-    if k >= nodes.size:
-        return
-    r, jx, jy, jz = node_moments(f, src_off, nodes[k], c, NX, wrap)
-    out[k, 0] = jx
-    out[k, 1] = jy
-    out[k, 2] = jz
-    out[k, 3] = r
+    for k in range(cuda.grid(1), nodes.size, cuda.gridsize(1)):
+        r, jx, jy, jz = node_moments(f, src_off, nodes[k], c, NX, wrap)
+        out[k, 0] = jx
+        out[k, 1] = jy
+        out[k, 2] = jz
+        out[k, 3] = r
 
 
 @cuda.jit
@@ -167,36 +168,32 @@ def second_moments(f, src_off, NX, wrap, nodes, c, out):
     """Pre-collision second moments of the deviations, sum_q c_qa c_qb f_q (xx, yy, zz, xy,
     xz, yz), at ``nodes``, one node per thread: out (6, n) float64 (the CPU
     ``second_moments``)."""
-    k = cuda.grid(1)
-    if k >= nodes.size:
-        return
-    n = nodes[k]
-    m0 = m1 = m2 = m3 = m4 = m5 = 0.0
-    for q in range(NQ):
-        g = f[read_index(src_off, q, n, c[q, 0], NX, wrap)]
-        cx, cy, cz = c[q, 0], c[q, 1], c[q, 2]
-        m0 += cx * cx * g
-        m1 += cy * cy * g
-        m2 += cz * cz * g
-        m3 += cx * cy * g
-        m4 += cx * cz * g
-        m5 += cy * cz * g
-    out[0, k] = m0
-    out[1, k] = m1
-    out[2, k] = m2
-    out[3, k] = m3
-    out[4, k] = m4
-    out[5, k] = m5
+    for k in range(cuda.grid(1), nodes.size, cuda.gridsize(1)):
+        n = nodes[k]
+        m0 = m1 = m2 = m3 = m4 = m5 = 0.0
+        for q in range(NQ):
+            g = f[read_index(src_off, q, n, c[q, 0], NX, wrap)]
+            cx, cy, cz = c[q, 0], c[q, 1], c[q, 2]
+            m0 += cx * cx * g
+            m1 += cy * cy * g
+            m2 += cz * cz * g
+            m3 += cx * cy * g
+            m4 += cx * cz * g
+            m5 += cy * cz * g
+        out[0, k] = m0
+        out[1, k] = m1
+        out[2, k] = m2
+        out[3, k] = m3
+        out[4, k] = m4
+        out[5, k] = m5
 
 
 @cuda.jit
 def gather_populations(f, src_off, NX, wrap, nodes, cx, out):
     """Pre-collision populations (deviations) of every direction at ``nodes``: out (19, n)."""
-    k = cuda.grid(1)
-    if k >= nodes.size:
-        return
-    for q in range(NQ):
-        out[q, k] = f[read_index(src_off, q, nodes[k], cx[q], NX, wrap)]
+    for k in range(cuda.grid(1), nodes.size, cuda.gridsize(1)):
+        for q in range(NQ):
+            out[q, k] = f[read_index(src_off, q, nodes[k], cx[q], NX, wrap)]
 
 
 @cuda.jit
@@ -206,11 +203,15 @@ def row_summary(f, src_off, NX, NY, nx, wrap, solid, c, g, out):
     of rho, sum of ux, largest |u|^2, its flat padded node), u = (j + g/2)/rho; a row with a
     non-finite |u|^2 reports NaN and its first such node. The caller reduces the rows of a
     plane in y order, which gives the CPU's per-plane partials (to round-off)."""
-    y = cuda.grid(1) + 1
-    z = cuda.blockIdx.y + 1
-    if y >= NY - 1:
-        return
     hx, hy, hz = 0.5 * g[0], 0.5 * g[1], 0.5 * g[2]
+    for z in range(cuda.blockIdx.y + 1, out.shape[0] - 1, cuda.gridDim.y):
+        for y in range(cuda.grid(1) + 1, NY - 1, cuda.gridsize(1)):
+            _row_partials(f, src_off, NX, NY, nx, wrap, solid, c, hx, hy, hz, z, y, out)
+
+
+@cuda.jit(device=True)
+def _row_partials(f, src_off, NX, NY, nx, wrap, solid, c, hx, hy, hz, z, y, out):
+    """``out[z, y]`` of :func:`row_summary`: the partial sums over the fluid nodes of row (z, y)."""
     mass = 0.0
     sux = 0.0
     best = -1.0
@@ -239,45 +240,39 @@ def link_momentum(f, NX, link_q, link_dst, link_src, link_corr, opp, inward, c, 
     per thread, added atomically into ``out`` (3,) float64: c_out (2 f*_out + corr), read
     before :func:`fill_links` (the CPU ``link_momentum``; the order of the additions is the
     scheduler's, so the sum differs from the CPU's by round-off)."""
-    k = cuda.grid(1)
-    if k >= link_q.size:
-        return
-    q = link_q[k]
-    qb = opp[q]
-    base = qb * NX + link_src[k] if inward else q * NX + link_dst[k]
-    tot = 2.0 * (f[base] + w[qb]) + link_corr[k]
-    cuda.atomic.add(out, 0, c[qb, 0] * tot)
-    cuda.atomic.add(out, 1, c[qb, 1] * tot)
-    cuda.atomic.add(out, 2, c[qb, 2] * tot)
+    for k in range(cuda.grid(1), link_q.size, cuda.gridsize(1)):
+        q = link_q[k]
+        qb = opp[q]
+        base = qb * NX + link_src[k] if inward else q * NX + link_dst[k]
+        tot = 2.0 * (f[base] + w[qb]) + link_corr[k]
+        cuda.atomic.add(out, 0, c[qb, 0] * tot)
+        cuda.atomic.add(out, 1, c[qb, 1] * tot)
+        cuda.atomic.add(out, 2, c[qb, 2] * tot)
 
 
 @cuda.jit
 def scatter_force(field, forced_rows, NX, nodes, values):
     """Node force into the dense (3, N) device field at flat padded ``nodes``, one node per
     thread (``values`` (3, n)), and flag the nodes' rows for ``stream_collide``."""
-    k = cuda.grid(1)
-    if k >= nodes.size:
-        return
     N = field.size // 3
-    n = nodes[k]
-    field[n] = values[0, k]
-    field[N + n] = values[1, k]
-    field[2 * N + n] = values[2, k]
-    forced_rows[n // NX] = 1
+    for k in range(cuda.grid(1), nodes.size, cuda.gridsize(1)):
+        n = nodes[k]
+        field[n] = values[0, k]
+        field[N + n] = values[1, k]
+        field[2 * N + n] = values[2, k]
+        forced_rows[n // NX] = 1
 
 
 @cuda.jit
 def clear_force(field, forced_rows, NX, nodes):
     """Zero the force field at ``nodes`` and their row flags (after the step that read them)."""
-    k = cuda.grid(1)
-    if k >= nodes.size:
-        return
     N = field.size // 3
-    n = nodes[k]
-    field[n] = 0.0
-    field[N + n] = 0.0
-    field[2 * N + n] = 0.0
-    forced_rows[n // NX] = 0
+    for k in range(cuda.grid(1), nodes.size, cuda.gridsize(1)):
+        n = nodes[k]
+        field[n] = 0.0
+        field[N + n] = 0.0
+        field[2 * N + n] = 0.0
+        forced_rows[n // NX] = 0
 
 
 @cuda.jit

@@ -78,25 +78,19 @@ def test_doublets_on_the_device_give_the_cpu_contact_forces(tmp_path, cli, write
             np.testing.assert_allclose(b[v].values, a[v].values, rtol=0, atol=1e-6 * scale, err_msg=v)
 
 
-def test_a_device_checkpoint_resumes_on_the_cpu(cpu_run, cli):
-    d, path = cpu_run
-    out = d / "back.nc"
-    r = cli("run", path, "--out", out, "--threads", "1", "--stop-after-steps", "3", "--backend", "cuda", cwd=d)
-    assert r.returncode == 0 and "interrupted" in r.stdout, r.stderr
-    r = cli("run", path, "--out", out, "--threads", "1", "--resume", "--backend", "cpu", cwd=d)
-    assert r.returncode == 0 and "resumed from" in r.stderr, r.stderr
-    with xr.open_dataset(d / "cpu.nc") as a, xr.open_dataset(out) as b:
-        assert b.attrs["status"] == "complete"
-        _close(a, b)
-
-
-def test_a_cpu_checkpoint_resumes_on_the_device(cpu_run, cli):
+def test_a_checkpoint_moves_from_the_cpu_to_the_device_and_back(cpu_run, cli):
+    """Two steps on the CPU, two more resumed on the device, the rest resumed on the CPU: the
+    uninterrupted CPU run's output to round-off (both moves of a checkpoint in one chain)."""
     d, path = cpu_run
     out = d / "moved.nc"
-    r = cli("run", path, "--out", out, "--threads", "1", "--stop-after-steps", "3", cwd=d)
-    assert r.returncode == 0 and "interrupted" in r.stdout, r.stderr
-    r = cli("run", path, "--out", out, "--threads", "1", "--resume", "--backend", "cuda", cwd=d)
-    assert r.returncode == 0 and "resumed from" in r.stderr, r.stderr
+    for backend, extra in (("cpu", ["--stop-after-steps", "2"]), ("cuda", ["--resume", "--stop-after-steps", "2"]),
+                           ("cpu", ["--resume"])):
+        r = cli("run", path, "--out", out, "--threads", "1", "--backend", backend, *extra, cwd=d)
+        assert r.returncode == 0, r.stderr
+        if "--stop-after-steps" in extra:
+            assert "interrupted" in r.stdout, r.stdout
+        if "--resume" in extra:
+            assert "resumed from" in r.stderr, r.stderr
     with xr.open_dataset(d / "cpu.nc") as a, xr.open_dataset(out) as b:
-        assert b.attrs["status"] == "complete"
+        assert b.attrs["status"] == "complete" and b.attrs["case_backend"] == "cpu"
         _close(a, b)

@@ -139,6 +139,28 @@ def test_observables_match_the_cpu(steps):
     assert_allclose(U, Uc, rtol=1e-10, atol=1e-16)
 
 
+def test_a_thread_per_item_as_on_a_device(monkeypatch):
+    """The launches a device gets (a thread per node, link, copied value and row; the simulator
+    runs one thread per launch and lets the kernels' grid-stride loops cover the items): a forced
+    and an unforced step, the moments, the summary and the wall force equal the CPU's."""
+    from solver.cuda import fluid as device_fluid
+    monkeypatch.setattr(device_fluid, "SIMULATED", False)
+    cpu, dev = cudasim.pair(_geo("moving walls"))
+    F, runs = _runs_and_field(cpu, np.random.default_rng(3))
+    cpu.step(F, runs)
+    dev.step(F, runs)
+    cpu.step()
+    dev.step()
+    _assert_same(cpu, dev, 2)
+    nodes = cpu.fluid_nodes[::5]
+    for a, b in zip(dev.moments_at(nodes), cpu.moments_at(nodes)):
+        assert_allclose(a, b, rtol=SUM_RTOL, atol=1e-16)
+    s, t = diagnostics.summary(dev), diagnostics.summary(cpu)
+    assert s.mass == pytest.approx(t.mass, rel=SUM_RTOL) and s.where_max == t.where_max
+    assert_allclose(dev.wall_momentum(), cpu.wall_momentum(), rtol=0, atol=1e-13)
+    assert np.abs(dev.wall_momentum()).max() > 1e-6  # the walls move: links were summed
+
+
 def test_summary_reports_the_first_non_finite_node():
     """A NaN population: the summary is NaN and names the node, as on the CPU."""
     cpu, dev = cudasim.pair(_geo("duct"))
