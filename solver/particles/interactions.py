@@ -149,6 +149,17 @@ def _f64(x):
     return np.ascontiguousarray(x, dtype=np.float64)
 
 
+def _check_indices(pairs, wall_list, n):
+    """Stop with a clear message when a list names a sphere that does not exist (kernels do not
+    check their indices: a stale or half-written numba cache once returned such lists)."""
+    for name, idx in (("pair", pairs), ("wall", wall_list)):
+        bad = idx[(idx < 0) | (idx >= n)]
+        if bad.size:
+            raise RuntimeError(f"the {name} list names sphere {int(bad[0])} of {n} spheres: the compiled kernels "
+                               "are not this code's (a stale numba cache?); delete the .nbi/.nbc files under "
+                               "solver/**/__pycache__ and run again")
+
+
 class Interactions:
     """Neighbour lists and force evaluation for one set of spheres.
 
@@ -222,6 +233,7 @@ class Interactions:
             self.wall_list = build_wall_list(pos, p.a, self.geom, self.wall_gap_list)
         else:
             self.wall_list = np.empty(0, np.int64)
+        _check_indices(self.pairs, self.wall_list, pos.shape[0])
         self._pos_ref = pos.copy()
         self._agg_ref = agg.copy()
         self.n_builds += 1

@@ -753,3 +753,20 @@ def test_gauss_seidel_sweeps_stop_when_converged(channel):
                           n_sweeps=ns, scheme="gap-integral")[1]
         out.append((v, J))
     assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+
+
+@pytest.mark.parametrize("which", ["pair", "wall"])
+def test_a_list_naming_a_sphere_that_does_not_exist_stops_the_run(P, channel, monkeypatch, which):
+    """The kernels read sphere data without bounds checks: a list that names sphere 7845 of 2
+    (what a stale numba cache once returned) stops with a message saying what to delete."""
+    pos = np.array([[20.0, 30.0, 30.0], [33.0, 30.0, 30.0]])
+    if which == "pair":
+        monkeypatch.setattr(it, "build_pair_list", lambda *a: np.array([[0, 7845]], dtype=np.int64))
+    else:
+        monkeypatch.setattr(it, "build_wall_list", lambda *a: np.array([-3], dtype=np.int64))
+    inter = Interactions(P, channel)
+    with pytest.raises(RuntimeError, match=rf"the {which} list names sphere .* of 2 spheres.*numba cache"):
+        inter.build(pos, np.arange(2, dtype=np.int64))
+    monkeypatch.undo()
+    inter.build(pos, np.arange(2, dtype=np.int64))  # the real lists pass (surfaces a/6 apart: listed)
+    assert inter.pairs.tolist() == [[0, 1]]
