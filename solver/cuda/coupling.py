@@ -38,7 +38,7 @@ import numpy as np
 from numba import cuda
 
 from . import kernels as fluid_kernels
-from .fluid import RESIDENT, DeviceFluid
+from .fluid import RESIDENT, SIMULATED, DeviceFluid, _blocks, _launch, _threads
 from .. import cuda as backend
 from ..ibm import bodies, delta, footprints, setup
 from ..ibm.ibm import IBM
@@ -64,17 +64,11 @@ solve6 = cuda.jit(device=True)(bodies.solve6.py_func)
 node_moments = fluid_kernels.node_moments
 
 
-#: on numba's simulator every thread costs ~0.3 ms to start: one thread per row of a launch there
-#: (the kernels loop over their items with the grid's stride, so any launch covers them all)
-SIMULATED = backend.simulated()
-
-
 def _grid(n, rows=1):
-    """(blocks, threads) of a launch over n items per row and ``rows`` rows (blockIdx.y)."""
-    if SIMULATED:
-        return (1, rows), 1
-    t = max(1, min(THREADS, n))
-    return (max(1, math.ceil(n / t)), rows), t
+    """(blocks, threads) of a launch over n items per row and ``rows`` rows (blockIdx.y; one
+    thread per row on the simulator, ``solver.cuda.fluid.SIMULATED``: the kernels stride)."""
+    t = _threads(n, THREADS)
+    return (_blocks(n, t), rows), t
 
 
 #: threads of the launches with a block per sphere (a power of two, at most RT; one on the
@@ -89,10 +83,7 @@ def _per_sphere(nsph):
 
 def _grid1(n):
     """(blocks, threads) of a one-dimensional launch over n items."""
-    if SIMULATED:
-        return 1, 1
-    t = max(1, min(THREADS, n))
-    return max(1, math.ceil(n / t)), t
+    return _launch(n, THREADS)
 
 
 # -- stencils -----------------------------------------------------------------------------------

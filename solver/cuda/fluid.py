@@ -44,9 +44,14 @@ def _threads(n, threads=THREADS):
     return 1 if SIMULATED else max(1, min(threads, n))
 
 
-def _launch(n):
+def _rows(n):
+    """Blocks along a grid's y or z axis over n rows (one on the simulator: the kernels stride)."""
+    return 1 if SIMULATED else n
+
+
+def _launch(n, threads=THREADS):
     """(blocks, threads) of a one-dimensional kernel over n items."""
-    t = _threads(n)
+    t = _threads(n, threads)
     return _blocks(n, t), t
 
 
@@ -138,8 +143,7 @@ class DeviceFluid(PopulationState):
         NX = self.shape[2]
         for slots, src, dst in planes:
             if slots.size:
-                kernels.copy_rows[(_blocks(NX), 1 if SIMULATED else slots.size), _threads(NX)](self.d_f, NX, slots,
-                                                                                               src, dst)
+                kernels.copy_rows[(_blocks(NX), _rows(slots.size)), _threads(NX)](self.d_f, NX, slots, src, dst)
 
     def prepare(self):
         """Fill the bounce-back and periodic values the next step reads (idempotent)."""
@@ -199,7 +203,7 @@ class DeviceFluid(PopulationState):
         resident = isinstance(force, ResidentForce)
         forced = self._upload_force(force, runs) if force is not None and not resident else None
         fld = self._force if (forced is not None or resident) else self._prm  # unread when no row is flagged
-        grid = (1, 1, 1) if SIMULATED else (_blocks(geo.nx, self._bx), geo.ny, geo.nz)
+        grid = (_blocks(geo.nx, self._bx), _rows(geo.ny), _rows(geo.nz))
         block = (_threads(geo.nx, self._bx), 1, 1)
         self._k.stream_collide[grid, block](self.d_f, fld, self._rows, self._solid, self._src[p], self._dst[p], wrap,
                                             self._prm, NX, NY, geo.nx)
@@ -297,9 +301,8 @@ class DeviceFluid(PopulationState):
         geo = self.geometry
         d_rows = cuda.to_device(np.zeros((NZ, NY, 4)))
         b, t = _launch(geo.ny)
-        blocks = (b, 1 if SIMULATED else geo.nz)
-        kernels.row_summary[blocks, t](self.d_f, self._src[self.parity], NX, NY, geo.nx, self._read_wrap, self._solid,
-                                       self._c64, self._g, d_rows)
+        kernels.row_summary[(b, _rows(geo.nz)), t](self.d_f, self._src[self.parity], NX, NY, geo.nx, self._read_wrap,
+                                                   self._solid, self._c64, self._g, d_rows)
         rows = d_rows.copy_to_host()[:, 1:NY - 1]
         part = np.zeros((NZ, 4))
         part[:, :2] = rows[:, :, :2].sum(axis=1)

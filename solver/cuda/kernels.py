@@ -105,10 +105,11 @@ def for_dtype(dtype):
         with the grid's stride: a full grid gives a node per thread, the simulator's single
         thread takes them all): the CPU ``stream_collide`` on each node. Reads its 19
         populations through ``src_off`` (periodic x folded in with ``wrap``), collides, writes
-        them through ``dst_off``; the AA pattern makes the written slots the read ones, so nodes need no synchronisation.
-        ``force``: flat (3, N) node force added to the uniform body force, read only on rows
-        with ``forced_rows[row]`` set; ``solid``: the solid mask (solid nodes are skipped). The
-        velocities (``cvec`` in the population dtype, ``CX``) are compile-time constants."""
+        them through ``dst_off``; the AA pattern makes the written slots the read ones, so nodes
+        need no synchronisation. ``force``: flat (3, N) node force added to the uniform body
+        force, read only on rows with ``forced_rows[row]`` set; ``solid``: the solid mask (solid
+        nodes are skipped). The velocities (``cvec`` in the population dtype, ``CX``) are
+        compile-time constants."""
         g = cuda.local.array(NQ, T)
         nz = f.size // (NQ * NX * NY) - 2
         for z in range(cuda.blockIdx.z, nz, cuda.gridDim.z):
