@@ -26,17 +26,14 @@ profile:
 # 8 integral times of F_n*, too few for an interval that holds its coverage (tests/test_coverage.py),
 # so a point of one run gets no interval and its comparisons read "untestable".
 replicas: 1
-# The points that run more replicas: where the seed makes its claims, within about 3 hours of the
-# 2 cores (27 runs at ~530 s each, 14 300 s, plus 2 x 11 more here, ~10 800 s, two jobs at a time):
-# the contraction pairs of the doublets at phi = 0.031 and 0.062, the doublets' phi trend in the
-# uniform channel, the shape comparison at phi = 0.062 in the uniform channel, and the triplets'
-# and quadruplets' strongest contraction at phi = 0.062 (the tail shapes).
+# The points that run more replicas, within one session of the 2 cores (a session ends everything
+# that still runs and keeps no ignored file, so the study must finish in one: 27 runs at ~425 s,
+# ~11 500 s, plus 8 more here, ~3 400 s, two jobs at a time, ~2 h): the shape comparison at
+# phi = 0.062 in the uniform channel, and the doublets' contraction pair at phi = 0.062.
 replicas_at:
   - replicas: 3
-    points: [[doublet, 0.031, 0.0], [doublet, 0.031, 0.2], [doublet, 0.031, 0.3],
-             [doublet, 0.062, 0.0], [doublet, 0.062, 0.2], [doublet, 0.062, 0.3],
-             [doublet, 0.093, 0.0], [triplet, 0.062, 0.0], [quadruplet, 0.062, 0.0],
-             [triplet, 0.062, 0.3], [quadruplet, 0.062, 0.3]]
+    points: [[doublet, 0.062, 0.0], [triplet, 0.062, 0.0], [quadruplet, 0.062, 0.0],
+             [doublet, 0.062, 0.3]]
 
 # Per axis value, deep-merged into the profile (in axis order); may also set `threads`.
 # Example: overrides: {phi: {0.031: {time: {stats: 60}}}}

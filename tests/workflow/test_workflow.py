@@ -68,15 +68,15 @@ def test_default_study_runs_more_replicas_where_the_seed_makes_its_claims(tmp_pa
     config = default_config()
     assert config["replicas"] == 1
     more = study.replicas_at(config)
-    assert set(more.values()) == {3} and len(more) == 11
-    assert ("doublet", 0.031, 0.2) in more and ("quadruplet", 0.062, 0.0) in more
+    assert set(more.values()) == {3} and len(more) == 4
+    assert ("doublet", 0.062, 0.3) in more and ("quadruplet", 0.062, 0.0) in more
     r = snakemake(tmp_path, config, "-n", "--cores", "2")
     assert r.returncode == 0, r.stdout + r.stderr
     names = scheduled(r.stdout)
-    assert len(names) == 27 + 2 * 11 and len(set(names)) == 49
-    assert {"doublet_phi0.062_h0.2", "doublet_phi0.062_h0.2_r2", "doublet_phi0.062_h0.2_r3"} <= set(names)
+    assert len(names) == 27 + 2 * 4 and len(set(names)) == 35
+    assert {"doublet_phi0.062_h0.3", "doublet_phi0.062_h0.3_r2", "doublet_phi0.062_h0.3_r3"} <= set(names)
     assert "quadruplet_phi0.062_h0.2" in names and "quadruplet_phi0.062_h0.2_r2" not in names
-    assert "quadruplet_phi0.062_h0.3_r3" in names and "triplet_phi0.031_h0.3_r2" not in names
+    assert "triplet_phi0.062_h0_r3" in names and "triplet_phi0.031_h0.3_r2" not in names
     assert len(scheduled(r.stdout, "warmup")) == 1
     assert not (tmp_path / "results").exists()
     # the replicas of a point: independent jobs with distinct seeds, the profile's first
