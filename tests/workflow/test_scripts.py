@@ -326,6 +326,12 @@ def test_results_doc_restates_the_tables(grid, tables_out, tmp_path):
              if line.startswith("| ") and "the seed's claim" not in line]
     assert rows6[2].endswith("| tail: yes; body: yes |")
     assert rows6[1].endswith("| not in the check |")  # the peak level is not a comparison of points
+    # a run with an overlay names it in the title and in the command that made the report
+    over = results_doc.document(facts, pd.read_csv(tab["summary_csv"]), tr, "abc", "today", det, None,
+                                ["config/config.yaml", "config/phi0.062.yaml"])
+    assert over.startswith("# The default study with `config/phi0.062.yaml` (today)")
+    assert "`snakemake --cores 2 results_doc --configfile config/phi0.062.yaml`" in over
+    assert doc.startswith("# The default study (") and "`snakemake --cores 2` with `config/config.yaml`;" in doc
     assert pd.read_csv(out["summary_csv"]).shape == pd.read_csv(tab["summary_csv"]).shape
     assert open(out["figures"][0], "rb").read() == fig.read_bytes()
     # runs of different resolved settings are not reported as one study

@@ -160,7 +160,7 @@ def _bad(tmp_path, edit):
 @pytest.mark.parametrize("edit, words", [
     (lambda c: c["study"].update(ph=c["study"].pop("phi")), ["ph"]),
     (lambda c: c["study"].update(phi=[0.062, -1]) or c.update(replicas_at=[]), ["phi", "-1", "doublet_phi-1_h0"]),
-    (lambda c: c["study"].update(phi=[0.062]), ["replicas_at[0].points", "0.031", "sets its own replicas_at"]),
+    (lambda c: c["study"].update(phi=[0.031]), ["replicas_at[0].points", "0.062", "sets its own replicas_at"]),
     (lambda c: c["study"].update(agglomerate=["doublet", "pentuplet"]), ["agglomerate", "pentuplet"]),
     (lambda c: c["profile"].update(tme={"stats": 3}), ["tme"]),
     (lambda c: c.update(breakage={"tensile": [10, 100], "compresive": [1, 2]}), ["compresive"]),

@@ -92,6 +92,8 @@ rule results_doc:
         figures=[f"docs/figures/{f}" for f in REPORT_FIGURES],
     params:
         root=workflow.basedir,
+        # the --configfile overlays of this run, named in the report's title and command
+        configfiles=[str(f) for f in (workflow.overwrite_configfiles or [])],
     log:
         "results/logs/results_doc.log",
     conda:
