@@ -213,9 +213,24 @@ def test_an_overlay_gives_the_same_cases_from_the_root_and_from_another_director
         r = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=300, env=env)
         assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     here, there = _case_files(root), _case_files(other)
-    assert len(here) >= 27 and here == there
     merged = study.deep_merge(default_config(), yaml.safe_load(open(root / "config" / f"{overlay}.yaml")))
-    assert set(here) >= {f"{n}.yaml" for n in study.study_cases(merged)}
+    expected = {f"{n}.yaml" for n in study.study_cases(merged)}
+    assert len(expected) >= 9 and here == there and set(here) >= expected
+
+
+def test_the_phi_overlay_runs_the_default_study_at_phi_0_062_with_its_replicas():
+    """config/phi0.062.yaml: the 9 points at phi = 0.062, the 4 of replicas_at with 3 runs each, the
+    default profile, and figure panels that all name one of its points."""
+    merged = study.deep_merge(default_config(), yaml.safe_load(open(os.path.join(ROOT, "config", "phi0.062.yaml"))))
+    cases = study.study_cases(merged)
+    assert len(cases) == 9 + 2 * 4 and all("_phi0.062_" in n for n in cases)
+    assert {"triplet_phi0.062_h0_r3", "doublet_phi0.062_h0.3_r3"} <= set(cases)
+    assert merged["profile"] == default_config()["profile"]
+    points = {tuple(p) for p in study.study_points(merged["study"])}
+    panels = merged["figures"]
+    for key, value in panels.items():
+        for p in (value if isinstance(value[0], list) else [value]):
+            assert (p[0], float(p[1]), float(p[2])) in points, (key, p)
 
 
 def test_lint_is_clean():
