@@ -26,10 +26,10 @@ profile:
 # 8 integral times of F_n*, too few for an interval that holds its coverage (tests/test_coverage.py),
 # so a point of one run gets no interval and its comparisons read "untestable".
 replicas: 1
-# The points that run more replicas, within one session of the 2 cores (a session ends everything
-# that still runs and keeps no ignored file, so the study must finish in one: 27 runs at ~425 s,
-# ~11 500 s, plus 8 more here, ~3 400 s, two jobs at a time, ~2 h): the shape comparison at
-# phi = 0.062 in the uniform channel, and the doublets' contraction pair at phi = 0.062.
+# The points that run more replicas: the shape comparison at phi = 0.062 in the uniform channel,
+# and the doublets' contraction pair at phi = 0.062 (35 runs in all). Measured on 2026-12-25: about
+# 3.5 h on the 2 cores, more than a session, which ends everything that still runs and keeps no
+# ignored file; config/phi0.062.yaml runs the 17 at phi = 0.062 in 1 h 21 min.
 replicas_at:
   - replicas: 3
     points: [[doublet, 0.062, 0.0], [triplet, 0.062, 0.0], [quadruplet, 0.062, 0.0],

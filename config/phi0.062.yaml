@@ -2,9 +2,9 @@
 # (then `results_doc` with the same --configfile). An overlay deep-merged over config/config.yaml:
 # the same profile and the same replicas_at (every point with more replicas sits at phi = 0.062),
 # so 9 points, 4 of them with 3 replicas: 17 solver runs. The part of the default study that fits
-# one 3-hour session of this project's 2-core machine (2026-12-25: runs at phi = 0.062 took
-# 700-800 s each, two one-thread jobs at a time, about 1.7 h of wall time); the whole study
-# (35 runs) took an estimated 3.5 h there, more than a session, and a session keeps no run file.
+# one 3-hour session of this project's 2-core machine (2026-12-25, commit c3e804b: 567-780 s per
+# run, two one-thread jobs at a time, 10 909 s of jobs; 15 of the runs in 1 h 21 min of wall time);
+# the whole study (35 runs) needs about 3.5 h there, more than a session, which keeps no run file.
 # It holds the shape comparison in the uniform channel and the doublets' contraction pair with
 # intervals; the phi trends are untestable with one phi.
 study:
