@@ -16,8 +16,8 @@ radii: [3, 4, 6]
 # a = 4 and 6 (0.3 and 1 x the seed's nodes; a case at a = 6 costs ~20-30 ms a step on 2 threads):
 # the doublets' contraction pair only, where the a = 3 study resolves the narrowing of the body,
 # and its tail-event rates; three replicas of each point at each radius, so that every radius
-# gives intervals (about 6 x 17 min at a = 6, 6 x 6 min at a = 4, and at a = 3 the study's own
-# runs where the resolved case and seed are the same: every a = 3 case)
+# gives intervals (measured 2026-12-25: one run at a = 6 about 35 min on the 2 threads, so 6 x 35 min;
+# at a = 3 the study's own runs where the resolved case and seed are the same, the others run here)
 only_at:
   4: [[doublet, 0.031, 0.0], [doublet, 0.031, 0.3]]
   6: [[doublet, 0.031, 0.0], [doublet, 0.031, 0.3]]

@@ -64,9 +64,13 @@ def test_a3_cases_that_are_study_runs_read_them(tmp_path):
     by_text = {text[n]: n for n in st}
     same = {n: by_text[text[n]] for n in res if text[n] in by_text}
     assert same["res_a3_doublet_phi0.031_h0"] == "doublet_phi0.031_h0"
-    assert same["res_a3_doublet_phi0.031_h0.3_r3"] == "doublet_phi0.031_h0.3_r3"
-    assert same["res_a3_quadruplet_phi0.062_h0.3_r2"] == "quadruplet_phi0.062_h0.3_r2"
-    assert len([n for n in res if n.startswith("res_a3")]) == len(same)  # every a = 3 case is a study run
+    assert same["res_a3_quadruplet_phi0.062_h0_r3"] == "quadruplet_phi0.062_h0_r3"
+    # every a = 3 case that the study also runs (same point, same replica) is read, each from its own
+    # run; the replicas the study does not run (doublets phi = 0.031 have one there) run here
+    a3 = [n for n in res if n.startswith("res_a3_")]
+    assert {n for n in a3 if n.removeprefix("res_a3_") in st} == set(same)
+    assert all(same[n] == n.removeprefix("res_a3_") for n in same)
+    assert "res_a3_doublet_phi0.031_h0.3_r3" in a3 and "res_a3_doublet_phi0.031_h0.3_r3" not in same
     assert not any(n.startswith(("res_a4", "res_a6")) for n in same)
 
 
