@@ -175,10 +175,10 @@ def _overlay_words(overlays):
     extra = [f for f in overlays if f != "config/config.yaml"]
     if not extra:
         return "`snakemake --cores 2 results_doc`", "`snakemake --cores 2` with `config/config.yaml`", ""
-    files = " ".join(extra)
+    files, named = " ".join(extra), ", ".join(f"`{f}`" for f in extra)
     return (f"`snakemake --cores 2 results_doc --configfile {files}`",
-            f"`snakemake --cores 2 --configfile {files}` (`config/config.yaml` with "
-            + ", ".join(f"`{f}`" for f in extra) + " merged over it)", " with " + ", ".join(f"`{f}`" for f in extra))
+            f"`snakemake --cores 2 --configfile {files}` (`config/config.yaml` with {named} merged over it)",
+            f" with {named}")
 
 
 def document(facts, summary, trends, commit, date, details=None, resolution=None, overlays=()):
