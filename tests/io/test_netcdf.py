@@ -90,3 +90,35 @@ def test_file_of_a_killed_process_stays_readable(tmp_path):
     ds = xr.open_dataset(path)
     assert ds.attrs["status"] == "running"
     assert ds.sizes["time"] >= 200 and np.array_equal(ds.t_star.values[:200], np.arange(200.0))
+
+
+def test_the_commit_is_dirty_only_where_a_file_a_run_can_read_differs(tmp_path):
+    """``+dirty`` names a change a run could have read (code, config); a report generated in the
+    checkout (docs/) or an edited Markdown page leaves the commit clean; no git: ``unknown``."""
+    def git(*args):
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "docs" / "data").mkdir(parents=True)
+    files = {"pkg/kernel.py": "x = 1\n", "config.yaml": "a: 1\n", "README.md": "r\n", "pkg/NOTES.md": "n\n",
+             "docs/data/table.csv": "1\n"}
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "start")
+    head = subprocess.run(["git", "-C", str(tmp_path), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    pkg = str(tmp_path / "pkg")
+    assert solver.checkout_commit(pkg) == head
+    for name in ("docs/data/table.csv", "README.md", "pkg/NOTES.md"):
+        (tmp_path / name).write_text("changed\n")
+    (tmp_path / "untracked.py").write_text("y = 2\n")
+    assert solver.checkout_commit(pkg) == head
+    git("checkout", "-q", "--", ".")
+    for name in ("pkg/kernel.py", "config.yaml"):
+        (tmp_path / name).write_text("changed\n")
+        assert solver.checkout_commit(pkg) == head + "+dirty", name
+        git("checkout", "-q", "--", name)
+    outside = tmp_path.parent / f"{tmp_path.name}-nogit"
+    outside.mkdir()
+    assert solver.checkout_commit(str(outside)) == "unknown"
