@@ -363,11 +363,11 @@ def test_the_report_on_synthetic_runs(tmp_path):
     runs, refs = [], []
     for h in (0.0, 0.3):
         r = tmp_path / f"{study.case_id('quadruplet', 0.062, h)}.nc"
-        unbreakable(h).to_netcdf(r)
+        unbreakable(h).assign_attrs(code_commit="c0ffee").to_netcdf(r)
         refs.append(str(r))
         for strength, shift in ((22.39, 0.0), (10.0, -1.0)):
             p = tmp_path / f"{study.breakage_name(('quadruplet', 0.062, h), 'tensile', strength)}.nc"
-            breakable(strength, h, shift=shift).to_netcdf(p)
+            breakable(strength, h, shift=shift).assign_attrs(code_commit="beef" if h else "cafe").to_netcdf(p)
             runs.append(str(p))
     out = {"doc": str(tmp_path / "docs" / "breakage.md"), "csv": str(tmp_path / "docs" / "data" / "breakage.csv"),
            **{k: str(tmp_path / "docs" / "figures" / "breakage" / f"{k}.png")
@@ -404,6 +404,10 @@ def test_the_report_on_synthetic_runs(tmp_path):
     assert "## What is compared" in doc and "brk_quadruplet_phi0.062_h0.3_t22.39" in doc and "cascades" in doc
     assert "![positions of the bond failures]" in doc and "![survival of the parents" in doc
     assert "censored at W" in doc and "2 of 4 testable cases" in doc
+    # provenance: the commits of both kinds of run, the settings every breakable run shares
+    assert "Runs: 4 breakable runs made by commit(s) beef, cafe; their unbreakable references by c0ffee." in doc
+    assert "`time.spinup` 10.0, `time.stats` 20.0" in doc and "`seed` 0." in doc
+    assert set(df.code_commit) == {"beef", "cafe"} and set(df.reference_commit) == {"c0ffee"}
     assert "In the first 1/gamma_w after the bonds became active 2 of the 12 first failures" in doc
     for k in ("intact", "survival", "fragments", "positions"):
         assert open(out[k], "rb").read(8) == b"\x89PNG\r\n\x1a\n"

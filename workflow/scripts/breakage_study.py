@@ -59,7 +59,7 @@ COLUMNS = (["case", "agglomerate", "phi", "h_over_H", "mode", "strength", "paren
             "p_rate_after_early", "rates_differ_after_early", "survival_end", "survival_end_lo", "survival_end_hi",
             "outlook_survival_end", "outlook_survival_end_lo", "outlook_survival_end_hi", "intact_fraction_end"]
            + [f"fragments_{s}" for s in FRAGMENT_SIZES]
-           + [f"failures_{m}" for m in FAILURE_MODES.values()] + ["failures", "max_overlap_over_a"])
+           + [f"failures_{m}" for m in FAILURE_MODES.values()] + ["failures", "max_overlap_over_a", "code_commit", "reference_commit"])
 #: the largest sphere overlap a contact may reach (the seed's bound for collisions, units of a)
 OVERLAP_BOUND = 0.01
 #: the columns of the comparison of the two runs, NaN without a reference
@@ -240,11 +240,14 @@ def case_row(path, mode, references):
         strength = strength_of(ds, mode)
         n = n_parents(ds)
         overlap = float(ds["max_overlap_over_a"].max()) if "max_overlap_over_a" in ds else np.nan
+        commit = str(ds.attrs.get("code_commit", "unknown"))
     ref = references.get(study.case_id(agg, phi, h))
+    ref_commit = ""
     if ref:  # the two runs must start alike: the same resolved settings but the bonds and the window
         with ncread.open_case(ref) as rds:
             provenance.check_same(case, path, provenance.resolved_case(rds, ref), ref, allowed=REFERENCE_AXES,
                                   what="a breakable run and its unbreakable reference")
+            ref_commit = str(rds.attrs.get("code_commit", "unknown"))
     w, measured, out_times, passages = case_times(path, mode, references)
     k, exposure, iv = first_event_rate(*measured)
     row = dict(case=ncread.name_of(path), agglomerate=agg, phi=phi, h_over_H=h, mode=mode, strength=strength,
@@ -258,6 +261,7 @@ def case_row(path, mode, references):
     row.update({f"failures_{m}": c for m, c in fails.items()})
     row["failures"] = sum(fails.values())
     row["max_overlap_over_a"] = overlap
+    row.update(code_commit=commit, reference_commit=ref_commit)
     return row
 
 
@@ -265,6 +269,26 @@ def table(paths, mode, references):
     rows = [case_row(p, mode, references) for p in paths]
     df = pd.DataFrame(rows, columns=COLUMNS)
     return df.sort_values(["agglomerate", "h_over_H", "strength"], ascending=[False, True, True], ignore_index=True)
+
+
+#: the settings of the runs named in the report, in this order (dotted keys of the resolved case)
+PROFILE_KEYS = ("resolution.a", "resolution.steps_per_shear_time", "precision", "ibm.n_iter", "initial_flow",
+                "time.spinup", "time.stats", "sampling.every", "interactions.prefactor", "mach_cap", "seed")
+
+
+def provenance_line(df, cases):
+    """What made the runs: the commits of the breakable runs and of their references, and the
+    settings all breakable runs share (their resolved cases, ``case_yaml``; a key whose values
+    differ lists them)."""
+    if not len(df):
+        return "No runs."
+    shared = provenance.profile_of(cases, axes=("bonds", "agglomerate", "phi", "h_over_H"))
+    settings = ", ".join(f"`{k}` {' or '.join(v) if isinstance(v, list) else v}"
+                         for k, v in ((k, shared[k]) for k in PROFILE_KEYS if k in shared))
+    refs = sorted({c for c in df.reference_commit if c})
+    return (f"Runs: {len(df)} breakable runs made by commit(s) {', '.join(sorted(set(df.code_commit)))}; their "
+            f"unbreakable references by {', '.join(refs) or 'none'}. Settings shared by every breakable run (their "
+            f"resolved cases, `case_yaml`): {settings or 'none named'}.")
 
 
 # -- figures ---------------------------------------------------------------------------------------
@@ -492,7 +516,7 @@ def _overlap_line(overlap):
             f"the seed's bound of {OVERLAP_BOUND:g} a for collisions).")
 
 
-def markdown(df, config, figures, doc_dir="docs"):
+def markdown(df, config, figures, doc_dir="docs", cases=()):
     mode = config.get("mode", "tensile")
     early = survival.EARLY
     lines = ["# Breakage with finite-strength bonds", "",
@@ -500,7 +524,8 @@ def markdown(df, config, figures, doc_dir="docs"):
              "`config/breakage.yaml`; do not edit by hand. Every case runs one point of the default study with "
              f"one finite {mode} bond strength (units mu gamma_w a^2, those of F_n*; the other strengths "
              "unbreakable), bonds active from the end of the spin-up, on the default study's profile with "
-             f"{config['profile']['time']['stats']:g}/gamma_w of statistics.", ""] + method_lines(early)
+             f"{config['profile']['time']['stats']:g}/gamma_w of statistics.", "",
+             provenance_line(df, list(cases)), ""] + method_lines(early)
     show = pd.DataFrame({
         "case": df.case, "strength": df.strength, "W": df.common_window, "parents": df.parents,
         "failed": df.failed_parents, "early": df.failed_early,
@@ -556,6 +581,17 @@ def sensitivity_lines(csv):
             ncread.markdown(show), ""]
 
 
+def _case_of(path):
+    with ncread.open_case(path) as ds:
+        return provenance.resolved_case(ds, path)
+
+
+def df_paths(df, runs):
+    """The run files in the table's order."""
+    by_name = {ncread.name_of(p): p for p in runs}
+    return [by_name[c] for c in df.case]
+
+
 def main(runs, references, out, config, sensitivity=None):
     mode = config.get("mode", "tensile")
     refs = {ncread.name_of(p): p for p in references}
@@ -573,7 +609,7 @@ def main(runs, references, out, config, sensitivity=None):
                                         "passages on the common window", out["survival"]),
                                        ("fragment sizes at the end", out["fragments"]),
                                        ("positions of the bond failures", out["positions"])],
-                          os.path.dirname(out["doc"]) or "."))
+                          os.path.dirname(out["doc"]) or ".", [_case_of(p) for p in df_paths(df, runs)]))
         extra = sensitivity_lines(sensitivity)
         if extra:
             fh.write("\n" + "\n".join(extra))
