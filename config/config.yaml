@@ -28,8 +28,10 @@ profile:
 replicas: 1
 # The points that run more replicas: the shape comparison at phi = 0.062 in the uniform channel,
 # and the doublets' contraction pair at phi = 0.062 (35 runs in all). Measured on 2026-12-25: about
-# 3.5 h on the 2 cores, more than a session, which ends everything that still runs and keeps no
-# ignored file; config/phi0.062.yaml runs the 17 at phi = 0.062 in 1 h 21 min.
+# 3.5 h on the 2 cores, more than a session, which ends everything that still runs; it keeps
+# untracked files that git does not ignore, so the study runs over sessions in a clone whose
+# results/ is not ignored (docs/notes/2026-12-24-study-rerun.md); config/phi0.062.yaml runs the 17
+# at phi = 0.062 in 1 h 21 min.
 replicas_at:
   - replicas: 3
     points: [[doublet, 0.062, 0.0], [triplet, 0.062, 0.0], [quadruplet, 0.062, 0.0],
