@@ -8,7 +8,7 @@ __version__ = "0.1.0"
 
 # tracked paths that no run reads: the generated reports and notes (docs/) and the Markdown
 # pages; a change there (a report generated in the checkout that runs the study) leaves a run clean
-NOT_READ_BY_RUNS = (":(top,exclude)docs", ":(top,exclude,glob)**/*.md", ":(top,exclude)*.md")
+NOT_READ_BY_RUNS = (":(top,exclude)docs", ":(top,exclude)*.md")  # without glob magic * crosses "/"
 
 
 def checkout_commit(path):

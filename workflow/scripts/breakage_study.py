@@ -261,13 +261,13 @@ def case_row(path, mode, references):
     row.update({f"failures_{m}": c for m, c in fails.items()})
     row["failures"] = sum(fails.values())
     row["max_overlap_over_a"] = overlap
-    row.update(code_commit=commit, reference_commit=ref_commit)
+    row.update(code_commit=commit, reference_commit=ref_commit, _case=case)
     return row
 
 
 def table(paths, mode, references):
     rows = [case_row(p, mode, references) for p in paths]
-    df = pd.DataFrame(rows, columns=COLUMNS)
+    df = pd.DataFrame(rows, columns=COLUMNS + ["_case"])  # _case: the resolved case, not written
     return df.sort_values(["agglomerate", "h_over_H", "strength"], ascending=[False, True, True], ignore_index=True)
 
 
@@ -276,13 +276,13 @@ PROFILE_KEYS = ("resolution.a", "resolution.steps_per_shear_time", "precision", 
                 "time.spinup", "time.stats", "sampling.every", "interactions.prefactor", "mach_cap", "seed")
 
 
-def provenance_line(df, cases):
+def provenance_line(df):
     """What made the runs: the commits of the breakable runs and of their references, and the
     settings all breakable runs share (their resolved cases, ``case_yaml``; a key whose values
     differ lists them)."""
     if not len(df):
         return "No runs."
-    shared = provenance.profile_of(cases, axes=("bonds", "agglomerate", "phi", "h_over_H"))
+    shared = provenance.profile_of(list(df._case), axes=("bonds", "agglomerate", "phi", "h_over_H"))
     settings = ", ".join(f"`{k}` {' or '.join(v) if isinstance(v, list) else v}"
                          for k, v in ((k, shared[k]) for k in PROFILE_KEYS if k in shared))
     refs = sorted({c for c in df.reference_commit if c})
@@ -516,7 +516,7 @@ def _overlap_line(overlap):
             f"the seed's bound of {OVERLAP_BOUND:g} a for collisions).")
 
 
-def markdown(df, config, figures, doc_dir="docs", cases=()):
+def markdown(df, config, figures, doc_dir="docs"):
     mode = config.get("mode", "tensile")
     early = survival.EARLY
     lines = ["# Breakage with finite-strength bonds", "",
@@ -525,7 +525,7 @@ def markdown(df, config, figures, doc_dir="docs", cases=()):
              f"one finite {mode} bond strength (units mu gamma_w a^2, those of F_n*; the other strengths "
              "unbreakable), bonds active from the end of the spin-up, on the default study's profile with "
              f"{config['profile']['time']['stats']:g}/gamma_w of statistics.", "",
-             provenance_line(df, list(cases)), ""] + method_lines(early)
+             provenance_line(df), ""] + method_lines(early)
     show = pd.DataFrame({
         "case": df.case, "strength": df.strength, "W": df.common_window, "parents": df.parents,
         "failed": df.failed_parents, "early": df.failed_early,
@@ -581,17 +581,6 @@ def sensitivity_lines(csv):
             ncread.markdown(show), ""]
 
 
-def _case_of(path):
-    with ncread.open_case(path) as ds:
-        return provenance.resolved_case(ds, path)
-
-
-def df_paths(df, runs):
-    """The run files in the table's order."""
-    by_name = {ncread.name_of(p): p for p in runs}
-    return [by_name[c] for c in df.case]
-
-
 def main(runs, references, out, config, sensitivity=None):
     mode = config.get("mode", "tensile")
     refs = {ncread.name_of(p): p for p in references}
@@ -602,14 +591,14 @@ def main(runs, references, out, config, sensitivity=None):
     figure_survival(df, runs, refs, out["survival"])
     figure_fragments(df, out["fragments"])
     figure_positions(df, runs, out["positions"])
-    df.to_csv(out["csv"], index=False, float_format="%.6g")
+    df.to_csv(out["csv"], columns=COLUMNS, index=False, float_format="%.6g")
     with open(out["doc"], "w") as fh:
         fh.write(markdown(df, config, [("intact parents against t*", out["intact"]),
                                        ("survival of the parents: measured first failures and outlook first "
                                         "passages on the common window", out["survival"]),
                                        ("fragment sizes at the end", out["fragments"]),
                                        ("positions of the bond failures", out["positions"])],
-                          os.path.dirname(out["doc"]) or ".", [_case_of(p) for p in df_paths(df, runs)]))
+                          os.path.dirname(out["doc"]) or "."))
         extra = sensitivity_lines(sensitivity)
         if extra:
             fh.write("\n" + "\n".join(extra))
